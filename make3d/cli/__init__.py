@@ -1,0 +1,1 @@
+"""The ``make3d`` command line (click)."""

@@ -1,0 +1,242 @@
+"""Pinhole cameras: intrinsics, rays, and the conversions between depth kinds.
+
+Conventions (see ``docs/conventions.md``): the OpenCV camera frame (x right,
+y down, z forward); the centre of pixel ``(row 0, col 0)`` is at image
+coordinate ``(0, 0)``; *depth* means z along the optical axis, *range* means
+distance along the ray.  The plane MRF works in range along unit rays
+(``range = 1 / (ray @ alpha)``); every conversion to z-depth happens here.
+"""
+
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+
+from make3d.errors import InvalidInputError
+
+#: Horizontal field of view assumed when a photo says nothing of its focal
+#: length.  60 degrees is a typical phone or compact-camera main lens
+#: (26-28 mm equivalent gives 65-69 degrees; 35 mm gives 54 degrees).
+DEFAULT_FOV_DEG = 60.0
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of an image of ``width`` x ``height`` pixels.
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths in pixels.
+    cx, cy : float
+        Principal point in pixels (centre of pixel (0, 0) is (0, 0)).
+    width, height : int
+        Image size in pixels.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self):
+        if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.fx)
+                and math.isfinite(self.fy)):
+            raise InvalidInputError(
+                f"focal lengths must be positive and finite, got fx={self.fx}, fy={self.fy}")
+        if self.width < 1 or self.height < 1:
+            raise InvalidInputError(
+                f"image size must be positive, got {self.width}x{self.height}")
+
+    @classmethod
+    def from_fov(cls, width, height, fov_deg=DEFAULT_FOV_DEG):
+        """Intrinsics with square pixels, centred principal point and a horizontal FoV.
+
+        Parameters
+        ----------
+        width, height : int
+            Image size in pixels.
+        fov_deg : float, optional
+            Horizontal field of view in degrees, in (0, 180).
+
+        Returns
+        -------
+        CameraIntrinsics
+
+        Examples
+        --------
+        >>> k = CameraIntrinsics.from_fov(640, 480, 90.0)
+        >>> round(k.fx, 3)
+        320.0
+        """
+        if not 0 < fov_deg < 180:
+            raise InvalidInputError(f"field of view must be in (0, 180) degrees, got {fov_deg}")
+        f = 0.5 * width / math.tan(math.radians(fov_deg) / 2)
+        return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
+
+    @classmethod
+    def from_focal(cls, width, height, focal_px):
+        """Intrinsics with square pixels of focal ``focal_px`` and a centred principal point."""
+        return cls(float(focal_px), float(focal_px), (width - 1) / 2.0, (height - 1) / 2.0,
+                   int(width), int(height))
+
+    @classmethod
+    def from_matrix(cls, K, width, height):
+        """Intrinsics from a (3, 3) matrix ``K`` (skew must be zero)."""
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (3, 3):
+            raise InvalidInputError(f"K must be (3, 3), got {K.shape=}")
+        if abs(K[0, 1]) > 1e-9 * abs(K[0, 0]):
+            raise InvalidInputError(f"K with skew is not supported, got K[0,1]={K[0, 1]}")
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], int(width), int(height))
+
+    @property
+    def K(self):
+        """(3, 3) float64 camera matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def hfov_deg(self):
+        """Horizontal field of view in degrees."""
+        return math.degrees(2 * math.atan(0.5 * self.width / self.fx))
+
+    def to_dict(self):
+        """JSON-friendly dict of the six fields."""
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+                "width": self.width, "height": self.height}
+
+
+def scale_intrinsics(intr, width, height):
+    """Intrinsics of the same camera after resizing the image to ``width`` x ``height``.
+
+    Pixel centres map as ``u' = (u + 0.5) * s - 0.5`` (the corners of the
+    image stay the corners), which is how ``cv2.resize`` samples.
+
+    Parameters
+    ----------
+    intr : CameraIntrinsics
+    width, height : int
+        New image size in pixels.
+
+    Returns
+    -------
+    CameraIntrinsics
+    """
+    sx = width / intr.width
+    sy = height / intr.height
+    return replace(intr, fx=intr.fx * sx, fy=intr.fy * sy,
+                   cx=(intr.cx + 0.5) * sx - 0.5, cy=(intr.cy + 0.5) * sy - 0.5,
+                   width=int(width), height=int(height))
+
+
+def pixel_rays(intr, rows, cols):
+    """Unit rays through pixel positions.
+
+    Parameters
+    ----------
+    intr : CameraIntrinsics
+    rows, cols : array_like of shape (N,)
+        Pixel coordinates (may be fractional).
+
+    Returns
+    -------
+    rays : ndarray of shape (N, 3), float64
+        Unit vectors in the camera frame.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    cols = np.asarray(cols, dtype=np.float64)
+    v = np.stack([(cols - intr.cx) / intr.fx, (rows - intr.cy) / intr.fy,
+                  np.ones_like(cols)], axis=-1)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def ray_grid(intr):
+    """Unit rays of every pixel.
+
+    Returns
+    -------
+    rays : ndarray of shape (H, W, 3), float64
+    """
+    r, c = np.mgrid[0:intr.height, 0:intr.width]
+    return pixel_rays(intr, r.ravel(), c.ravel()).reshape(intr.height, intr.width, 3)
+
+
+def _zfactor(intr, shape):
+    """z / range for every pixel of an image of ``shape`` (the ray's z component)."""
+    if shape != (intr.height, intr.width):
+        intr = scale_intrinsics(intr, shape[1], shape[0])
+    r = np.arange(shape[0], dtype=np.float64)[:, None]
+    c = np.arange(shape[1], dtype=np.float64)[None, :]
+    x = (c - intr.cx) / intr.fx
+    y = (r - intr.cy) / intr.fy
+    return 1.0 / np.sqrt(x * x + y * y + 1.0)
+
+
+def range_to_z(range_m, intr):
+    """Convert range along the ray to z-depth, for a map of any resolution.
+
+    Parameters
+    ----------
+    range_m : ndarray of shape (H, W)
+        Distance from the camera centre along each pixel's ray, metres.
+        ``(H, W)`` may differ from the intrinsics' size: the map is taken to
+        cover the same field of view.
+    intr : CameraIntrinsics
+
+    Returns
+    -------
+    depth : ndarray of shape (H, W), float32
+    """
+    range_m = np.asarray(range_m)
+    return (range_m * _zfactor(intr, range_m.shape)).astype(np.float32)
+
+
+def z_to_range(depth, intr):
+    """Convert z-depth to range along the ray (inverse of :func:`range_to_z`)."""
+    depth = np.asarray(depth)
+    return (depth / _zfactor(intr, depth.shape)).astype(np.float32)
+
+
+def depth_from_planes(labels, alpha, intr, *, max_depth=None):
+    """Per-pixel z-depth of a piecewise-planar scene.
+
+    Each superpixel ``k`` lies on the plane ``{q : alpha[k] @ q = 1}``; the
+    range along unit ray ``R`` is ``1 / (R @ alpha[k])``.
+
+    Parameters
+    ----------
+    labels : ndarray of shape (H, W), int
+        Superpixel index per pixel, ``0..K-1``; negative means no plane.
+    alpha : ndarray of shape (K, 3)
+        Plane parameters.
+    intr : CameraIntrinsics
+        Intrinsics of an image of size (H, W).
+    max_depth : float, optional
+        Depths beyond this (and planes seen edge-on or from behind) become NaN.
+
+    Returns
+    -------
+    depth : ndarray of shape (H, W), float32
+        z-depth in metres, NaN where unknown.
+    """
+    labels = np.asarray(labels)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    H, W = labels.shape
+    if (H, W) != (intr.height, intr.width):
+        raise InvalidInputError(
+            f"labels are {W}x{H} but the intrinsics are for {intr.width}x{intr.height}")
+    # z = range * Rz = Rz / (R @ a) = 1 / (v @ a) with v = R / Rz = (x, y, 1).
+    x = (np.arange(W, dtype=np.float64) - intr.cx) / intr.fx
+    y = (np.arange(H, dtype=np.float64) - intr.cy) / intr.fy
+    lab = np.clip(labels, 0, None)
+    a = alpha[lab]
+    denom = a[..., 0] * x[None, :] + a[..., 1] * y[:, None] + a[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = 1.0 / denom
+    bad = (labels < 0) | ~(z > 0) | ~np.isfinite(z)
+    if max_depth is not None:
+        bad |= z > max_depth
+    z[bad] = np.nan
+    return z.astype(np.float32)
