@@ -230,6 +230,11 @@ def depth_from_planes(labels, alpha, intr, *, max_depth=None):
     # z = range * Rz = Rz / (R @ a) = 1 / (v @ a) with v = R / Rz = (x, y, 1).
     x = (np.arange(W, dtype=np.float64) - intr.cx) / intr.fx
     y = (np.arange(H, dtype=np.float64) - intr.cy) / intr.fy
+    if len(alpha) == 0:
+        return np.full((H, W), np.nan, np.float32)
+    if labels.max(initial=-1) >= len(alpha):
+        raise InvalidInputError(
+            f"labels go up to {labels.max()} but there are only {len(alpha)} planes")
     lab = np.clip(labels, 0, None)
     a = alpha[lab]
     denom = a[..., 0] * x[None, :] + a[..., 1] * y[:, None] + a[..., 2]

@@ -1,0 +1,88 @@
+"""Speed of `make3d depth`: median seconds per photo end to end and per stage, and peak memory.
+
+Usage: python bench/depth_speed.py [PHOTO] [--runs N] [--solver fast|highs]
+
+Resizes PHOTO (default: examples/outdoor_rocket.jpg) to 640x480 and 2272x1704 and runs the
+plane-MRF pipeline on one core, in a fresh process per size (so peak RSS is that size's own).
+The seed's figures: the original MATLAB code took 1-2 minutes per photo (22 s in its LP); the
+seed's own solver 4-5 s for ~2000 superpixels. Goals here: <= 1.5 s end to end at 640x480,
+<= 0.5 s MAP solve, <= 1.5 GB peak at 2272x1704.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def run_size(photo, width, height, runs, solver):
+    """Time the pipeline at one size in this process; returns a dict of medians."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import resource
+    import time
+
+    import cv2
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.core.depth import estimate_depth
+    from make3d.io.images import read_image
+    from make3d.io.models import load_model
+
+    cv2.setNumThreads(1)
+    model = load_model()
+    img = read_image(photo).image
+    img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+    k = CameraIntrinsics.from_fov(width, height)
+    totals, stages = [], []
+    with threadpool_limits(1):
+        estimate_depth(img, k, model, solver=solver)  # warm-up (numba cache, imports)
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            res = estimate_depth(img, k, model, solver=solver)
+            totals.append(time.perf_counter() - t0)
+            stages.append(res.timings)
+    med = {s: float(np.median([t[s] for t in stages])) for s in stages[0]}
+    return {"size": f"{width}x{height}", "runs": runs, "solver": solver,
+            "median_s": float(np.median(totals)), "stages_s": med,
+            "superpixels": int(res.alpha.shape[0]),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def main(photo=None, runs=5, solver="fast"):
+    photo = str(photo or HERE.parent / "examples" / "outdoor_rocket.jpg")
+    rows = []
+    for w, h in ((640, 480), (2272, 1704)):
+        cmd = [sys.executable, __file__, photo, "--runs", str(runs), "--solver", solver,
+               "--size", f"{w}x{h}"]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+                             env=dict(os.environ, OMP_NUM_THREADS="1")).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+    print(f"{'size':>10} {'median s':>9} {'peak MB':>8} {'K':>5}  stages (median s)")
+    for r in rows:
+        st = " ".join(f"{k}={v:.3f}" for k, v in r["stages_s"].items())
+        print(f"{r['size']:>10} {r['median_s']:>9.3f} {r['peak_rss_mb']:>8.0f} "
+              f"{r['superpixels']:>5}  {st}")
+    print("seed: MATLAB 60-120 s/photo (LP 22 s); seed solver 4-5 s for ~2000 superpixels")
+    print("goal: <= 1.5 s at 640x480, MAP <= 0.5 s, <= 1500 MB at 2272x1704")
+    return rows
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("photo", nargs="?")
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--solver", default="fast", choices=["fast", "highs"])
+    ap.add_argument("--size", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.size:
+        w, h = map(int, a.size.split("x"))
+        print(json.dumps(run_size(a.photo or HERE.parent / "examples" / "outdoor_rocket.jpg",
+                                  w, h, a.runs, a.solver)))
+    else:
+        main(a.photo, a.runs, a.solver)

@@ -1,0 +1,3 @@
+from make3d.cli.main import main
+
+main()

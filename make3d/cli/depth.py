@@ -1,0 +1,157 @@
+"""``make3d depth``: metric depth maps from single photos."""
+
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import click
+
+from make3d.cli.options import (expand_inputs, fail, focal_opts, jobs_opt, json_opt,
+                                load_model_or_exit, method_opt, model_opt, out_opt,
+                                overwrite_opt, solver_opt)
+from make3d.errors import Make3DError
+
+SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz")
+
+
+def output_paths(src, out_dir):
+    """The four output paths of input ``src``."""
+    src = Path(src)
+    folder = Path(out_dir) if out_dir else src.parent
+    return {s: folder / (src.stem + s) for s in SUFFIXES}
+
+
+def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite, preview=True):
+    """Depth of one photo, written next to it or into ``out_dir``; returns a summary dict."""
+    import numpy as np
+
+    from make3d.core.depth import estimate_depth
+    from make3d.io.depthmaps import write_depth_npy, write_depth_png, write_planes, write_preview
+    from make3d.io.images import read_image
+
+    t0 = time.perf_counter()
+    paths = output_paths(src, out_dir)
+    wanted = [p for s, p in paths.items() if preview or s != ".preview.png"]
+    if method != "plane":
+        wanted = [p for p in wanted if not str(p).endswith(".planes.npz")]
+    if not overwrite and all(p.exists() for p in wanted):
+        return {"input": str(src), "skipped": True,
+                "reason": "outputs exist (use --overwrite to replace them)"}
+    photo = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
+    res = estimate_depth(photo.image, photo.intrinsics, model, method=method, solver=solver)
+    d = res.depth
+    write_depth_npy(paths[".depth.npy"], d)
+    write_depth_png(paths[".depth.png"], d)
+    if preview:
+        write_preview(paths[".preview.png"], photo.image, d)
+    out = {k.lstrip("."): str(p) for k, p in paths.items() if p in wanted}
+    if method == "plane":
+        write_planes(paths[".planes.npz"], labels=res.labels, alpha=res.alpha,
+                     intrinsics=res.work_intrinsics, image_shape=d.shape,
+                     extra={"edges": res.edges, "y": res.y})
+    valid = np.isfinite(d)
+    return {"input": str(src), "outputs": out, "width": int(d.shape[1]),
+            "height": int(d.shape[0]), "focal_px": round(photo.intrinsics.fx, 3),
+            "focal_source": photo.focal_source, "method": method, "solver": solver,
+            "min_m": float(np.min(d[valid])) if valid.any() else None,
+            "median_m": float(np.median(d[valid])) if valid.any() else None,
+            "max_m": float(np.max(d[valid])) if valid.any() else None,
+            "superpixels": int(res.alpha.shape[0]) if res.alpha is not None else None,
+            "seconds": round(time.perf_counter() - t0, 3),
+            "timings": {k: round(v, 4) for k, v in res.timings.items()}}
+
+
+_WORKER = {}
+
+
+def _init_worker(model_path):
+    from make3d.io.models import load_model
+
+    _WORKER["model"] = load_model(model_path)
+
+
+def _work(args):
+    src, kw = args
+    try:
+        return run_one(src, _WORKER["model"], **kw)
+    except Make3DError as exc:
+        return {"input": str(src), "error": str(exc)}
+    except MemoryError:
+        return {"input": str(src), "error": "out of memory; try a smaller photo"}
+
+
+@click.command(short_help="Metric depth maps from single photos.")
+@click.argument("inputs", nargs=-1, required=True, metavar="PHOTO... | -")
+@out_opt
+@model_opt
+@method_opt
+@solver_opt
+@focal_opts
+@click.option("--no-preview", is_flag=True, help="Do not write NAME.preview.png.")
+@overwrite_opt
+@json_opt
+@jobs_opt
+@click.pass_context
+def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, no_preview,
+          overwrite, as_json, jobs):
+    """Estimate metric depth of each PHOTO (JPEG, PNG, TIFF, WebP).
+
+    Writes NAME.depth.npy (float32 metres, z along the optical axis, NaN =
+    unknown), NAME.depth.png (uint16 millimetres), NAME.preview.png (the photo
+    beside its colour-mapped depth) and NAME.planes.npz (superpixels and plane
+    parameters, for `make3d mesh`). `-` reads photo paths from stdin.
+
+    \b
+    Examples:
+      make3d depth examples/outdoor.jpg --out out/
+      ls *.jpg | make3d depth - --out out/ --json --jobs 2
+    """
+    paths = expand_inputs(inputs)
+    if not paths:
+        raise click.UsageError("no input photos given")
+    if out_dir:
+        try:
+            os.makedirs(out_dir, exist_ok=True)
+        except OSError as exc:
+            raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
+                                     param_hint="--out")
+        if not os.access(out_dir, os.W_OK):
+            raise click.BadParameter(f"{out_dir} is not writable", param_hint="--out")
+    model = load_model_or_exit(model_path) if jobs == 1 else None
+    if jobs > 1:
+        load_model_or_exit(model_path)  # fail fast, once, on a bad model
+    kw = dict(out_dir=out_dir, method=method, solver=solver, focal_px=focal_px,
+              fov_deg=fov_deg, overwrite=overwrite, preview=not no_preview)
+    verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
+
+    def results():
+        if jobs == 1:
+            _WORKER["model"] = model
+            for p in paths:
+                yield _work((p, kw))
+        else:
+            with ProcessPoolExecutor(jobs, initializer=_init_worker,
+                                     initargs=(model_path,)) as ex:
+                yield from ex.map(_work, [(p, kw) for p in paths])
+
+    failed = 0
+    for k, r in enumerate(results(), 1):
+        prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 else ""
+        if "error" in r:
+            failed += 1
+            fail(r["error"])
+        elif r.get("skipped"):
+            if verbosity >= 0:
+                click.echo(f"{prefix}{r['input']}: skipped, {r['reason']}", err=True)
+        elif verbosity >= 0:
+            click.echo(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
+                       f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
+                       f"{r['focal_source']}, {r['seconds']:.2f} s", err=True)
+        if as_json:
+            click.echo(json.dumps(r))
+            sys.stdout.flush()
+    if failed:
+        sys.exit(1)

@@ -1,0 +1,107 @@
+"""``make3d eval``: depth errors of a model on a dataset with true depth."""
+
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import click
+
+from make3d.cli.options import fail, jobs_opt, json_opt, method_opt, model_opt, solver_opt
+from make3d.errors import Make3DError
+
+_W = {}
+
+
+def _init(model_path):
+    from make3d.io.models import load_model
+
+    _W["model"] = load_model(model_path)
+
+
+def _eval_one(args):
+    spec, index, method, solver, max_truth = args
+    from make3d.core.depth import estimate_depth
+    from make3d.core.metrics import compare_to_truth, summarise
+    from make3d.io.datasets import open_dataset
+
+    try:
+        s = open_dataset(spec)[index]
+        if s.depth is None:
+            return {"name": s.name, "skipped": "no true depth"}
+        t0 = time.perf_counter()
+        res = estimate_depth(s.image, s.intrinsics, _W["model"], method=method, solver=solver)
+        sec = time.perf_counter() - t0
+        sums = compare_to_truth(res.depth, s.depth, s.depth_kind, s.intrinsics,
+                                max_truth=max_truth)
+        return {"name": s.name, "sums": sums, "seconds": sec, **summarise([sums])}
+    except Make3DError as exc:
+        return {"name": f"{spec}[{index}]", "error": str(exc)}
+
+
+@click.command(short_help="Depth errors of a model on a dataset with true depth.")
+@click.argument("dataset")
+@model_opt
+@click.option("--protocol", type=click.Choice(["c1", "c2", "all"]), default="c2",
+              show_default=True,
+              help="Make3D protocol: count truth < 70 m (c1), < 80 m (c2), or all.")
+@method_opt
+@solver_opt
+@click.option("--max-images", type=click.IntRange(min=1), default=None)
+@json_opt
+@jobs_opt
+def evaluate(dataset, model_path, protocol, method, solver, max_images, as_json, jobs):
+    """Evaluate a depth model on DATASET (make3d:DIR, middlebury:DIR, rgbd:DIR, ...).
+
+    Prints rel, log10, RMS (m) and the delta < 1.25^k accuracies, pooled over
+    every valid pixel of the dataset, and per image with --json.
+
+    \b
+    Example:
+      make3d eval rgbd:../shared/data/rgbd --json
+    """
+    from make3d.core.metrics import PROTOCOLS, summarise
+    from make3d.io.datasets import open_dataset
+
+    try:
+        ds = open_dataset(dataset)
+        _init(model_path)
+    except Make3DError as exc:
+        fail(str(exc))
+        sys.exit(1)
+    n = len(ds) if max_images is None else min(len(ds), max_images)
+    args = [(dataset, i, method, solver, PROTOCOLS[protocol]) for i in range(n)]
+    if jobs == 1:
+        results = map(_eval_one, args)
+    else:
+        results = ProcessPoolExecutor(jobs, initializer=_init, initargs=(model_path,)).map(
+            _eval_one, args)
+    sums, failed = [], 0
+    for r in results:
+        if "error" in r:
+            failed += 1
+            fail(r["error"])
+            continue
+        if "skipped" in r:
+            click.echo(f"{r['name']}: skipped, {r['skipped']}", err=True)
+            continue
+        sums.append(r.pop("sums"))
+        if as_json:
+            click.echo(json.dumps(r))
+        else:
+            click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
+                       f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({r['seconds']:.1f} s)",
+                       err=True)
+    total = summarise(sums)
+    total.update({"dataset": dataset, "images": len(sums), "protocol": protocol,
+                  "method": method})
+    if as_json:
+        click.echo(json.dumps({"summary": total}))
+    else:
+        click.echo(f"{'images':>7} {'rel':>6} {'log10':>6} {'rms(m)':>7} {'d<1.25':>7} "
+                   f"{'d<1.25^2':>8} {'d<1.25^3':>8}")
+        click.echo(f"{len(sums):>7} {total['rel']:>6.3f} {total['log10']:>6.3f} "
+                   f"{total['rms']:>7.3f} {total['delta1']:>7.3f} {total['delta2']:>8.3f} "
+                   f"{total['delta3']:>8.3f}")
+    if failed:
+        sys.exit(1)

@@ -1,0 +1,80 @@
+"""The ``make3d`` command group.
+
+Subcommands live in their own modules and are imported only when run, so
+``make3d --help`` stays fast. Other packages can add commands through the
+``make3d.commands`` entry-point group.
+"""
+
+import importlib
+import logging
+import sys
+from importlib.metadata import entry_points
+
+import click
+
+from make3d import __version__
+
+#: name -> "module:function" of the built-in subcommands.
+COMMANDS = {
+    "depth": "make3d.cli.depth:depth",
+    "train": "make3d.cli.train:train",
+    "eval": "make3d.cli.evaluate:evaluate",
+}
+_HELP = {
+    "depth": "Metric depth maps from single photos (Make3D's plane MRF).",
+    "train": "Train a depth model on photos with true depth.",
+    "eval": "Depth errors of a model on a dataset with true depth.",
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx):
+        extra = [ep.name for ep in entry_points(group="make3d.commands")]
+        return sorted(set(COMMANDS) | set(extra))
+
+    def get_command(self, ctx, name):
+        target = COMMANDS.get(name)
+        if target is None:
+            for ep in entry_points(group="make3d.commands"):
+                if ep.name == name:
+                    return ep.load()
+            return None
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, _HELP.get(name, "")) for name in self.list_commands(ctx)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="make3d")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (repeatable).")
+@click.option("-q", "--quiet", count=True, help="Less output on stderr (repeatable).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Random seed: the same seed gives the same output.")
+@click.pass_context
+def cli(ctx, verbose, quiet, seed):
+    """make3d: metric depth and 3D models from ordinary photographs.
+
+    \b
+    Examples:
+      make3d depth examples/*.jpg --out out/
+      make3d train rgbd:../shared/data/rgbd --out model.npz
+      make3d eval middlebury:../shared/data/stereo/middlebury2014Q
+    """
+    verbosity = verbose - quiet
+    logging.basicConfig(stream=sys.stderr, level=max(10, 30 - 10 * verbosity),
+                        format="%(levelname)s %(name)s: %(message)s")
+    ctx.ensure_object(dict)
+    ctx.obj["verbosity"] = verbosity
+    ctx.obj["seed"] = seed
+
+
+def main():
+    """Entry point for ``python -m make3d``."""
+    cli(prog_name="make3d")

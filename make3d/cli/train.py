@@ -1,0 +1,132 @@
+"""``make3d train``: learn a depth model from photos with true depth."""
+
+import json
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import click
+
+from make3d.cli.options import fail, jobs_opt
+from make3d.errors import Make3DError
+
+
+def _rows_of(args):
+    spec, index, settings = args
+    from make3d.core.training import collect_scene_data
+    from make3d.io.datasets import open_dataset
+
+    try:
+        sample = open_dataset(spec)[index]
+        if sample.depth is None:
+            return None, f"{sample.name}: no true depth, skipped"
+        return collect_scene_data(sample, settings), None
+    except Make3DError as exc:
+        return None, f"{spec}[{index}]: {exc}"
+
+
+def _pointwise_rows(args):
+    spec, index, settings = args
+    import numpy as np
+
+    from make3d.core.depth import working_copy
+    from make3d.core.filters import filter_bank
+    from make3d.core.pointwise import patch_log_depth, pointwise_features
+    from make3d.core.training import truth_range
+    from make3d.io.datasets import open_dataset
+
+    sample = open_dataset(spec)[index]
+    if sample.depth is None:
+        return None
+    work, _ = working_copy(sample.image, sample.intrinsics, settings["work_long"],
+                           settings["work_short"])
+    feats = pointwise_features(filter_bank(work))
+    truth = truth_range(sample)
+    truth = np.where((truth > 0) & (truth <= settings["max_depth"]), truth, np.nan)
+    return feats, patch_log_depth(truth, feats.grid_shape)
+
+
+@click.command(short_help="Train a depth model on photos with true depth.")
+@click.argument("datasets", nargs=-1, required=True, metavar="DATASET...")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
+              help="Model file to write (.npz).")
+@click.option("--pointwise/--no-pointwise", default=True, show_default=True,
+              help="Also train the point-wise Gaussian and Laplacian MRFs.")
+@click.option("--max-images", type=click.IntRange(min=1), default=None,
+              help="Use at most this many images per dataset (the first ones).")
+@click.option("--exclude-scene", multiple=True,
+              help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out tests.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing model file.")
+@jobs_opt
+@click.pass_context
+def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, overwrite, jobs):
+    """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
+
+    \b
+    Example:
+      make3d train middlebury:../shared/data/stereo/middlebury2014Q \\
+                   rgbd:../shared/data/rgbd --out model.npz
+    """
+    import os
+
+    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.core.training import train_depth_model
+    from make3d.io.datasets import open_dataset
+    from make3d.io.models import save_model
+
+    if os.path.exists(out_path) and not overwrite:
+        raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
+    settings = dict(DEFAULT_SETTINGS)
+    jobs_list, names = [], []
+    for spec in datasets:
+        try:
+            ds = open_dataset(spec)
+        except Make3DError as exc:
+            fail(str(exc))
+            sys.exit(1)
+        n = len(ds) if max_images is None else min(len(ds), max_images)
+        for i in range(n):
+            jobs_list.append((spec, i, settings))
+    t0 = time.perf_counter()
+    rows, skipped = [], []
+    mapper = map if jobs == 1 else ProcessPoolExecutor(jobs).map
+    with click.progressbar(length=len(jobs_list), label="features", file=sys.stderr) as bar:
+        for r, msg in mapper(_rows_of, jobs_list):
+            bar.update(1)
+            if r is None:
+                skipped.append(msg)
+            elif r.name.split("/")[-1] in exclude_scene or any(
+                    s in r.name for s in exclude_scene):
+                skipped.append(f"{r.name}: excluded")
+            else:
+                rows.append(r)
+                names.append(r.name)
+    for msg in skipped:
+        click.echo(f"make3d: {msg}", err=True)
+    click.echo(f"fitting on {len(rows)} photos, {sum(len(r.log_range) for r in rows)} points",
+               err=True)
+    meta = {"training_data": {"datasets": list(datasets), "images": names},
+            "command": "make3d train " + " ".join(shlex.quote(a) for a in sys.argv[2:])}
+    try:
+        model = train_depth_model(rows, settings=settings, rng=ctx.obj.get("seed", 0),
+                                  meta=meta)
+    except Make3DError as exc:
+        fail(str(exc))
+        sys.exit(1)
+    if pointwise:
+        from make3d.core.pointwise import fit_pointwise
+
+        keep = [j for j in jobs_list if any(j[0] == d for d in datasets)]
+        pw = [p for p in mapper(_pointwise_rows, keep) if p is not None]
+        feats = [p[0] for p in pw]
+        logd = [p[1] for p in pw]
+        pm = fit_pointwise(feats, logd, rng=ctx.obj.get("seed", 0))
+        model.pointwise = pm.to_arrays()
+    try:
+        save_model(out_path, model)
+    except Make3DError as exc:
+        fail(str(exc))
+        sys.exit(1)
+    click.echo(json.dumps({"model": out_path, "seconds": round(time.perf_counter() - t0, 1),
+                           **model.meta["fit"]}))

@@ -1,0 +1,485 @@
+"""Single-image depth: the Make3D pipeline from a photo to per-pixel metric depth.
+
+``estimate_depth`` runs, on a working copy of the photo:
+
+1. the 17-filter bank (:mod:`make3d.core.filters`);
+2. superpixels at 3 scales and 14 boundary segmentations
+   (:mod:`make3d.core.superpixels`);
+3. 524-d superpixel features and 14-d boundary features
+   (:mod:`make3d.core.features`), and long straight lines (:mod:`make3d.core.lines`);
+4. the learned model (:class:`make3d.core.model.DepthModel`): predicted range
+   ``d_hat`` per point, its confidence ``nu``, and ``y_ij`` per edge;
+5. MAP inference in the plane-parameter MRF (:mod:`make3d.core.mrf_plane`):
+   one sparse L1 problem over the planes ``alpha`` (K x 3);
+6. per-pixel z-depth from the planes (:func:`make3d.core.camera.depth_from_planes`).
+
+``method="point-gaussian"`` and ``"point-laplacian"`` run the point-wise MRF of
+§2.4-2.6 instead (:mod:`make3d.core.pointwise`).
+"""
+
+from dataclasses import dataclass, field
+import logging
+import time
+
+import cv2
+import numpy as np
+
+from make3d.core.camera import (CameraIntrinsics, depth_from_planes, pixel_rays,
+                                scale_intrinsics)
+from make3d.core.learning import band_predict, sigmoid, standardise
+from make3d.core.model import DEFAULT_SETTINGS
+from make3d.errors import InvalidInputError
+
+log = logging.getLogger(__name__)
+
+#: Depth methods, for the CLI's choice.
+METHODS = ("plane", "point-gaussian", "point-laplacian")
+#: MRF terms of the plane model; the ablation switches them off one by one.
+TERMS = ("connect", "coplanar", "colinear")
+
+
+@dataclass
+class SceneData:
+    """What the pipeline computes from the photo alone (no model).
+
+    Attributes
+    ----------
+    image : ndarray of shape (h, w, 3), float32
+        The working copy.
+    intrinsics : CameraIntrinsics
+        Of the working copy.
+    segmentations : list of ndarray (h, w) int32
+        Fine, medium, coarse superpixels.
+    graph : make3d.core.superpixels.SuperpixelGraph
+        Of the fine superpixels.
+    X : ndarray of shape (K, 524), float32
+        Superpixel features.
+    E : ndarray of shape (M, 14), float32
+        Boundary features of the graph's edges.
+    pts_sp, pts_rows, pts_cols : ndarray of shape (N,)
+        Data-term sample points.
+    centre : ndarray of shape (K,), int
+        Index into the points of each superpixel's centre point.
+    colinear : tuple of ndarray
+        ``(i, j, rows, cols, weight)`` co-linearity terms.
+    timings : dict
+        Seconds per stage.
+    """
+
+    image: np.ndarray
+    intrinsics: CameraIntrinsics
+    segmentations: list
+    graph: object
+    X: np.ndarray
+    E: np.ndarray
+    pts_sp: np.ndarray
+    pts_rows: np.ndarray
+    pts_cols: np.ndarray
+    centre: np.ndarray
+    colinear: tuple
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def labels(self):
+        """Fine superpixel labels (h, w) int32."""
+        return self.segmentations[0]
+
+    @property
+    def n_superpixels(self):
+        return int(self.graph.n)
+
+
+@dataclass
+class DepthResult:
+    """Depth of one photo.
+
+    Attributes
+    ----------
+    depth : ndarray of shape (H, W), float32
+        z-depth in metres at the photo's resolution; NaN = unknown.
+    intrinsics : CameraIntrinsics
+        Of the photo.
+    labels : ndarray of shape (h, w), int32
+        Superpixels of the working copy (plane method), else None.
+    alpha : ndarray of shape (K, 3), float64
+        Plane parameters in the camera frame (range = 1 / (ray . alpha)).
+    work_intrinsics : CameraIntrinsics
+        Of the working copy that ``labels`` index.
+    edges : ndarray of shape (M, 2) and y : ndarray of shape (M,)
+        Superpixel adjacency and the model's P(no occlusion/fold).
+    method, solver : str
+    objective : float
+        MAP objective (NaN for the Gaussian point-wise model).
+    timings : dict
+        Seconds per stage.
+    """
+
+    depth: np.ndarray
+    intrinsics: CameraIntrinsics
+    labels: np.ndarray = None
+    alpha: np.ndarray = None
+    work_intrinsics: CameraIntrinsics = None
+    edges: np.ndarray = None
+    y: np.ndarray = None
+    method: str = "plane"
+    solver: str = "fast"
+    objective: float = float("nan")
+    timings: dict = field(default_factory=dict)
+
+
+def fit_size(width, height, max_long, max_short):
+    """Largest size with the same aspect that fits ``max_long`` x ``max_short``.
+
+    The long side of the image is compared with ``max_long`` whatever its
+    orientation. Images already small enough keep their size.
+
+    Returns
+    -------
+    (w, h) : tuple of int
+    """
+    long_, short = max(width, height), min(width, height)
+    s = min(1.0, max_long / long_, max_short / short)
+    return max(1, int(round(width * s))), max(1, int(round(height * s)))
+
+
+def working_copy(image, intrinsics, max_long, max_short):
+    """Downscale a photo (and its intrinsics) to fit ``max_long`` x ``max_short``.
+
+    Returns
+    -------
+    image : ndarray of shape (h, w, 3), float32
+    intrinsics : CameraIntrinsics
+    """
+    H, W = image.shape[:2]
+    w, h = fit_size(W, H, max_long, max_short)
+    if (w, h) == (W, H):
+        return np.ascontiguousarray(image, dtype=np.float32), intrinsics
+    small = cv2.resize(np.ascontiguousarray(image, dtype=np.float32), (w, h),
+                       interpolation=cv2.INTER_AREA)
+    return small, scale_intrinsics(intrinsics, w, h)
+
+
+def _check_image(image):
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise InvalidInputError(f"image must be (H, W, 3) RGB, got shape {image.shape}")
+    if min(image.shape[:2]) < 16:
+        raise InvalidInputError(
+            f"image is {image.shape[1]}x{image.shape[0]} pixels; make3d needs at least 16 on a side")
+    if image.dtype.kind in "ui":
+        image = image.astype(np.float32) / np.iinfo(image.dtype).max
+    return np.ascontiguousarray(image, dtype=np.float32)
+
+
+def analyse_image(image, intrinsics, settings=None, *, callback=None):
+    """Compute everything the plane MRF needs from the photo alone.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+        RGB, float in [0, 1] (integer images are scaled by their dtype's max).
+    intrinsics : CameraIntrinsics
+        Of ``image``.
+    settings : dict, optional
+        Pipeline settings (:data:`make3d.core.model.DEFAULT_SETTINGS`).
+    callback : callable, optional
+        ``callback(stage_name)`` after each stage.
+
+    Returns
+    -------
+    SceneData
+    """
+    from make3d.core.features import boundary_features, superpixel_features
+    from make3d.core.filters import filter_bank
+    from make3d.core.lines import colinear_terms, straight_lines
+    from make3d.core.superpixels import (boundary_segmentations, build_graph,
+                                         sample_points, segment_superpixels)
+
+    s = dict(DEFAULT_SETTINGS)
+    s.update(settings or {})
+    image = _check_image(image)
+    timings = {}
+
+    def stage(name, t0):
+        timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
+        if callback is not None:
+            callback(name)
+
+    t0 = time.perf_counter()
+    work, wk = working_copy(image, intrinsics, s["work_long"], s["work_short"])
+    responses = filter_bank(work)
+    stage("filters", t0)
+
+    t0 = time.perf_counter()
+    segs = segment_superpixels(work, scales=tuple(s["sp_scales"]), k=s["sp_k"],
+                               sigma=s["sp_sigma"], min_size=s["sp_min_size"])
+    bsegs = boundary_segmentations(work)
+    graph = build_graph(segs[0], max_points_per_edge=s["boundary_points_per_edge"])
+    pts_sp, pts_rows, pts_cols = sample_points(segs[0], s["points_per_superpixel"])
+    stage("superpixels", t0)
+
+    t0 = time.perf_counter()
+    X = superpixel_features(responses, segs, graphs=[graph, None, None])
+    E = boundary_features(graph.edges, graph.bnd_edge, graph.bnd_pix_i, graph.bnd_pix_j, bsegs)
+    lines = straight_lines(work)
+    colin = colinear_terms(segs[0], lines)
+    stage("features", t0)
+
+    # the first sample point of each superpixel is its centre point
+    first = np.full(graph.n, -1, dtype=np.int64)
+    order = np.arange(len(pts_sp))[::-1]
+    first[pts_sp[order]] = order
+    return SceneData(work, wk, segs, graph, X, E, pts_sp, pts_rows, pts_cols, first,
+                     colin, timings)
+
+
+def _log_range_at(model, Z, sp, rows, height):
+    """Predicted natural-log range of superpixel ``sp`` at image rows ``rows``."""
+    return band_predict(Z[sp], model.theta, np.asarray(rows, float) / height)
+
+
+def build_plane_mrf(scene, model, *, terms=TERMS):
+    """The plane MRF of one photo: data term from the model, pair terms from the graph.
+
+    Parameters
+    ----------
+    scene : SceneData
+    model : DepthModel
+    terms : iterable of str
+        Which pairwise terms to include (subset of :data:`TERMS`); the data
+        term is always there.
+
+    Returns
+    -------
+    mrf : make3d.core.mrf_plane.PlaneMRF
+    y : ndarray of shape (M,)
+        y_ij of the graph's edges.
+    """
+    from make3d.core.mrf_plane import PlaneMRF
+
+    s = model.settings
+    terms = set(terms)
+    unknown = terms - set(TERMS)
+    if unknown:
+        raise InvalidInputError(f"unknown MRF terms {sorted(unknown)}; choose from {TERMS}")
+    g = scene.graph
+    K = g.n
+    h = scene.image.shape[0]
+    wk = scene.intrinsics
+    Z, _, _ = standardise(scene.X, model.feat_mean, model.feat_scale)
+    lo_d, hi_d = np.log(s["min_depth"]), np.log(s["max_depth"])
+
+    # data term
+    logd = np.clip(_log_range_at(model, Z, scene.pts_sp, scene.pts_rows, h), lo_d, hi_d)
+    nu_sp = sigmoid(Z @ model.phi)
+    nu = np.maximum(nu_sp[scene.pts_sp], s["nu_floor"])
+    # each superpixel's data weight sums to its nu, whatever its number of points
+    npts = np.bincount(scene.pts_sp, minlength=K)
+    data_w = nu / npts[scene.pts_sp]
+    data_ray = pixel_rays(wk, scene.pts_rows, scene.pts_cols)
+
+    # y_ij
+    Eb = np.hstack([np.ones((len(scene.E), 1)), scene.E])
+    y = sigmoid(Eb @ model.psi) if len(scene.E) else np.zeros(0)
+
+    pi, pj, rli, rlj, pd, pw = [], [], [], [], [], []
+    if "connect" in terms and len(g.bnd_edge):
+        e = g.bnd_edge
+        i, j = g.edges[e, 0], g.edges[e, 1]
+        ri, ci = g.bnd_pix_i[:, 0], g.bnd_pix_i[:, 1]
+        rj, cj = g.bnd_pix_j[:, 0], g.bnd_pix_j[:, 1]
+        li = np.clip(_log_range_at(model, Z, i, ri, h), lo_d, hi_d)
+        lj = np.clip(_log_range_at(model, Z, j, rj, h), lo_d, hi_d)
+        per_edge = np.bincount(e, minlength=len(g.edges))
+        pi.append(i); pj.append(j)
+        rli.append(pixel_rays(wk, ri, ci)); rlj.append(pixel_rays(wk, rj, cj))
+        pd.append(np.exp(0.5 * (li + lj)))
+        pw.append(s["w_connect"] * y[e] / per_edge[e])
+    if "coplanar" in terms and len(g.edges):
+        for a, b in ((0, 1), (1, 0)):
+            i, j = g.edges[:, a], g.edges[:, b]
+            c = scene.centre[j]
+            ray = pixel_rays(wk, scene.pts_rows[c], scene.pts_cols[c])
+            pi.append(i); pj.append(j); rli.append(ray); rlj.append(ray)
+            pd.append(np.exp(logd[c]))
+            pw.append(s["w_coplanar"] * y)
+    if "colinear" in terms and len(scene.colinear[0]):
+        i, j, rr, cc, wt = scene.colinear
+        ray = pixel_rays(wk, rr, cc)
+        lj = np.clip(_log_range_at(model, Z, j, rr, h), lo_d, hi_d)
+        pi.append(i); pj.append(j); rli.append(ray); rlj.append(ray)
+        pd.append(np.exp(lj)); pw.append(s["w_colinear"] * np.asarray(wt, float))
+
+    if pi:
+        cat = np.concatenate
+        pairs = dict(pair_i=cat(pi).astype(np.int64), pair_j=cat(pj).astype(np.int64),
+                     pair_ray_i=np.vstack(rli), pair_ray_j=np.vstack(rlj),
+                     pair_dhat=cat(pd), pair_weight=cat(pw))
+    else:
+        pairs = dict(pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64),
+                     pair_ray_i=np.zeros((0, 3)), pair_ray_j=np.zeros((0, 3)),
+                     pair_dhat=np.ones(0), pair_weight=np.zeros(0))
+    mrf = PlaneMRF(n_planes=K, data_plane=scene.pts_sp.astype(np.int64), data_ray=data_ray,
+                   data_dhat=np.exp(logd), data_weight=data_w, **pairs)
+    return mrf, y
+
+
+def _initial_alpha(scene, mrf):
+    """Fronto-parallel plane through each superpixel's median predicted range."""
+    K = mrf.n_planes
+    z = mrf.data_dhat * mrf.data_ray[:, 2]
+    order = np.lexsort((z, mrf.data_plane))
+    sp, zs = mrf.data_plane[order], z[order]
+    counts = np.bincount(sp, minlength=K)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    med = zs[starts + (counts - 1) // 2]
+    alpha = np.zeros((K, 3))
+    alpha[:, 2] = 1.0 / med
+    return alpha
+
+
+def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", terms=TERMS,
+                   callback=None):
+    """Metric depth of one photo.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+        RGB photo, float in [0, 1].
+    intrinsics : CameraIntrinsics
+        Of ``image`` (see :func:`make3d.io.images.read_image` for EXIF focal lengths).
+    model : DepthModel
+        From :func:`make3d.io.models.load_model` (``load_model()`` gives the shipped one).
+    method : {"plane", "point-gaussian", "point-laplacian"}
+        The plane-parameter MRF (§2.10) or the point-wise MRF (§2.4-2.6).
+    solver : {"fast", "highs"}
+        MAP solver: the sparse IRLS solver (default) or the exact LP in HiGHS.
+    terms : iterable of str
+        Pairwise terms of the plane MRF (:data:`TERMS`); empty = features only.
+    callback : callable, optional
+        ``callback(stage_name)`` after each stage, for progress reports.
+
+    Returns
+    -------
+    DepthResult
+
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3) or smaller than 16 pixels on a side, or
+        the method needs parts the model lacks.
+    SolverError
+        If the MAP solve fails (with the solver's status).
+    """
+    if method not in METHODS:
+        raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
+    image = _check_image(image)
+    H, W = image.shape[:2]
+    if (intrinsics.width, intrinsics.height) != (W, H):
+        raise InvalidInputError(
+            f"intrinsics are for {intrinsics.width}x{intrinsics.height} but the image is {W}x{H}")
+    if method != "plane":
+        return _estimate_pointwise(image, intrinsics, model, method, solver, callback)
+
+    scene = analyse_image(image, intrinsics, model.settings, callback=callback)
+    res, y = solve_scene(scene, model, terms=terms, solver=solver)
+    if callback is not None:
+        callback("map")
+    t0 = time.perf_counter()
+    depth = planes_to_depth(scene.labels, res.alpha, scene.intrinsics, intrinsics,
+                            model.settings)
+    scene.timings["depth"] = time.perf_counter() - t0
+    return DepthResult(depth=depth, intrinsics=intrinsics, labels=scene.labels,
+                       alpha=res.alpha, work_intrinsics=scene.intrinsics,
+                       edges=scene.graph.edges, y=y, method=method, solver=solver,
+                       objective=float(res.objective), timings=scene.timings)
+
+
+def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
+    """MAP plane parameters of an analysed photo.
+
+    Parameters
+    ----------
+    scene : SceneData
+        From :func:`analyse_image` (reusable across models and term sets).
+    model : DepthModel
+    terms : iterable of str
+        Pairwise terms (:data:`TERMS`); empty = features only.
+    solver : {"fast", "highs"}
+
+    Returns
+    -------
+    result : make3d.core.mrf_plane.PlaneMRFResult
+    y : ndarray of shape (M,)
+        The model's y_ij per graph edge.
+    """
+    from make3d.core.mrf_plane import solve_plane_mrf
+
+    t0 = time.perf_counter()
+    mrf, y = build_plane_mrf(scene, model, terms=terms)
+    x0 = _initial_alpha(scene, mrf)
+    scene.timings["mrf_build"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    # tol 1e-3: the duality-gap bound certifies the objective within 0.1% of the optimum
+    res = solve_plane_mrf(mrf, solver=solver, x0=x0, tol=1e-3)
+    scene.timings["map"] = time.perf_counter() - t0
+    return res, y
+
+
+def upsample_labels(labels, width, height):
+    """Nearest-neighbour resize of a label map to ``width`` x ``height``."""
+    if labels.shape == (height, width):
+        return labels
+    return cv2.resize(labels.astype(np.int32), (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def planes_to_depth(labels, alpha, work_intrinsics, intrinsics, settings=None):
+    """Per-pixel z-depth at the photo's resolution from the working copy's planes.
+
+    Depths are clipped to the model's ``[min_depth, max_depth]``; pixels whose
+    plane is seen edge-on or from behind get the range of the plane at their
+    superpixel's median depth instead of a wild value (see Notes).
+
+    Notes
+    -----
+    A plane parameter describes a whole plane; near its horizon a plane's depth
+    goes to infinity. Clipping to the model's range (Make3D's laser cap was
+    80 m) keeps those pixels at the far limit, as Make3D did.
+    """
+    s = dict(DEFAULT_SETTINGS)
+    s.update(settings or {})
+    full = upsample_labels(labels, intrinsics.width, intrinsics.height)
+    depth = depth_from_planes(full, alpha, intrinsics)
+    bad = ~np.isfinite(depth)
+    depth = np.clip(depth, s["min_depth"], s["max_depth"])
+    depth[bad] = s["max_depth"]
+    return depth.astype(np.float32)
+
+
+def _estimate_pointwise(image, intrinsics, model, method, solver, callback):
+    from make3d.core.filters import filter_bank
+    from make3d.core.pointwise import (PointwiseModel, pointwise_depth_map,
+                                       pointwise_features, predict_pointwise)
+
+    if model.pointwise is None:
+        raise InvalidInputError(
+            f"this model has no point-wise MRF; train one with `make3d train` "
+            f"or use --method plane")
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    s = model.settings
+    timings = {}
+    t0 = time.perf_counter()
+    work, wk = working_copy(image, intrinsics, s["work_long"], s["work_short"])
+    feats = pointwise_features(filter_bank(work), pm.grid_shape)
+    timings["features"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("features")
+    t0 = time.perf_counter()
+    kind = method.split("-", 1)[1]
+    log_range = predict_pointwise(pm, feats, method=kind, solver=solver)
+    timings["map"] = time.perf_counter() - t0
+    rng = pointwise_depth_map(log_range, (intrinsics.height, intrinsics.width))
+    from make3d.core.camera import range_to_z
+    depth = np.clip(range_to_z(rng, intrinsics), s["min_depth"], s["max_depth"])
+    return DepthResult(depth=depth.astype(np.float32), intrinsics=intrinsics, method=method,
+                       solver=solver, timings=timings)

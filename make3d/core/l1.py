@@ -1,0 +1,1005 @@
+"""Weighted L1 minimisation: ``min_x sum_k w_k |(A x - b)_k|`` with sparse ``A``.
+
+This is the workhorse of Make3D's MAP inference (the plane-parameter MRF,
+thesis §2.10.2) and of its L1 parameter fits (§2.10.1).  Two methods solve the
+same problem:
+
+``"highs"``
+    The exact linear program in HiGHS.  The LP is passed in its dual form
+    ``max b'u  s.t.  A'u = 0 (A'u <= 0 with nonneg),  -w <= u <= w``, which is
+    the LP dual of ``min w't  s.t.  -t <= A x - b <= t``; its constraint
+    matrix is ``A'`` (n rows instead of 2m) and ``x`` is read off the row duals.
+    HiGHS's interior point (with crossover) is used: on plane MRFs it was 2-7
+    times faster than dual simplex on this form, and 10-40 times faster than
+    either on the ``(x, t)`` form.
+
+``"fast"``
+    A primal-dual interior-point method (Mehrotra predictor-corrector) on the
+    same dual LP.  Its Newton systems are the ``n x n`` normal equations
+    ``A' D A``, factorised by a supernodal multifrontal sparse Cholesky
+    compiled with numba: the fill-reducing ordering (SuperLU's minimum degree
+    on the graph of ``A'A`` with the unknowns of a plane merged into one node)
+    and the symbolic analysis are done once, each iteration assembles the
+    matrix straight from the rows of ``A`` into the frontal matrices.  The
+    method stops when the duality gap is below ``tol`` times the objective,
+    so its objective is within ``tol`` (relative) of the exact optimum.
+
+The optional ``ridge`` is an L1 penalty ``ridge * ||x||_1``: it keeps the
+problem an L1 problem (both methods solve exactly the same objective) and
+makes the solution unique-ish when columns of ``A`` carry no weight.
+"""
+
+from dataclasses import dataclass
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from make3d.core._checks import check_shape
+from make3d.errors import DependencyNotInstalled, InvalidInputError, SolverError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["L1Result", "METHODS", "solve_weighted_l1", "l1_objective"]
+
+#: Names of the solvers, for ``click.Choice(METHODS)``.
+METHODS = ("fast", "highs")
+
+#: Fixed random seed passed to HiGHS (reproducible runs).
+HIGHS_SEED = 12345
+
+
+@dataclass
+class L1Result:
+    """Solution of a weighted L1 problem.
+
+    Attributes
+    ----------
+    x : ndarray of shape (n,), float64
+        The minimiser.
+    objective : float
+        ``sum_k w_k |(A x - b)_k| + ridge * ||x||_1`` at ``x``.
+    status : str
+        ``"optimal"`` on success.
+    iterations : int
+        Interior-point iterations.
+    method : str
+        ``"fast"`` or ``"highs"``.
+    seconds : float
+        Wall time of the solve.
+    """
+
+    x: np.ndarray
+    objective: float
+    status: str
+    iterations: int
+    method: str
+    seconds: float
+
+
+def _as_matrix(A):
+    if sp.issparse(A):
+        A = sp.csr_matrix(A, dtype=np.float64, copy=True)
+        if A.ndim != 2:
+            raise InvalidInputError(f"A must be a 2-D matrix, got {A.ndim} dimensions")
+        A.sum_duplicates()
+        data = A.data
+    else:
+        A = np.array(A, dtype=np.float64, copy=True)
+        if A.ndim != 2:
+            raise InvalidInputError(f"A must have shape (m, n), got {A.shape}")
+        data = A
+        A = sp.csr_matrix(A)
+    if not np.all(np.isfinite(data)):
+        raise InvalidInputError("A must be finite, got NaN or infinite entries; "
+                                "drop those rows or give them weight 0 with finite values")
+    return A
+
+
+def _check_inputs(A, b, w, x0):
+    A = _as_matrix(A)
+    m, n = A.shape
+    b = check_shape(np.array(b, dtype=np.float64, copy=True), (m,), "b")
+    if w is None:
+        w = np.ones(m)
+    w = check_shape(np.array(w, dtype=np.float64, copy=True), (m,), "w")
+    for name, arr in (("b", b), ("w", w)):
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError(f"{name} must be finite, got NaN or infinite values")
+    if m and w.min() < 0:
+        raise InvalidInputError(f"w must be >= 0, got min {w.min():.6g}; "
+                                f"clip the weights with np.clip(w, 0, None)")
+    if x0 is not None:
+        x0 = check_shape(np.array(x0, dtype=np.float64, copy=True), (n,), "x0")
+        if not np.all(np.isfinite(x0)):
+            raise InvalidInputError("x0 must be finite, got NaN or infinite values")
+    return A, b, w, x0
+
+
+def l1_objective(A, b, w, x):
+    """Weighted L1 residual ``sum_k w_k |(A x - b)_k|``.
+
+    Parameters
+    ----------
+    A : scipy.sparse matrix or ndarray of shape (m, n)
+    b : ndarray of shape (m,)
+    w : ndarray of shape (m,) or None
+        Weights ``>= 0``; None means all ones.
+    x : ndarray of shape (n,)
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InvalidInputError
+        On mismatched shapes.
+
+    Examples
+    --------
+    >>> l1_objective(np.eye(2), [1.0, 2.0], [1.0, 3.0], [0.0, 0.0])
+    7.0
+    """
+    n = A.shape[1] if hasattr(A, "shape") and len(A.shape) == 2 else None
+    x = np.asarray(x, dtype=np.float64)
+    if n is None:
+        raise InvalidInputError(f"A must have shape (m, n), got {np.shape(A)}")
+    check_shape(x, (n,), "x")
+    m = A.shape[0]
+    b = check_shape(np.asarray(b, dtype=np.float64), (m,), "b")
+    w = np.ones(m) if w is None else check_shape(np.asarray(w, dtype=np.float64), (m,), "w")
+    return float(w @ np.abs(A @ x - b))
+
+
+def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_iter=200,
+                      nonneg=False, ridge=0.0):
+    """Minimise ``sum_k w_k |(A x - b)_k| + ridge * ||x||_1`` (optionally with ``x >= 0``).
+
+    Parameters
+    ----------
+    A : scipy.sparse matrix or ndarray of shape (m, n)
+        Design matrix (float; converted to CSR float64, not modified).
+    b : ndarray of shape (m,)
+        Targets.
+    w : ndarray of shape (m,), optional
+        Weights ``>= 0`` (default all 1).  Rows of weight 0 are ignored.
+    method : {"fast", "highs"}
+        ``"fast"``: sparse interior point; ``"highs"``: exact LP in HiGHS.
+    x0 : ndarray of shape (n,), optional
+        Initial guess (``"fast"`` starts its dual from it).  Unknowns that no
+        weighted row involves keep ``x0`` (0 without it) with both methods.
+    tol : float
+        ``"fast"`` stops when ``objective - dual bound <= tol * objective``.
+    max_iter : int
+        Limit on interior-point iterations (both methods).
+    nonneg : bool
+        Constrain ``x >= 0``.
+    ridge : float
+        Weight ``>= 0`` of an L1 penalty ``ridge * ||x||_1`` (an extra row
+        ``x_j = 0`` of weight ``ridge`` per unknown); use a tiny value such as
+        ``1e-9 * w.sum() / n`` to pick a small solution when ``A`` is rank
+        deficient.
+
+    Returns
+    -------
+    L1Result
+
+    Raises
+    ------
+    InvalidInputError
+        On wrong shapes, non-finite values, negative weights, or bad options.
+    SolverError
+        If the solver does not reach an optimum (``.status`` has the reason,
+        HiGHS's model status string for ``"highs"``).
+    DependencyNotInstalled
+        If ``method="highs"`` and highspy is missing.
+
+    Examples
+    --------
+    A robust line fit: the gross outlier at x = 3 is ignored.
+
+    >>> t = np.arange(5.0)
+    >>> A = np.stack([t, np.ones(5)], axis=1)
+    >>> y = 2 * t + 1
+    >>> y[3] = 40.0
+    >>> res = solve_weighted_l1(A, y)
+    >>> np.round(res.x, 4)
+    array([2., 1.])
+    """
+    start = time.perf_counter()
+    if method not in METHODS:
+        raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise InvalidInputError(f"tol must be a positive number, got {tol!r}")
+    if int(max_iter) < 1:
+        raise InvalidInputError(f"max_iter must be >= 1, got {max_iter!r}")
+    if not (np.isfinite(ridge) and ridge >= 0):
+        raise InvalidInputError(f"ridge must be a finite number >= 0, got {ridge!r}")
+    A, b, w, x0 = _check_inputs(A, b, w, x0)
+    m, n = A.shape
+    if ridge > 0 and n:
+        A = sp.vstack([A, sp.identity(n, format="csr")], format="csr")
+        b = np.concatenate([b, np.zeros(n)])
+        w = np.concatenate([w, np.full(n, float(ridge))])
+
+    # Rows of weight 0 do not matter; all-zero rows are a constant.
+    row_nnz = np.diff(A.indptr)
+    keep = (w > 0) & (row_nnz > 0)
+    const = float(w[~keep] @ np.abs(b[~keep]))
+    Ar, br, wr = A[keep], b[keep], w[keep]
+    used = np.zeros(n, dtype=bool)
+    used[Ar.indices] = True
+    x = np.zeros(n) if x0 is None else x0.copy()
+    if nonneg:
+        x = np.maximum(x, 0.0)
+    if used.any():
+        Ar = Ar[:, used]
+        x0r = x[used]
+        if method == "highs":
+            xr, iters = _solve_highs(Ar, br, wr, nonneg=nonneg, max_iter=int(max_iter))
+        else:
+            xr, iters = _solve_ipm(Ar, br, wr, x0r, nonneg=nonneg, tol=float(tol),
+                                   max_iter=int(max_iter))
+        x[used] = xr
+    else:
+        iters = 0
+    objective = float(wr @ np.abs(A[keep] @ x - br)) + const if keep.any() else const
+    return L1Result(x=x, objective=objective, status="optimal", iterations=int(iters),
+                    method=method, seconds=time.perf_counter() - start)
+
+
+# ----------------------------------------------------------------------------- HiGHS
+
+def _new_highs():
+    try:
+        import highspy
+    except ImportError:
+        raise DependencyNotInstalled(
+            'method="highs" needs highspy; install it with pip install highspy') from None
+    # The Python wrapper's constructor prints a banner on stdout through its
+    # logging callbacks; the core class does not, and has all we need.
+    core = getattr(getattr(highspy, "_core", None), "_Highs", None)
+    h = core() if core is not None else highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("log_to_console", False)
+    return highspy, h
+
+
+def _solve_highs(A, b, w, *, nonneg, max_iter):
+    highspy, h = _new_highs()
+    m, n = A.shape
+    h.setOptionValue("threads", 1)
+    h.setOptionValue("random_seed", HIGHS_SEED)
+    h.setOptionValue("solver", "ipm")
+    h.setOptionValue("run_crossover", "on")
+    h.setOptionValue("ipm_iteration_limit", int(max_iter))
+    E = sp.csc_matrix(A.T)                      # (n, m): one column per L1 term
+    E.sort_indices()
+    inf = highspy.kHighsInf
+    lp = highspy.HighsLp()
+    lp.num_col_ = m
+    lp.num_row_ = n
+    lp.col_cost_ = -b
+    lp.col_lower_ = -w
+    lp.col_upper_ = w
+    lp.row_lower_ = np.full(n, -inf) if nonneg else np.zeros(n)
+    lp.row_upper_ = np.zeros(n)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_ = m
+    lp.a_matrix_.num_row_ = n
+    lp.a_matrix_.start_ = E.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = E.indices.astype(np.int32)
+    lp.a_matrix_.value_ = E.data
+    h.passModel(lp)
+    h.run()
+    status = h.getModelStatus()
+    text = h.modelStatusToString(status)
+    if status != highspy.HighsModelStatus.kOptimal:
+        raise SolverError(f"HiGHS did not find the optimum: {text}; raise max_iter "
+                          f"(now {max_iter}) or check the problem's scaling", status=text)
+    x = -np.asarray(h.getSolution().row_dual, dtype=np.float64)
+    if nonneg:
+        x = np.maximum(x, 0.0)
+    info = h.getInfo()
+    return x, int(info.ipm_iteration_count)
+
+
+# ----------------------------------------------------------------------------- sparse Cholesky
+#
+# A supernodal multifrontal Cholesky of ``A' diag(d) A + diag(e)`` for a fixed
+# sparsity pattern: the fill-reducing ordering and the symbolic analysis are
+# done once per solve; every interior-point iteration only runs `_chol_numeric`
+# (which assembles the normal matrix straight from the rows of A) and
+# `_chol_solve`.  Pivots that vanish (rank-deficient A, or unknowns pushed to a
+# bound) are replaced by a huge value, which sets that component of the solution
+# to zero: the usual treatment of dependent rows in interior-point methods.
+
+#: LLVM fast-math flags of the kernels: reassociation (vectorised sums) and
+#: fused multiply-adds, but NaN and infinity semantics kept.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+#: Pivots below this fraction of their column's diagonal count as zero.
+_PIVOT_TOL = 1e-13
+#: Amalgamate small supernodes (fewer, larger dense fronts).
+_RELAX = True
+#: Replacement of a zero pivot (its square root is 1e64).
+_HUGE_PIVOT = 1e128
+
+
+@njit(cache=True)
+def _etree(n, a_ptr, a_idx, c_ptr, c_idx, inv, perm):
+    """Elimination tree of ``P'A'AP`` for the column order ``perm`` (``inv`` its inverse).
+
+    ``A`` is given by rows (a_ptr, a_idx) and by columns (c_ptr, c_idx), unpermuted.
+    """
+    parent = np.full(n, -1, np.int64)
+    anc = np.full(n, -1, np.int64)
+    for k in range(n):
+        col = perm[k]
+        for p in range(c_ptr[col], c_ptr[col + 1]):
+            r = c_idx[p]
+            for q in range(a_ptr[r], a_ptr[r + 1]):
+                i = inv[a_idx[q]]
+                while i != -1 and i < k:
+                    nxt = anc[i]
+                    anc[i] = k
+                    if nxt == -1:
+                        parent[i] = k
+                    i = nxt
+    return parent
+
+
+@njit(cache=True)
+def _postorder(parent):
+    n = parent.size
+    head = np.full(n, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    for j in range(n - 1, -1, -1):
+        p = parent[j]
+        if p != -1:
+            nxt[j] = head[p]
+            head[p] = j
+    post = np.empty(n, np.int64)
+    stack = np.empty(n, np.int64)
+    k = 0
+    for j in range(n):
+        if parent[j] != -1:
+            continue
+        top = 0
+        stack[0] = j
+        while top >= 0:
+            p = stack[top]
+            i = head[p]
+            if i == -1:
+                top -= 1
+                post[k] = p
+                k += 1
+            else:
+                head[p] = nxt[i]
+                top += 1
+                stack[top] = i
+    return post
+
+
+@njit(cache=True)
+def _col_structure(n, ap_ptr, ap_idx, at_ptr, at_idx, at_pos, parent):
+    """Row indices of every column of L, struct(j) = {j} + A_j + children's, the
+    diagonal first and the rest unsorted."""
+    head = np.full(n, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    for j in range(n - 1, -1, -1):
+        p = parent[j]
+        if p != -1:
+            nxt[j] = head[p]
+            head[p] = j
+    li = np.empty(max(16, 2 * ap_idx.size + n), np.int64)
+    lp = np.zeros(n + 1, np.int64)
+    mark = np.full(n, -1, np.int64)
+    for j in range(n):
+        pos = lp[j]
+        if pos + (n - j) > li.size:
+            grown = np.empty(max(2 * li.size, pos + n - j), np.int64)
+            grown[:pos] = li[:pos]
+            li = grown
+        li[pos] = j
+        mark[j] = j
+        cnt = 1
+        for p in range(at_ptr[j], at_ptr[j + 1]):
+            r = at_idx[p]
+            for q in range(at_pos[p] + 1, ap_ptr[r + 1]):
+                i = ap_idx[q]
+                if mark[i] != j:
+                    mark[i] = j
+                    li[pos + cnt] = i
+                    cnt += 1
+        c = head[j]
+        while c != -1:
+            for p in range(lp[c] + 1, lp[c + 1]):
+                i = li[p]
+                if mark[i] != j:
+                    mark[i] = j
+                    li[pos + cnt] = i
+                    cnt += 1
+            c = nxt[c]
+        lp[j + 1] = pos + cnt
+    return lp, li[:lp[n]].copy()
+
+
+@njit(cache=True)
+def _supernodes(n, parent, lp, li, relax):
+    """Supernodes (fundamental ones, amalgamated when ``relax``), their row
+    structures, tree, storage offsets and the front and stack sizes."""
+    cnt = lp[1:] - lp[:-1]
+    nch = np.zeros(n, np.int64)
+    for j in range(n):
+        if parent[j] >= 0:
+            nch[parent[j]] += 1
+    # Fundamental supernodes: chains j -> j + 1 with nested structures.
+    fs = np.empty(n + 1, np.int64)
+    nfund = 0
+    for j in range(n):
+        if j == 0 or not (parent[j - 1] == j and cnt[j - 1] == cnt[j] + 1 and nch[j] == 1):
+            fs[nfund] = j
+            nfund += 1
+    fs[nfund] = n
+    # Relaxed amalgamation: merge a supernode into its parent when it is the
+    # parent's last child and few explicit zeros result (CHOLMOD's rule).
+    starts = np.empty(nfund + 1, np.int64)
+    tops = np.empty(nfund, np.int64)             # first column of the top fundamental
+    S = 0
+    true_nz = 0
+    for q in range(nfund):
+        f_q, l_q = fs[q], fs[q + 1]
+        nz_q = 0
+        for j in range(f_q, l_q):
+            nz_q += cnt[j]
+        merge = False
+        if relax and S > 0 and parent[f_q - 1] == f_q:
+            g_f = starts[S - 1]
+            nc = l_q - g_f
+            nf = (f_q - g_f) + cnt[f_q]
+            stored = nc * nf - nc * (nc - 1) // 2
+            z = (stored - true_nz - nz_q) / stored
+            merge = (nc <= 4 or (nc <= 16 and z < 0.5) or (nc <= 48 and z < 0.1)
+                     or z < 0.05)
+        if merge:
+            tops[S - 1] = f_q
+            true_nz += nz_q
+        else:
+            starts[S] = f_q
+            tops[S] = f_q
+            S += 1
+            true_nz = nz_q
+    sn_start = starts[:S + 1].copy()
+    sn_start[S] = n
+    col2sn = np.empty(n, np.int64)
+    for s in range(S):
+        for j in range(sn_start[s], sn_start[s + 1]):
+            col2sn[j] = s
+    sn_parent = np.full(S, -1, np.int64)
+    rp = np.zeros(S + 1, np.int64)
+    loff = np.zeros(S + 1, np.int64)
+    for s in range(S):
+        last = sn_start[s + 1] - 1
+        if parent[last] >= 0:
+            sn_parent[s] = col2sn[parent[last]]
+        nf = (tops[s] - sn_start[s]) + cnt[tops[s]]
+        rp[s + 1] = rp[s] + nf
+        loff[s + 1] = loff[s] + nf * (sn_start[s + 1] - sn_start[s])
+    rows = np.empty(rp[S], np.int64)
+    for s in range(S):
+        f, t = sn_start[s], tops[s]
+        for j in range(f, t):
+            rows[rp[s] + j - f] = j
+        rows[rp[s] + t - f:rp[s + 1]] = li[lp[t]:lp[t + 1]]
+        rows[rp[s] + t - f:rp[s + 1]].sort()
+    chp = np.zeros(S + 1, np.int64)
+    for s in range(S):
+        if sn_parent[s] >= 0:
+            chp[sn_parent[s] + 1] += 1
+    for s in range(S):
+        chp[s + 1] += chp[s]
+    fill = chp[:-1].copy()
+    ch = np.empty(max(chp[S], 1), np.int64)
+    for s in range(S):
+        p = sn_parent[s]
+        if p >= 0:
+            ch[fill[p]] = s
+            fill[p] += 1
+    top = 0
+    stack_max = 1
+    front_max = 1
+    for s in range(S):
+        for t in range(chp[s], chp[s + 1]):
+            c = ch[t]
+            nu = (rp[c + 1] - rp[c]) - (sn_start[c + 1] - sn_start[c])
+            top -= nu * nu
+        nu = (rp[s + 1] - rp[s]) - (sn_start[s + 1] - sn_start[s])
+        top += nu * nu
+        stack_max = max(stack_max, top)
+        front_max = max(front_max, rp[s + 1] - rp[s])
+    # Position of each update-matrix row of a child in its parent's front.
+    relpos = np.zeros(rp[S], np.int64)
+    rel = np.zeros(n, np.int64)
+    for s in range(S):
+        for a in range(rp[s + 1] - rp[s]):
+            rel[rows[rp[s] + a]] = a
+        for t in range(chp[s], chp[s + 1]):
+            c = ch[t]
+            for q in range(rp[c] + sn_start[c + 1] - sn_start[c], rp[c + 1]):
+                relpos[q] = rel[rows[q]]
+    return sn_start, rp, rows, relpos, loff, chp, ch, stack_max, front_max
+
+
+@njit(cache=True, fastmath=_FAST)
+def _chol_numeric(sn_start, rp, rows, relpos, loff, chp, ch, ap_ptr, ap_idx, ap_val,
+                  at_ptr, at_idx, at_pos, d, e, lx, stack, front, rel):
+    """Numeric factorisation into ``lx``; returns the number of zero pivots replaced."""
+    S = sn_start.size - 1
+    top = 0
+    ndrop = 0
+    for s in range(S):
+        f = sn_start[s]
+        nc = sn_start[s + 1] - f
+        r0 = rp[s]
+        nf = rp[s + 1] - r0
+        nb = nf - nc
+        for a in range(nf):
+            rel[rows[r0 + a]] = a
+        F = front[:nf * nf].reshape(nf, nf)
+        for a in range(nf):
+            for b in range(min(a + 1, nc + a)):
+                F[a, b] = 0.0
+        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
+        # Columns f..f+nc-1 of A' diag(d) A (lower part) and diag(e).
+        for j in range(f, f + nc):
+            jj = j - f
+            diag = e[j]
+            for p in range(at_ptr[j], at_ptr[j + 1]):
+                r = at_idx[p]
+                q0 = at_pos[p]
+                coef = d[r] * ap_val[q0]
+                diag += coef * ap_val[q0]
+                for q in range(q0, ap_ptr[r + 1]):
+                    F[rel[ap_idx[q]], jj] += coef * ap_val[q]
+            F[jj, jj] += e[j]
+            ls[jj, jj] = diag          # kept for the pivot test below
+        # Extend-add the children's update matrices (the top of the stack).
+        for t in range(chp[s + 1] - 1, chp[s] - 1, -1):
+            c = ch[t]
+            rc0 = rp[c] + sn_start[c + 1] - sn_start[c]
+            nu = rp[c + 1] - rc0
+            base = top - nu * nu
+            for a in range(nu):
+                ra = relpos[rc0 + a]
+                ua = base + a * nu
+                for b in range(a + 1):
+                    F[ra, relpos[rc0 + b]] += stack[ua + b]
+            top = base
+        # Dense Cholesky of the supernode's columns.
+        for k in range(nc):
+            ref = ls[k, k]
+            dk = F[k, k]
+            for t in range(k):
+                dk -= ls[k, t] * ls[k, t]
+            if not dk > _PIVOT_TOL * ref:
+                dk = _HUGE_PIVOT
+                ndrop += 1
+            dk = np.sqrt(dk)
+            for t in range(k + 1, nc):
+                ls[k, t] = 0.0
+            ls[k, k] = dk
+            for i in range(k + 1, nf):
+                acc = F[i, k]
+                for t in range(k):
+                    acc -= ls[i, t] * ls[k, t]
+                ls[i, k] = acc / dk
+        # Update matrix F22 - L21 L21' (lower triangle) onto the stack.
+        if nb > 0:
+            U = stack[top:top + nb * nb].reshape(nb, nb)
+            L21 = lx[loff[s] + nc * nc:loff[s + 1]].reshape(nb, nc)
+            for a in range(nb):
+                for b in range(a + 1):
+                    acc = F[nc + a, nc + b]
+                    for t in range(nc):
+                        acc -= L21[a, t] * L21[b, t]
+                    U[a, b] = acc
+            top += nb * nb
+    return ndrop
+
+
+@njit(cache=True, fastmath=_FAST)
+def _chol_solve(sn_start, rp, rows, loff, lx, x):
+    """Solve L L' y = x in place (permuted order)."""
+    S = sn_start.size - 1
+    for s in range(S):
+        f = sn_start[s]
+        nc = sn_start[s + 1] - f
+        r0 = rp[s]
+        nf = rp[s + 1] - r0
+        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
+        for k in range(nc):
+            acc = x[f + k]
+            for t in range(k):
+                acc -= ls[k, t] * x[f + t]
+            x[f + k] = acc / ls[k, k]
+        for i in range(nc, nf):
+            acc = 0.0
+            for t in range(nc):
+                acc += ls[i, t] * x[f + t]
+            x[rows[r0 + i]] -= acc
+    for s in range(S - 1, -1, -1):
+        f = sn_start[s]
+        nc = sn_start[s + 1] - f
+        r0 = rp[s]
+        nf = rp[s + 1] - r0
+        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
+        for i in range(nc, nf):
+            xi = x[rows[r0 + i]]
+            for t in range(nc):
+                x[f + t] -= ls[i, t] * xi
+        for k in range(nc - 1, -1, -1):
+            acc = x[f + k]
+            for i in range(k + 1, nc):
+                acc -= ls[i, k] * x[f + i]
+            x[f + k] = acc / ls[k, k]
+
+
+def _fill_reducing_order(C):
+    """Column order of ``A`` (given as CSC ``C``, sorted) for a Cholesky of ``A' D A``.
+
+    Columns with the same row pattern (the three unknowns of a plane) are
+    merged into one node, the node graph is ordered by SuperLU's minimum
+    degree on ``B + B'`` and expanded back.
+    """
+    import scipy.sparse.linalg as spl
+    n = C.shape[1]
+    nnz = np.diff(C.indptr)
+    key = (C.indices.astype(np.uint64) + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+    key ^= key >> np.uint64(31)
+    h = np.zeros(n, dtype=np.uint64)
+    nonempty = nnz > 0
+    if C.indices.size:
+        h[nonempty] = np.add.reduceat(key, C.indptr[:-1][nonempty])
+    h ^= nnz.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+    _, group = np.unique(h, return_inverse=True)
+    group = group.ravel()
+    g = int(group.max()) + 1 if n else 0
+    S = sp.csr_matrix((np.ones(n), (np.arange(n), group)), shape=(n, g))
+    Ac = (C @ S).tocsc()
+    Ac.data[:] = 1.0
+    B = (Ac.T @ Ac).tocsc()
+    B.data[:] = -1.0
+    B = (B + sp.diags(np.diff(B.indptr) + 1.0)).tocsc()   # diagonally dominant
+    lu = spl.splu(B, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options=dict(SymmetricMode=True))
+    rank = np.asarray(lu.perm_c)              # new position of each node
+    return np.lexsort((np.arange(n), rank[group]))
+
+
+class _NormalCholesky:
+    """Factorise and solve ``(A' diag(d) A + diag(e)) y = r`` for a fixed ``A`` (CSR).
+
+    ``d`` is indexed by the rows of ``A[row_order]``: callers put their rows in
+    that order (it makes the assembly cache friendly).
+    """
+
+    def __init__(self, A):
+        m, n = A.shape
+        self.n = n
+        C = sp.csc_matrix(A)
+        C.sort_indices()
+        perm = _fill_reducing_order(C)
+        inv = np.empty(n, np.int64)
+        inv[perm] = np.arange(n)
+        parent = _etree(n, A.indptr, A.indices, C.indptr, C.indices, inv, perm)
+        post = _postorder(parent)
+        # Relabel the tree for the postordered columns (same fill, and the
+        # update matrices of the multifrontal method then form a stack).
+        inv_post = np.empty(n, np.int64)
+        inv_post[post] = np.arange(n)
+        old_parent = parent[post]
+        parent = np.where(old_parent >= 0, inv_post[np.maximum(old_parent, 0)], -1)
+        perm = perm[post]
+        # Rows in the order of their last eliminated column (measured ~7% faster
+        # assembly than the caller's order, ~50% faster than the first column).
+        inv[perm] = np.arange(n)
+        cols = np.append(inv[A.indices], -1)            # sentinel: reduceat of empty rows
+        last = np.maximum.reduceat(cols, A.indptr[:-1])
+        last[np.diff(A.indptr) == 0] = n
+        self.row_order = np.argsort(last, kind="stable")
+        ap, at = self._permuted(A[self.row_order], perm)
+        lp, li = _col_structure(n, *ap[:2], *at, parent)
+        (self.sn_start, self.rp, self.rows, self.relpos, self.loff, self.chp, self.ch,
+         stack_max, front_max) = _supernodes(n, parent, lp, li, _RELAX)
+        self.perm = perm
+        self.ap, self.at = ap, at
+        self.lx = np.zeros(self.loff[-1])
+        self.stack = np.zeros(stack_max)
+        self.front = np.zeros(front_max * front_max)
+        self.rel = np.zeros(n, np.int64)
+        self.nnz_l = int(lp[-1])
+
+    @staticmethod
+    def _permuted(A, perm):
+        """Rows of ``A[:, perm]`` (sorted) and its columns, with each column
+        entry's position in the rows (index arrays in scipy's dtype)."""
+        n = A.shape[1]
+        inv = np.empty(n, A.indices.dtype)
+        inv[perm] = np.arange(n, dtype=A.indices.dtype)
+        Ap = sp.csr_matrix((A.data.copy(), inv[A.indices], A.indptr.copy()), shape=A.shape)
+        Ap.sort_indices()
+        pos = sp.csr_matrix((np.arange(Ap.nnz, dtype=Ap.indices.dtype), Ap.indices, Ap.indptr),
+                            shape=A.shape)
+        pos_t = pos.T.tocsr()
+        pos_t.sort_indices()
+        ap = (Ap.indptr, Ap.indices, Ap.data)
+        at = (pos_t.indptr, pos_t.indices, pos_t.data)
+        return ap, at
+
+    def factor(self, d, e):
+        """Factorise for row weights ``d`` (m,) and diagonal ``e`` (n,); returns #zero pivots."""
+        return _chol_numeric(self.sn_start, self.rp, self.rows, self.relpos, self.loff,
+                             self.chp, self.ch,
+                             *self.ap, *self.at, d, e[self.perm], self.lx, self.stack,
+                             self.front, self.rel)
+
+    def solve(self, r):
+        y = r[self.perm]
+        _chol_solve(self.sn_start, self.rp, self.rows, self.loff, self.lx, y)
+        out = np.empty_like(y)
+        out[self.perm] = y
+        return out
+
+
+# ----------------------------------------------------------------------------- interior point
+#
+# The LP solved is the dual of the L1 problem with the dual variable shifted
+# into a box, v = u + w:
+#
+#     min -b'v   s.t.   A'v (+ g) = A'w,   0 <= v <= 2w   (, g >= 0 if nonneg)
+#
+# with slacks su = 2w - v, reduced costs z, zeta >= 0 (for v >= 0, v <= 2w),
+# zg >= 0 (for g), and multipliers y of the equality rows; x = -y.  The dual
+# feasibility row reads  A y + z - zeta = -b,  i.e.  z - zeta = A x - b.  The
+# kernels below fuse the length-m vector work of one iteration into single
+# passes over the rows of A.
+
+#: Fraction of the distance to the boundary that an interior-point step takes.
+_STEP_FRACTION = 0.995
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_residuals(ap_ptr, ap_idx, ap_val, at_ptr, at_idx, at_val, b, w, f, y, x, v, su,
+                   z, zeta, g, rd, rp, d, iv, isu):
+    """Residuals, objective values, mu and the scaling d of the current iterate.
+
+    Returns ``(primal, dual, complementarity)`` where ``primal = w'|Ax - b|`` and
+    ``dual = b'(v - w) + rp'x`` (a lower bound up to the infeasibility).
+    """
+    m = b.size
+    n = f.size
+    primal = 0.0
+    dual = 0.0
+    comp = 0.0
+    for k in range(m):
+        ay = 0.0
+        ax = 0.0
+        if g.size:                                  # x = max(-y, 0)
+            for q in range(ap_ptr[k], ap_ptr[k + 1]):
+                ay += ap_val[q] * y[ap_idx[q]]
+                ax += ap_val[q] * x[ap_idx[q]]
+        else:                                       # x = -y
+            for q in range(ap_ptr[k], ap_ptr[k + 1]):
+                ay += ap_val[q] * y[ap_idx[q]]
+            ax = -ay
+        rd[k] = -b[k] - ay - z[k] + zeta[k]
+        primal += w[k] * abs(ax - b[k])
+        dual += b[k] * (v[k] - w[k])
+        comp += v[k] * z[k] + su[k] * zeta[k]
+        iv[k] = 1.0 / v[k]
+        isu[k] = 1.0 / su[k]
+        d[k] = 1.0 / (z[k] * iv[k] + zeta[k] * isu[k])
+    for j in range(n):
+        acc = f[j]
+        for p in range(at_ptr[j], at_ptr[j + 1]):
+            acc -= at_val[p] * v[at_idx[p]]
+        if g.size:
+            acc -= g[j]
+        rp[j] = acc
+        dual += acc * x[j]
+    return primal, dual, comp
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_rhs(at_ptr, at_idx, at_val, r1, r2, iv, isu, d, rd, rp, h, dh, rhs):
+    """h = r1/v - r2/su - rd and rhs = rp - A'(d h) (the normal equations' right side)."""
+    for k in range(r1.size):
+        hk = r1[k] * iv[k] - r2[k] * isu[k] - rd[k]
+        h[k] = hk
+        dh[k] = d[k] * hk
+    for j in range(rhs.size):
+        acc = rp[j]
+        for p in range(at_ptr[j], at_ptr[j + 1]):
+            acc -= at_val[p] * dh[at_idx[p]]
+        rhs[j] = acc
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_back(ap_ptr, ap_idx, ap_val, dy, h, d, r1, r2, v, su, iv, isu, z, zeta, dv, dz,
+              dzeta):
+    """Recover (dv, dz, dzeta) from dy; returns the largest feasible primal and dual steps."""
+    a_p = 1.0
+    a_d = 1.0
+    for k in range(v.size):
+        acc = 0.0
+        for q in range(ap_ptr[k], ap_ptr[k + 1]):
+            acc += ap_val[q] * dy[ap_idx[q]]
+        dvk = d[k] * (acc + h[k])
+        dzk = (r1[k] - z[k] * dvk) * iv[k]
+        dek = (r2[k] + zeta[k] * dvk) * isu[k]
+        dv[k] = dvk
+        dz[k] = dzk
+        dzeta[k] = dek
+        if dvk < 0.0:
+            a_p = min(a_p, -v[k] / dvk)
+        elif dvk > 0.0:
+            a_p = min(a_p, su[k] / dvk)
+        if dzk < 0.0:
+            a_d = min(a_d, -z[k] / dzk)
+        if dek < 0.0:
+            a_d = min(a_d, -zeta[k] / dek)
+    return a_p, a_d
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_products(v, su, z, zeta, dv, dz, dzeta, a_p, a_d):
+    """Sum of the complementarity products after a trial step."""
+    total = 0.0
+    for k in range(v.size):
+        total += ((v[k] + a_p * dv[k]) * (z[k] + a_d * dz[k])
+                  + (su[k] - a_p * dv[k]) * (zeta[k] + a_d * dzeta[k]))
+    return total
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_corrector_rhs(v, su, z, zeta, dv, dz, dzeta, target, r1, r2):
+    """Mehrotra's corrector right sides from the affine direction."""
+    for k in range(v.size):
+        r1[k] = target - v[k] * z[k] - dv[k] * dz[k]
+        r2[k] = target - su[k] * zeta[k] + dv[k] * dzeta[k]
+
+
+@njit(cache=True, fastmath=_FAST)
+def _ipm_update(a_p, a_d, v, su, z, zeta, dv, dz, dzeta):
+    for k in range(v.size):
+        v[k] += a_p * dv[k]
+        su[k] -= a_p * dv[k]
+        z[k] += a_d * dz[k]
+        zeta[k] += a_d * dzeta[k]
+
+
+def _step_to_bound(x, dx):
+    """Largest a in (0, 1] with x + a * dx >= 0 (x > 0), for short vectors."""
+    neg = dx < 0
+    if not neg.any():
+        return 1.0
+    return min(1.0, float(np.min(-x[neg] / dx[neg])))
+
+
+def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
+    """Primal-dual interior point for ``min w'|Ax - b|`` (optionally ``x >= 0``).
+
+    Every iteration factorises the normal matrix ``A' D A (+ diag(g / zg))``
+    once and takes a Mehrotra predictor-corrector step (Gondzio's extra
+    centrality correctors were tried: they saved iterations but not time).
+    Returns ``(x, iterations)``.
+
+    Newton system, with complementarity right sides r1 (for v z), r2 (for
+    su zeta) and r3 (for g zg)::
+
+        A'dv + dg = rp,   A dy + dz - dzeta = rd,   dy + dzg = rdg,
+        z dv + v dz = r1,   -zeta dv + su dzeta = r2,   zg dg + g dzg = r3.
+    """
+    m, n = A.shape
+    chol = _NormalCholesky(A)
+    A = A[chol.row_order]
+    b = b[chol.row_order]
+    w = w[chol.row_order]
+    A.sort_indices()
+    At = sp.csr_matrix(A.T)
+    At.sort_indices()
+    ap = (A.indptr, A.indices, A.data)
+    at = (At.indptr, At.indices, At.data)
+    f = At @ w
+    p0 = float(w @ np.abs(b))                      # objective at x = 0
+    x = x0.copy()
+    r = A @ x - b
+    # A centred start: u = 0 in the middle of its box (primal feasible), and
+    # z - zeta = A x0 - b exactly (dual feasible), both kept away from zero.
+    delta = max(float(np.mean(np.abs(r))), 1e-12 * (1.0 + float(np.abs(b).max())))
+    v = w.copy()
+    su = w.copy()
+    z = np.maximum(r, 0.0) + delta
+    zeta = np.maximum(-r, 0.0) + delta
+    y = -x
+    if nonneg:
+        g = 1e-2 * (np.abs(At) @ w) + 1e-12
+        zg = np.maximum(x, 0.0) + 1e-2 * max(1.0, float(np.abs(x).max(initial=0.0)))
+    else:
+        g = zg = np.zeros(0)
+    ncomp = 2 * m + g.size
+    e = np.zeros(n)
+    floor = 1e-3 * p0
+    rd, d, h, dh, r1, r2, iv, isu = (np.empty(m) for _ in range(8))
+    rp, rhs = np.empty(n), np.empty(n)
+    bufs = [(np.empty(m), np.empty(m), np.empty(m)) for _ in range(2)]
+    zero_g = np.zeros(0)
+    gap = primal = np.inf
+
+    def direction(r3, out):
+        """Newton direction for the complementarity right sides r1, r2 (buffers), r3."""
+        _ipm_rhs(*at, r1, r2, iv, isu, d, rd, rp, h, dh, rhs)
+        if nonneg:
+            hg = r3 / g - rdg
+            dy = chol.solve(rhs - dg * hg)
+        else:
+            dy = chol.solve(rhs)
+        a_p, a_d = _ipm_back(*ap, dy, h, d, r1, r2, v, su, iv, isu, z, zeta, *out)
+        if nonneg:
+            dgg = dg * (dy + hg)
+            dzg = (r3 - zg * dgg) / g
+            a_p = min(a_p, _step_to_bound(g, dgg))
+            a_d = min(a_d, _step_to_bound(zg, dzg))
+        else:
+            dgg = dzg = zero_g
+        return [dy, dgg, dzg], a_p, a_d
+
+    for it in range(max_iter + 1):
+        x = np.maximum(-y, 0.0) if nonneg else -y
+        primal, dual, comp = _ipm_residuals(*ap, *at, b, w, f, y, x, v, su, z, zeta, g,
+                                            rd, rp, d, iv, isu)
+        gap = primal - dual
+        if not np.isfinite(gap):
+            raise SolverError("the interior-point method broke down (non-finite iterates); "
+                              'try method="highs"', status="numerical failure")
+        if gap <= tol * max(primal, floor):
+            return x, it
+        if it == max_iter:
+            break
+        mu = (comp + g @ zg) / ncomp
+        rdg = -y - zg if nonneg else zero_g
+        dg = g / zg if nonneg else zero_g
+        if nonneg:
+            e = dg
+        chol.factor(d, e)
+        # Predictor (affine scaling).
+        np.multiply(v, z, out=r1)
+        np.negative(r1, out=r1)
+        np.multiply(su, zeta, out=r2)
+        np.negative(r2, out=r2)
+        aff, main = bufs
+        small, a_p, a_d = direction(-g * zg, aff)
+        dy, dgg, dzg = small
+        mu_aff = (_ipm_products(v, su, z, zeta, *aff, a_p, a_d)
+                  + float((g + a_p * dgg) @ (zg + a_d * dzg))) / ncomp
+        sigma = min(1.0, (mu_aff / mu) ** 3)
+        target = sigma * mu
+        # Mehrotra's corrector.
+        _ipm_corrector_rhs(v, su, z, zeta, *aff, target, r1, r2)
+        r3 = target - g * zg - dgg * dzg
+        small, a_p, a_d = direction(r3, main)
+        a_p *= _STEP_FRACTION
+        a_d *= _STEP_FRACTION
+        _ipm_update(a_p, a_d, v, su, z, zeta, *main)
+        y = y + a_d * small[0]
+        if nonneg:
+            g = g + a_p * small[1]
+            zg = zg + a_d * small[2]
+        log.debug("ipm %d: primal %.9g gap %.3g mu %.3g steps %.3f %.3f",
+                  it, primal, gap, mu, a_p, a_d)
+    raise SolverError(f"the interior-point method did not converge in {max_iter} iterations "
+                      f"(relative gap {gap / max(primal, floor, 1e-300):.3g} > tol {tol:g}); "
+                      f"raise max_iter or tol", status="iteration limit")

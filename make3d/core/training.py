@@ -1,0 +1,169 @@
+"""Training the depth model from photos with true depth (Make3D §2.10.1).
+
+``collect_scene_data`` turns one photo + truth into per-point and per-edge
+training rows; ``train_depth_model`` pools them and fits theta, phi and psi
+(:mod:`make3d.core.learning`), and optionally the point-wise MRF.
+"""
+
+from dataclasses import dataclass
+import logging
+import time
+
+import numpy as np
+
+from make3d.core.camera import pixel_rays, z_to_range
+from make3d.core.depth import analyse_image
+from make3d.core.learning import (N_ROW_BANDS, band_predict, boundary_labels, fit_l1_bands,
+                                  fit_logistic, fit_planes_to_points, sigmoid, standardise)
+from make3d.core.model import DEFAULT_SETTINGS, DepthModel
+from make3d.errors import InvalidInputError
+
+log = logging.getLogger(__name__)
+
+#: A prediction within this factor of the truth counts as reliable (for nu).
+RELIABLE_FACTOR = 1.25
+
+
+@dataclass
+class SceneRows:
+    """Training rows of one photo."""
+
+    name: str
+    X: np.ndarray          # (K, D) superpixel features
+    pts_sp: np.ndarray     # (N,) superpixel of each point with valid truth
+    row_frac: np.ndarray   # (N,)
+    log_range: np.ndarray  # (N,)
+    E: np.ndarray          # (M, 14) boundary features of labelled edges
+    y: np.ndarray          # (M,) 1 = connected/coplanar, 0 = occlusion/fold
+    seconds: float
+
+
+def truth_range(sample):
+    """The sample's true depth as range along the ray (float32, NaN unknown)."""
+    if sample.depth is None:
+        raise InvalidInputError(f"{sample.name} has no true depth")
+    if sample.depth_kind == "range":
+        return np.asarray(sample.depth, dtype=np.float32)
+    if sample.depth_kind == "z":
+        return z_to_range(sample.depth, sample.intrinsics)
+    raise InvalidInputError(f"{sample.name}: unknown depth kind {sample.depth_kind!r}")
+
+
+def sample_truth(truth, rows, cols, work_shape):
+    """Nearest truth value at working-copy pixel positions.
+
+    ``truth`` may have any resolution covering the same field of view.
+    """
+    th, tw = truth.shape
+    h, w = work_shape
+    tr = np.clip(np.round((np.asarray(rows) + 0.5) * th / h - 0.5).astype(np.int64), 0, th - 1)
+    tc = np.clip(np.round((np.asarray(cols) + 0.5) * tw / w - 0.5).astype(np.int64), 0, tw - 1)
+    return truth[tr, tc]
+
+
+def collect_scene_data(sample, settings=None, *, max_range=None, scene=None):
+    """Training rows from one photo with true depth.
+
+    Parameters
+    ----------
+    sample : object
+        With ``name``, ``image`` (H, W, 3), ``depth`` (h, w) metres (NaN unknown),
+        ``depth_kind`` ("z" or "range") and ``intrinsics`` — a
+        :class:`make3d.io.datasets.DepthSample`.
+    settings : dict, optional
+    max_range : float, optional
+        Truth beyond this is treated as unknown (default: the settings' max_depth).
+    scene : SceneData, optional
+        The photo's :func:`make3d.core.depth.analyse_image`, if already computed.
+
+    Returns
+    -------
+    SceneRows
+    """
+    t0 = time.perf_counter()
+    s = dict(DEFAULT_SETTINGS)
+    s.update(settings or {})
+    max_range = s["max_depth"] if max_range is None else max_range
+    truth = truth_range(sample)
+    truth = np.where((truth > 0) & (truth <= max_range), truth, np.nan)
+    if scene is None:
+        scene = analyse_image(sample.image, sample.intrinsics, s)
+    h, w = scene.image.shape[:2]
+    d = sample_truth(truth, scene.pts_rows, scene.pts_cols, (h, w))
+    ok = np.isfinite(d)
+    g = scene.graph
+    # boundary labels from true depth
+    di = sample_truth(truth, g.bnd_pix_i[:, 0], g.bnd_pix_i[:, 1], (h, w))
+    dj = sample_truth(truth, g.bnd_pix_j[:, 0], g.bnd_pix_j[:, 1], (h, w))
+    rays = pixel_rays(scene.intrinsics, scene.pts_rows[ok], scene.pts_cols[ok])
+    alpha = fit_planes_to_points(scene.pts_sp[ok], rays, d[ok], g.n)
+    y = boundary_labels(g.edges, g.bnd_edge, di, dj, alpha)
+    ky = np.isfinite(y)
+    return SceneRows(name=sample.name, X=scene.X, pts_sp=scene.pts_sp[ok],
+                     row_frac=scene.pts_rows[ok] / h, log_range=np.log(d[ok]),
+                     E=scene.E[ky], y=y[ky], seconds=time.perf_counter() - t0)
+
+
+def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalty=1e-3,
+                      band_penalty=1e-2, rng=0, meta=None):
+    """Fit theta_r, phi and psi on pooled training rows.
+
+    Parameters
+    ----------
+    rows : list of SceneRows
+        From :func:`collect_scene_data`.
+    settings : dict, optional
+        Stored in the model (the pipeline settings the rows were made with).
+    n_bands : int
+        Row bands of theta (seed: 11).
+    shared_penalty, band_penalty : float
+        L1 penalties of :func:`make3d.core.learning.fit_l1_bands`.
+    rng : int or Generator
+    meta : dict, optional
+        Extra metadata (training data names, command).
+
+    Returns
+    -------
+    DepthModel
+    """
+    rows = [r for r in rows if len(r.log_range)]
+    if not rows:
+        raise InvalidInputError("no training point has true depth; check the dataset")
+    X = np.vstack([r.X[r.pts_sp] for r in rows])
+    row_frac = np.concatenate([r.row_frac for r in rows])
+    target = np.concatenate([r.log_range for r in rows])
+    # every image weighs the same, however many points it has
+    w = np.concatenate([np.full(len(r.log_range), 1.0 / len(r.log_range)) for r in rows])
+    w *= len(target) / w.sum()
+    Z, mean, scale = standardise(X)
+    theta = fit_l1_bands(Z, target, row_frac, n_bands=n_bands, shared_penalty=shared_penalty,
+                         band_penalty=band_penalty, weights=w, rng=rng)
+    pred = band_predict(Z, theta, row_frac)
+    reliable = (np.abs(pred - target) < np.log(RELIABLE_FACTOR)).astype(float)
+    phi = fit_logistic(Z, reliable, l2=1e-1, sample_weight=w)
+    E = np.vstack([r.E for r in rows]) if any(len(r.E) for r in rows) else np.zeros((0, 14))
+    y = np.concatenate([r.y for r in rows]) if len(E) else np.zeros(0)
+    if len(y) and 0 < y.mean() < 1:
+        psi = fit_logistic(np.hstack([np.ones((len(E), 1)), E]), y, l2=1e-2)
+    else:
+        psi = np.zeros(E.shape[1] + 1)
+        psi[0] = 2.0
+    fit = {
+        "train_points": int(len(target)),
+        "train_images": len(rows),
+        "train_log10_mae": float(np.mean(np.abs(pred - target)) / np.log(10)),
+        "train_reliable_fraction": float(reliable.mean()),
+        "train_edges": int(len(y)),
+        "train_edge_connected_fraction": float(y.mean()) if len(y) else None,
+    }
+    m = dict(meta or {})
+    m.setdefault("method", {
+        "theta": "row-band weighted L1 regression of log range (shared + L1-penalised "
+                 f"band offsets, {n_bands} bands, penalties {shared_penalty}/{band_penalty})",
+        "phi": f"logistic: P(|log d_hat - log d| < log {RELIABLE_FACTOR})",
+        "psi": "logistic on 14 boundary features; labels from true depth "
+               "(occlusion: median fractional jump > 0.15; fold: plane normals > 30 deg)",
+    })
+    m["fit"] = fit
+    return DepthModel(feat_mean=mean, feat_scale=scale, theta=theta, phi=phi, psi=psi,
+                      settings=dict(settings or DEFAULT_SETTINGS), meta=m)

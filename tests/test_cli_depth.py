@@ -1,0 +1,158 @@
+"""`make3d depth` end to end with the shipped model, and every kind of bad input."""
+
+import json
+import os
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from make3d.cli.main import cli
+
+OUTS = ("scene.depth.npy", "scene.depth.png", "scene.preview.png", "scene.planes.npz")
+
+
+def test_depth_writes_all_outputs(runner, photo_path, tmp_path):
+    out = tmp_path / "out"
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    for name in OUTS:
+        assert (out / name).is_file()
+    d = np.load(out / "scene.depth.npy")
+    assert d.dtype == np.float32 and d.shape == (144, 192)
+    assert np.isfinite(d).mean() > 0.9 and np.nanmin(d) > 0
+    png = np.asarray(Image.open(out / "scene.depth.png"))
+    assert png.dtype == np.uint16
+    np.testing.assert_allclose(png[np.isfinite(d)] / 1000.0, d[np.isfinite(d)], atol=1e-3)
+    line = json.loads(r.stdout.strip().splitlines()[-1])
+    assert line["focal_source"] == "default-fov"
+    assert line["min_m"] <= line["median_m"] <= line["max_m"]
+    from make3d.io.depthmaps import read_planes
+    planes = read_planes(out / "scene.planes.npz")
+    assert planes.alpha.shape[0] == planes.labels.max() + 1
+
+
+def test_depth_same_seed_same_output(runner, photo_path, tmp_path):
+    for sub in ("a", "b"):
+        r = runner.invoke(cli, ["--seed", "3", "depth", str(photo_path), "--out",
+                                str(tmp_path / sub), "--no-preview"])
+        assert r.exit_code == 0, r.output
+    a = np.load(tmp_path / "a" / "scene.depth.npy")
+    b = np.load(tmp_path / "b" / "scene.depth.npy")
+    np.testing.assert_array_equal(a, b)
+
+
+def test_existing_outputs_kept_unless_overwrite(runner, photo_path, tmp_path):
+    out = tmp_path / "o"
+    assert runner.invoke(cli, ["depth", str(photo_path), "--out", str(out)]).exit_code == 0
+    stamp = os.stat(out / "scene.depth.npy").st_mtime_ns
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out)])
+    assert r.exit_code == 0 and "skipped" in r.stderr
+    assert os.stat(out / "scene.depth.npy").st_mtime_ns == stamp
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out), "--overwrite"])
+    assert r.exit_code == 0
+    assert os.stat(out / "scene.depth.npy").st_mtime_ns != stamp
+
+
+def test_focal_override_is_reported(runner, photo_path, tmp_path):
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path), "--json",
+                            "--focal-px", "250", "--no-preview"])
+    assert r.exit_code == 0, r.output
+    line = json.loads(r.stdout.strip().splitlines()[-1])
+    assert line["focal_px"] == 250 and line["focal_source"] == "--focal-px"
+
+
+def test_paths_from_stdin(runner, photo_path, tmp_path):
+    r = runner.invoke(cli, ["depth", "-", "--out", str(tmp_path / "s"), "--json",
+                            "--no-preview"], input=f"{photo_path}\n")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "s" / "scene.depth.npy").is_file()
+
+
+def _png_header_only(path, width, height):
+    """A PNG whose IHDR claims width x height, with no pixel data worth decoding."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IEND", b""))
+
+
+def _bad_inputs(tmp_path):
+    bad = {}
+    bad["empty.jpg"] = b""
+    bad["text.png"] = b"this is not an image\n" * 10
+    good = tmp_path / "g.jpg"
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(good)
+    bad["truncated.jpg"] = good.read_bytes()[:300]
+    paths = []
+    for name, data in bad.items():
+        p = tmp_path / name
+        p.write_bytes(data)
+        paths.append(p)
+    tiny = tmp_path / "tiny.png"
+    Image.new("RGB", (1, 1)).save(tiny)
+    huge = tmp_path / "huge.png"
+    _png_header_only(huge, 30000, 30000)
+    return paths + [tiny, huge]
+
+
+def test_bad_inputs_one_line_each_and_batch_goes_on(runner, photo_path, tmp_path):
+    bad = _bad_inputs(tmp_path)
+    out = tmp_path / "out"
+    r = runner.invoke(cli, ["depth", *map(str, bad), str(photo_path), "--out", str(out),
+                            "--no-preview"])
+    assert r.exit_code == 1
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: error:")]
+    assert len(errors) == len(bad)
+    for p, line in zip(bad, errors):
+        assert p.name in line
+    assert "Traceback" not in r.output
+    # the good photo was still done, and no partial output exists for the bad ones
+    assert (out / "scene.depth.npy").is_file()
+    produced = sorted(f.name for f in out.iterdir())
+    assert all(name.startswith("scene.") for name in produced), produced
+
+
+def test_missing_input_file(runner, tmp_path):
+    r = runner.invoke(cli, ["depth", str(tmp_path / "nope.jpg"), "--out", str(tmp_path)])
+    assert r.exit_code == 1 and "nope.jpg" in r.stderr and "Traceback" not in r.output
+
+
+def test_unwritable_output_folder_is_usage_error(runner, photo_path, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(blocker / "sub")])
+    assert r.exit_code == 2 and "--out" in r.stderr
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_read_only_output_folder(runner, photo_path, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(ro)])
+    assert r.exit_code == 2
+
+
+def test_corrupt_model_file(runner, photo_path, tmp_path):
+    m = tmp_path / "broken.npz"
+    m.write_bytes(b"PK\x03\x04 definitely not a model")
+    r = runner.invoke(cli, ["depth", str(photo_path), "--model", str(m), "--out", str(tmp_path)])
+    assert r.exit_code == 1
+    assert "broken.npz" in r.stderr and "Traceback" not in r.output
+    assert not (tmp_path / "scene.depth.npy").exists()
+
+
+def test_usage_errors_exit_2(runner, photo_path):
+    assert runner.invoke(cli, ["depth"]).exit_code == 2
+    assert runner.invoke(cli, ["depth", str(photo_path), "--method", "magic"]).exit_code == 2
+    assert runner.invoke(cli, ["depth", str(photo_path), "--focal-px", "-3"]).exit_code == 2
+
+
+def test_help_and_version(runner):
+    r = runner.invoke(cli, ["--help"])
+    assert r.exit_code == 0 and "depth" in r.output and "train" in r.output
+    assert runner.invoke(cli, ["--version"]).exit_code == 0
