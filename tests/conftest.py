@@ -17,9 +17,9 @@ def synthetic_photo(width=192, height=144, seed=2376609660):
     sky = np.array([0.55, 0.7, 0.95], np.float32)
     ground = np.array([0.35, 0.45, 0.2], np.float32)
     img[:] = sky
-    g = rows >= horizon
-    noise = rng.uniform(-0.15, 0.15, size=(height, width, 1)).astype(np.float32)
-    img[g[:, 0]] = (ground + noise[g[:, 0]] * (rows[g[:, 0]] / height))
+    noise = rng.uniform(-0.15, 0.15, size=(height - horizon, width, 1)).astype(np.float32)
+    shade = (rows[horizon:] / height)[..., None].astype(np.float32)
+    img[horizon:] = ground + noise * shade
     img[horizon - 20:horizon + 25, width // 3:width // 2] = [0.6, 0.3, 0.25]
     return np.clip(img, 0, 1)
 

@@ -46,7 +46,7 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
     write_depth_npy(paths[".depth.npy"], d)
     write_depth_png(paths[".depth.png"], d)
     if preview:
-        write_preview(paths[".preview.png"], photo.image, d)
+        write_preview(paths[".preview.png"], *_preview_size(photo.image, d))
     out = {k.lstrip("."): str(p) for k, p in paths.items() if p in wanted}
     if method == "plane":
         write_planes(paths[".planes.npz"], labels=res.labels, alpha=res.alpha,
@@ -62,6 +62,20 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
             "superpixels": int(res.alpha.shape[0]) if res.alpha is not None else None,
             "seconds": round(time.perf_counter() - t0, 3),
             "timings": {k: round(v, 4) for k, v in res.timings.items()}}
+
+
+def _preview_size(image, depth, max_long=1200, max_short=900):
+    """Photo and depth shrunk to at most 1200x900 for the preview (it is twice as wide)."""
+    import cv2
+
+    from make3d.core.depth import fit_size
+
+    H, W = depth.shape
+    w, h = fit_size(W, H, max_long, max_short)
+    if (w, h) == (W, H):
+        return image, depth
+    return (cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),
+            cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST))
 
 
 _WORKER = {}

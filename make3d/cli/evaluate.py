@@ -1,5 +1,6 @@
 """``make3d eval``: depth errors of a model on a dataset with true depth."""
 
+import contextlib
 import json
 import sys
 import time
@@ -71,27 +72,29 @@ def evaluate(dataset, model_path, protocol, method, solver, max_images, as_json,
         sys.exit(1)
     n = len(ds) if max_images is None else min(len(ds), max_images)
     args = [(dataset, i, method, solver, PROTOCOLS[protocol]) for i in range(n)]
-    if jobs == 1:
-        results = map(_eval_one, args)
-    else:
-        results = ProcessPoolExecutor(jobs, initializer=_init, initargs=(model_path,)).map(
-            _eval_one, args)
     sums, failed = [], 0
-    for r in results:
-        if "error" in r:
-            failed += 1
-            fail(r["error"])
-            continue
-        if "skipped" in r:
-            click.echo(f"{r['name']}: skipped, {r['skipped']}", err=True)
-            continue
-        sums.append(r.pop("sums"))
-        if as_json:
-            click.echo(json.dumps(r))
+    with contextlib.ExitStack() as stack:  # shuts the worker pool down, even on errors
+        if jobs == 1:
+            results = map(_eval_one, args)
         else:
-            click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
-                       f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({r['seconds']:.1f} s)",
-                       err=True)
+            pool = stack.enter_context(ProcessPoolExecutor(jobs, initializer=_init,
+                                                           initargs=(model_path,)))
+            results = pool.map(_eval_one, args)
+        for r in results:
+            if "error" in r:
+                failed += 1
+                fail(r["error"])
+                continue
+            if "skipped" in r:
+                click.echo(f"{r['name']}: skipped, {r['skipped']}", err=True)
+                continue
+            sums.append(r.pop("sums"))
+            if as_json:
+                click.echo(json.dumps(r))
+            else:
+                click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
+                           f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({r['seconds']:.1f} s)",
+                           err=True)
     total = summarise(sums)
     total.update({"dataset": dataset, "images": len(sums), "protocol": protocol,
                   "method": method})

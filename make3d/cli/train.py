@@ -1,5 +1,6 @@
 """``make3d train``: learn a depth model from photos with true depth."""
 
+import contextlib
 import json
 import shlex
 import sys
@@ -47,6 +48,21 @@ def _pointwise_rows(args):
     return feats, patch_log_depth(truth, feats.grid_shape)
 
 
+def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs):
+    """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
+    parts = ["make3d"] + (["--seed", str(seed)] if seed else []) + ["train", *datasets,
+                                                                     "--out", out_path]
+    if not pointwise:
+        parts.append("--no-pointwise")
+    if max_images is not None:
+        parts += ["--max-images", str(max_images)]
+    for scene in exclude_scene:
+        parts += ["--exclude-scene", scene]
+    if jobs != 1:
+        parts += ["--jobs", str(jobs)]
+    return " ".join(shlex.quote(str(a)) for a in parts)
+
+
 @click.command(short_help="Train a depth model on photos with true depth.")
 @click.argument("datasets", nargs=-1, required=True, metavar="DATASET...")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
@@ -78,7 +94,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, overwri
     if os.path.exists(out_path) and not overwrite:
         raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
     settings = dict(DEFAULT_SETTINGS)
-    jobs_list, names = [], []
+    seed = ctx.obj.get("seed", 0) if ctx.obj else 0
+    jobs_list, names, skipped = [], [], []
     for spec in datasets:
         try:
             ds = open_dataset(spec)
@@ -86,42 +103,48 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, overwri
             fail(str(exc))
             sys.exit(1)
         n = len(ds) if max_images is None else min(len(ds), max_images)
-        for i in range(n):
-            jobs_list.append((spec, i, settings))
+        for i, (name, scene) in enumerate(zip(ds.sample_names[:n], ds.scenes[:n])):
+            # a scene is excluded by its scene name or by its sample's last name part
+            if scene in exclude_scene or name.split("/")[-1] in exclude_scene:
+                skipped.append(f"{name}: excluded (scene {scene})")
+            else:
+                jobs_list.append((spec, i, settings))
     t0 = time.perf_counter()
-    rows, skipped = [], []
-    mapper = map if jobs == 1 else ProcessPoolExecutor(jobs).map
-    with click.progressbar(length=len(jobs_list), label="features", file=sys.stderr) as bar:
-        for r, msg in mapper(_rows_of, jobs_list):
+    rows, kept = [], []
+    stack = contextlib.ExitStack()
+    mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+    with stack, click.progressbar(length=len(jobs_list), label="features",
+                                  file=sys.stderr) as bar:
+        for job, (r, msg) in zip(jobs_list, mapper(_rows_of, jobs_list)):
             bar.update(1)
             if r is None:
                 skipped.append(msg)
-            elif r.name.split("/")[-1] in exclude_scene or any(
-                    s in r.name for s in exclude_scene):
-                skipped.append(f"{r.name}: excluded")
             else:
                 rows.append(r)
                 names.append(r.name)
+                kept.append(job)
     for msg in skipped:
         click.echo(f"make3d: {msg}", err=True)
     click.echo(f"fitting on {len(rows)} photos, {sum(len(r.log_range) for r in rows)} points",
                err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
-            "command": "make3d train " + " ".join(shlex.quote(a) for a in sys.argv[2:])}
+            "command": _command_line(seed, datasets, out_path, pointwise, max_images,
+                                     exclude_scene, jobs)}
     try:
-        model = train_depth_model(rows, settings=settings, rng=ctx.obj.get("seed", 0),
-                                  meta=meta)
+        model = train_depth_model(rows, settings=settings, rng=seed, meta=meta)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)
     if pointwise:
         from make3d.core.pointwise import fit_pointwise
 
-        keep = [j for j in jobs_list if any(j[0] == d for d in datasets)]
-        pw = [p for p in mapper(_pointwise_rows, keep) if p is not None]
+        # the same photos as the plane model: not the excluded or skipped ones
+        with contextlib.ExitStack() as stack:
+            mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+            pw = [p for p in mapper(_pointwise_rows, kept) if p is not None]
         feats = [p[0] for p in pw]
         logd = [p[1] for p in pw]
-        pm = fit_pointwise(feats, logd, rng=ctx.obj.get("seed", 0))
+        pm = fit_pointwise(feats, logd, rng=seed)
         model.pointwise = pm.to_arrays()
     try:
         save_model(out_path, model)

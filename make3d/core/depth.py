@@ -26,7 +26,8 @@ import numpy as np
 
 from make3d.core.camera import (CameraIntrinsics, depth_from_planes, pixel_rays,
                                 scale_intrinsics)
-from make3d.core.learning import band_predict, sigmoid, standardise
+from make3d.core.imageops import fit_size, working_copy  # noqa: F401 (re-export)
+from make3d.core.learning import interpolate_bands, sigmoid, standardise
 from make3d.core.model import DEFAULT_SETTINGS
 from make3d.errors import InvalidInputError
 
@@ -127,38 +128,6 @@ class DepthResult:
     timings: dict = field(default_factory=dict)
 
 
-def fit_size(width, height, max_long, max_short):
-    """Largest size with the same aspect that fits ``max_long`` x ``max_short``.
-
-    The long side of the image is compared with ``max_long`` whatever its
-    orientation. Images already small enough keep their size.
-
-    Returns
-    -------
-    (w, h) : tuple of int
-    """
-    long_, short = max(width, height), min(width, height)
-    s = min(1.0, max_long / long_, max_short / short)
-    return max(1, int(round(width * s))), max(1, int(round(height * s)))
-
-
-def working_copy(image, intrinsics, max_long, max_short):
-    """Downscale a photo (and its intrinsics) to fit ``max_long`` x ``max_short``.
-
-    Returns
-    -------
-    image : ndarray of shape (h, w, 3), float32
-    intrinsics : CameraIntrinsics
-    """
-    H, W = image.shape[:2]
-    w, h = fit_size(W, H, max_long, max_short)
-    if (w, h) == (W, H):
-        return np.ascontiguousarray(image, dtype=np.float32), intrinsics
-    small = cv2.resize(np.ascontiguousarray(image, dtype=np.float32), (w, h),
-                       interpolation=cv2.INTER_AREA)
-    return small, scale_intrinsics(intrinsics, w, h)
-
-
 def _check_image(image):
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:
@@ -233,9 +202,9 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
                      colin, timings)
 
 
-def _log_range_at(model, Z, sp, rows, height):
-    """Predicted natural-log range of superpixel ``sp`` at image rows ``rows``."""
-    return band_predict(Z[sp], model.theta, np.asarray(rows, float) / height)
+def _log_range_at(scores, sp, rows, height):
+    """Predicted natural-log range of superpixels ``sp`` at image rows ``rows``."""
+    return interpolate_bands(scores, sp, np.asarray(rows, float) / height)
 
 
 def build_plane_mrf(scene, model, *, terms=TERMS):
@@ -267,10 +236,11 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     h = scene.image.shape[0]
     wk = scene.intrinsics
     Z, _, _ = standardise(scene.X, model.feat_mean, model.feat_scale)
+    scores = Z @ model.theta.T  # (K, R): log range of each superpixel in each row band
     lo_d, hi_d = np.log(s["min_depth"]), np.log(s["max_depth"])
 
     # data term
-    logd = np.clip(_log_range_at(model, Z, scene.pts_sp, scene.pts_rows, h), lo_d, hi_d)
+    logd = np.clip(_log_range_at(scores, scene.pts_sp, scene.pts_rows, h), lo_d, hi_d)
     nu_sp = sigmoid(Z @ model.phi)
     nu = np.maximum(nu_sp[scene.pts_sp], s["nu_floor"])
     # each superpixel's data weight sums to its nu, whatever its number of points
@@ -288,8 +258,8 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
         i, j = g.edges[e, 0], g.edges[e, 1]
         ri, ci = g.bnd_pix_i[:, 0], g.bnd_pix_i[:, 1]
         rj, cj = g.bnd_pix_j[:, 0], g.bnd_pix_j[:, 1]
-        li = np.clip(_log_range_at(model, Z, i, ri, h), lo_d, hi_d)
-        lj = np.clip(_log_range_at(model, Z, j, rj, h), lo_d, hi_d)
+        li = np.clip(_log_range_at(scores, i, ri, h), lo_d, hi_d)
+        lj = np.clip(_log_range_at(scores, j, rj, h), lo_d, hi_d)
         per_edge = np.bincount(e, minlength=len(g.edges))
         pi.append(i); pj.append(j)
         rli.append(pixel_rays(wk, ri, ci)); rlj.append(pixel_rays(wk, rj, cj))
@@ -306,7 +276,7 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     if "colinear" in terms and len(scene.colinear[0]):
         i, j, rr, cc, wt = scene.colinear
         ray = pixel_rays(wk, rr, cc)
-        lj = np.clip(_log_range_at(model, Z, j, rr, h), lo_d, hi_d)
+        lj = np.clip(_log_range_at(scores, j, rr, h), lo_d, hi_d)
         pi.append(i); pj.append(j); rli.append(ray); rlj.append(ray)
         pd.append(np.exp(lj)); pw.append(s["w_colinear"] * np.asarray(wt, float))
 
@@ -322,20 +292,6 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     mrf = PlaneMRF(n_planes=K, data_plane=scene.pts_sp.astype(np.int64), data_ray=data_ray,
                    data_dhat=np.exp(logd), data_weight=data_w, **pairs)
     return mrf, y
-
-
-def _initial_alpha(scene, mrf):
-    """Fronto-parallel plane through each superpixel's median predicted range."""
-    K = mrf.n_planes
-    z = mrf.data_dhat * mrf.data_ray[:, 2]
-    order = np.lexsort((z, mrf.data_plane))
-    sp, zs = mrf.data_plane[order], z[order]
-    counts = np.bincount(sp, minlength=K)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    med = zs[starts + (counts - 1) // 2]
-    alpha = np.zeros((K, 3))
-    alpha[:, 2] = 1.0 / med
-    return alpha
 
 
 def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", terms=TERMS,
@@ -417,11 +373,10 @@ def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
 
     t0 = time.perf_counter()
     mrf, y = build_plane_mrf(scene, model, terms=terms)
-    x0 = _initial_alpha(scene, mrf)
     scene.timings["mrf_build"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     # tol 1e-3: the duality-gap bound certifies the objective within 0.1% of the optimum
-    res = solve_plane_mrf(mrf, solver=solver, x0=x0, tol=1e-3)
+    res = solve_plane_mrf(mrf, solver=solver, tol=1e-3)
     scene.timings["map"] = time.perf_counter() - t0
     return res, y
 
@@ -437,8 +392,27 @@ def planes_to_depth(labels, alpha, work_intrinsics, intrinsics, settings=None):
     """Per-pixel z-depth at the photo's resolution from the working copy's planes.
 
     Depths are clipped to the model's ``[min_depth, max_depth]``; pixels whose
-    plane is seen edge-on or from behind get the range of the plane at their
-    superpixel's median depth instead of a wild value (see Notes).
+    plane is seen edge-on or from behind get ``max_depth`` instead of a wild
+    value (see Notes), so the result has no NaN.
+
+    Parameters
+    ----------
+    labels : ndarray of shape (h, w), int
+        Superpixels of the working copy, ``0..K-1``.
+    alpha : ndarray of shape (K, 3)
+        Plane parameters, 1/metres.
+    work_intrinsics : CameraIntrinsics
+        Of the working copy (unused: planes are metric, so the photo's own
+        intrinsics give its depth; kept for the call signature).
+    intrinsics : CameraIntrinsics
+        Of the photo (W x H).
+    settings : dict, optional
+        ``min_depth`` and ``max_depth`` in metres.
+
+    Returns
+    -------
+    depth : ndarray of shape (H, W), float32
+        z-depth in metres.
 
     Notes
     -----

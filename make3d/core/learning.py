@@ -25,6 +25,7 @@ import logging
 import numpy as np
 from scipy import optimize
 
+from make3d.core._arrays import grouped_median
 from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -101,13 +102,32 @@ def band_predict(Z, coef, row_frac):
     -------
     ndarray of shape (N,), float64
     """
-    R = coef.shape[0]
-    if R == 1:
+    if coef.shape[0] == 1:
         return Z @ coef[0]
+    return interpolate_bands(Z @ coef.T, np.arange(len(Z)), row_frac)
+
+
+def interpolate_bands(scores, index, row_frac):
+    """Row-band interpolation of precomputed band scores.
+
+    Parameters
+    ----------
+    scores : ndarray of shape (K, R)
+        ``z_k . coef_r`` for every item ``k`` (e.g. superpixel) and band ``r``.
+    index : ndarray of shape (N,), int
+        Item of each query point.
+    row_frac : ndarray of shape (N,)
+        Row of each query point divided by image height.
+
+    Returns
+    -------
+    ndarray of shape (N,), float64
+    """
+    R = scores.shape[1]
+    if R == 1:
+        return scores[index, 0]
     lo, t = row_band_weights(row_frac, R)
-    P = Z @ coef.T  # (N, R): cheap, R is 11
-    idx = np.arange(len(lo))
-    return (1 - t) * P[idx, lo] + t * P[idx, lo + 1]
+    return (1 - t) * scores[index, lo] + t * scores[index, lo + 1]
 
 
 def standardise(X, mean=None, scale=None):
@@ -364,18 +384,7 @@ def boundary_labels(edges, bnd_edge, range_i, range_j, alpha_true, *,
     with np.errstate(invalid="ignore", divide="ignore"):
         jump = np.abs(range_i - range_j) / np.sqrt(range_i * range_j)
     ok = np.isfinite(jump)
-    med = np.full(E, np.nan)
-    if ok.any():
-        # median per edge: sort by (edge, jump) and take the middle element
-        be = bnd_edge[ok]
-        jv = jump[ok]
-        order = np.lexsort((jv, be))
-        be, jv = be[order], jv[order]
-        counts = np.bincount(be, minlength=E)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        has = counts > 0
-        mid = starts[has] + (counts[has] - 1) // 2
-        med[has] = jv[mid]
+    med = grouped_median(jump[ok], bnd_edge[ok], E)
     y = np.where(np.isfinite(med), (med <= occlusion_jump).astype(float), np.nan)
     ni = alpha_true[edges[:, 0]]
     nj = alpha_true[edges[:, 1]]

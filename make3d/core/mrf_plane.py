@@ -28,6 +28,7 @@ import logging
 import numpy as np
 import scipy.sparse as sp
 
+from make3d.core._arrays import grouped_median
 from make3d.core._checks import check_shape
 from make3d.core.camera import CameraIntrinsics, pixel_rays
 from make3d.core.l1 import solve_weighted_l1
@@ -371,16 +372,8 @@ def initial_alpha(mrf):
     ok = z > 0
     plane, z = mrf.data_plane[ok], z[ok]
     default = float(np.median(z)) if z.size else 10.0
-    zmed = np.full(K, default)
-    if z.size:
-        order = np.lexsort((z, plane))
-        plane_s, z_s = plane[order], z[order]
-        counts = np.bincount(plane_s, minlength=K)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        has = counts > 0
-        lo = starts[has] + (counts[has] - 1) // 2
-        hi = starts[has] + counts[has] // 2
-        zmed[has] = 0.5 * (z_s[lo] + z_s[hi])
+    zmed = grouped_median(z, plane, K)
+    zmed[np.isnan(zmed)] = default
     alpha = np.zeros((K, 3))
     alpha[:, 2] = 1.0 / zmed
     return alpha

@@ -2,10 +2,18 @@
 
 import contextlib
 import os
+import stat
 import tempfile
 from pathlib import Path
 
 from make3d.errors import FormatError
+
+
+def _default_mode():
+    """File mode a plain ``open()`` would give: 0o666 less the umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask & (stat.S_IRWXU | stat.S_IRWXG | stat.S_IRWXO)
 
 
 @contextlib.contextmanager
@@ -42,6 +50,7 @@ def atomic_write(path, mode="wb"):
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _default_mode())  # mkstemp makes 0o600 files
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -76,6 +85,7 @@ class _AtomicPath:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
+            os.chmod(self.tmp, _default_mode())
             os.replace(self.tmp, self.path)
         else:
             with contextlib.suppress(OSError):

@@ -1,0 +1,146 @@
+"""The seed's Table 2.1/2.2 ablation on our data, trained and tested on disjoint scenes.
+
+Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
+
+DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
+grouped into folds by scene (leave-scene-out: no scene is in both the training and the test
+part of a fold); each fold trains every model on the other folds and tests on its own.
+
+Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, as Make3D's C2):
+  row prior (no features)   theta with the bias only, per row band; no MRF terms
+  row prior + MRF           the same prior through the full plane MRF (the seed's Baseline-2)
+  features only             the full regressor, no pairwise terms (seed: "No priors")
+  co-planar only            + co-planarity terms
+  full PP-MRF               + connectivity, co-planarity and co-linearity
+  point-wise Gaussian       the point-wise MRF of §2.5.1 (seed Table 2.1)
+  point-wise Laplacian      the point-wise MRF of §2.5.2
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+SEED_ROWS = {  # Table 2.2 (log10, rel) on Make3D's 134 outdoor test photos; Table 2.1 log10
+    "row prior (no features)": "Baseline-1 .300/.698",
+    "row prior + MRF": "Baseline-2 .334/.516",
+    "features only": "No priors .205/.392",
+    "co-planar only": "Co-planar .191/.373",
+    "full PP-MRF": "PP-MRF .187/.370",
+    "point-wise Gaussian": "Gaussian .133 (T2.1)",
+    "point-wise Laplacian": "Laplacian .132 (T2.1)",
+}
+
+
+def scene_folds(scenes, n_folds):
+    """Assign each scene to a fold (round robin over sorted scene names)."""
+    names = sorted(set(scenes))
+    fold_of = {s: k % n_folds for k, s in enumerate(names)}
+    return np.array([fold_of[s] for s in scenes])
+
+
+def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0):
+    from make3d.core.camera import z_to_range
+    from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene, working_copy
+    from make3d.core.filters import filter_bank
+    from make3d.core.metrics import compare_to_truth, summarise
+    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.core.training import collect_scene_data, train_depth_model, truth_range
+    from make3d.io.datasets import open_dataset
+
+    settings = dict(DEFAULT_SETTINGS)
+    samples = []
+    for spec in specs:
+        ds = open_dataset(spec)
+        n = len(ds) if max_images is None else min(len(ds), max_images)
+        for i in range(n):
+            s = ds[i]
+            if s.depth is not None:
+                samples.append(s)
+    if len(set(s.scene for s in samples)) < n_folds:
+        sys.exit(f"need at least {n_folds} scenes with true depth, got "
+                 f"{len(set(s.scene for s in samples))}")
+    print(f"{len(samples)} photos with true depth, {len(set(s.scene for s in samples))} scenes, "
+          f"{n_folds} leave-scene-out folds", file=sys.stderr)
+    t0 = time.perf_counter()
+    scenes, rows, pw = [], [], []
+    for k, s in enumerate(samples):
+        sc = analyse_image(s.image, s.intrinsics, settings)
+        scenes.append(sc)
+        rows.append(collect_scene_data(s, settings, scene=sc))
+        if pointwise:
+            from make3d.core.pointwise import patch_log_depth, pointwise_features
+            work, _ = working_copy(s.image, s.intrinsics, settings["work_long"],
+                                   settings["work_short"])
+            f = pointwise_features(filter_bank(work))
+            tr = truth_range(s)
+            tr = np.where((tr > 0) & (tr <= settings["max_depth"]), tr, np.nan)
+            pw.append((f, patch_log_depth(tr, f.grid_shape)))
+        print(f"\r  features {k + 1}/{len(samples)}", end="", file=sys.stderr)
+    print(f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+
+    fold = scene_folds([s.scene for s in samples], n_folds)
+    methods = list(SEED_ROWS) if pointwise else list(SEED_ROWS)[:5]
+    sums = {m: [] for m in methods}
+    for f in range(n_folds):
+        train = [i for i in range(len(samples)) if fold[i] != f]
+        test = [i for i in range(len(samples)) if fold[i] == f]
+        full = train_depth_model([rows[i] for i in train], settings=settings, rng=seed)
+        prior_rows = []
+        for i in train:
+            r = rows[i]
+            prior_rows.append(type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}))
+        prior = train_depth_model(prior_rows, settings=settings, rng=seed)
+        pm = None
+        if pointwise:
+            from make3d.core.pointwise import fit_pointwise
+            pm = fit_pointwise([pw[i][0] for i in train], [pw[i][1] for i in train], rng=seed)
+        for i in test:
+            s, sc = samples[i], scenes[i]
+            runs = {"row prior (no features)": (prior, ()), "row prior + MRF": (prior, TERMS),
+                    "features only": (full, ()), "co-planar only": (full, ("coplanar",)),
+                    "full PP-MRF": (full, TERMS)}
+            for name, (model, terms) in runs.items():
+                res, _ = solve_scene(sc, model, terms=terms)
+                d = planes_to_depth(sc.labels, res.alpha, sc.intrinsics, s.intrinsics,
+                                    model.settings)
+                sums[name].append(compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics,
+                                                   max_truth=80.0))
+            if pm is not None:
+                from make3d.core.camera import range_to_z
+                from make3d.core.pointwise import pointwise_depth_map, predict_pointwise
+                for kind in ("gaussian", "laplacian"):
+                    lr = predict_pointwise(pm, pw[i][0], method=kind)
+                    rng_m = pointwise_depth_map(lr, (s.intrinsics.height, s.intrinsics.width))
+                    d = np.clip(range_to_z(rng_m, s.intrinsics), settings["min_depth"],
+                                settings["max_depth"])
+                    sums[f"point-wise {kind.capitalize()}"].append(
+                        compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics,
+                                         max_truth=80.0))
+        print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}",
+              file=sys.stderr)
+    table = {m: summarise(sums[m]) for m in methods}
+    if as_json:
+        print(json.dumps({"data": specs, "folds": n_folds, "photos": len(samples),
+                          "rows": table}))
+    else:
+        print(f"{'method':<26} {'log10':>6} {'rel':>6} {'rms m':>6} {'d<1.25':>7}   "
+              f"seed (Make3D outdoor, log10/rel)")
+        for m in methods:
+            t = table[m]
+            print(f"{m:<26} {t['log10']:>6.3f} {t['rel']:>6.3f} {t['rms']:>6.2f} "
+                  f"{t['delta1']:>7.3f}   {SEED_ROWS[m]}")
+    return table
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", nargs="+")
+    ap.add_argument("--folds", type=int, default=4)
+    ap.add_argument("--max-images", type=int, default=None)
+    ap.add_argument("--no-pointwise", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise)

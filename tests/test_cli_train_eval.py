@@ -1,0 +1,192 @@
+"""`make3d train` and `make3d eval` end to end on a tiny synth dataset, and `depth --jobs`."""
+
+import contextlib
+import json
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import synthetic_photo
+from make3d.cli.main import cli
+from make3d.core.camera import CameraIntrinsics
+from make3d.io.datasets import open_dataset, write_synth_index, write_synth_sample
+from make3d.io.models import load_model
+
+W, H = 160, 120
+SCENES = [("yard", 1.5, 12.0), ("street", 1.7, 20.0), ("garden", 1.3, 8.0),
+          ("court", 1.6, 15.0)]
+
+
+def one_blas_thread():
+    """Limit BLAS to one thread where threadpoolctl is installed (see test_pipeline)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is optional
+        return contextlib.nullcontext()
+    import scipy.linalg  # noqa: F401 - scipy has its own OpenBLAS: load it first
+
+    return threadpool_limits(1)
+
+
+def planar_sample(cam_height, wall_z, seed):
+    """A textured ground plane and a fronto-parallel wall with their exact z-depth."""
+    rng = np.random.default_rng(seed)
+    k = CameraIntrinsics.from_fov(W, H, 60.0)
+    xn = np.broadcast_to((np.arange(W) - k.cx) / k.fx, (H, W))
+    yn = np.broadcast_to(((np.arange(H) - k.cy) / k.fy)[:, None], (H, W))
+    zg = np.where(yn > 1e-9, cam_height / np.maximum(yn, 1e-9), np.inf)
+    ground = zg < wall_z
+    z = np.where(ground, zg, wall_z)
+    noise = rng.uniform(-1, 1, (H, W))
+    tone = 0.35 + 0.1 * ((np.floor(xn * z / 0.5) + np.floor(z / 0.5)) % 2) + 0.05 * noise
+    wt = 0.5 + 0.15 * (((np.floor(yn * z / 0.25) % 2) * 0.5 + np.floor(xn * z / 0.5)) % 2)
+    image = np.where(ground[..., None], np.stack([0.6 * tone, tone, 0.3 * tone], -1),
+                     np.stack([wt, 0.55 * wt, 0.45 * wt], -1))
+    return np.clip(image, 0, 1).astype(np.float32), z.astype(np.float32), k
+
+
+@pytest.fixture(scope="module")
+def synth_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    for i, (scene, cam_h, wall_z) in enumerate(SCENES):
+        image, z, k = planar_sample(cam_h, wall_z, seed=i)
+        write_synth_sample(root, i, image, z, k, meta={"scene": scene})
+    write_synth_index(root, world="planar test scenes", count=len(SCENES))
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(synth_dir, tmp_path_factory):
+    """(CliRunner result, model path) of one `make3d train` run, shared by the tests."""
+    from click.testing import CliRunner
+
+    out = tmp_path_factory.mktemp("model") / "m.npz"
+    with one_blas_thread():
+        r = CliRunner().invoke(cli, ["--seed", "4", "train", f"synth:{synth_dir}", "--out",
+                                     str(out), "--no-pointwise"])
+    return r, out
+
+
+@pytest.mark.slow
+def test_train_writes_a_model_with_provenance(trained, synth_dir):
+    r, out = trained
+    assert r.exit_code == 0, r.output
+    model = load_model(out)
+    assert model.pointwise is None
+    names = open_dataset(f"synth:{synth_dir}").sample_names
+    td = model.meta["training_data"]
+    assert td["images"] == names and td["datasets"] == [f"synth:{synth_dir}"]
+    cmd = model.meta["command"]
+    assert cmd.startswith("make3d ") and " train " in cmd
+    assert f"synth:{synth_dir}" in cmd and "--no-pointwise" in cmd and str(out) in cmd
+    assert "--seed 4" in cmd
+    assert model.meta["fit"]["train_images"] == len(SCENES)
+    line = json.loads(r.stdout.strip().splitlines()[-1])
+    assert line["model"] == str(out) and line["train_images"] == len(SCENES)
+
+
+@pytest.mark.slow
+def test_eval_json_summary(trained, synth_dir, runner):
+    _, out = trained
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model", str(out), "--json",
+                            "--protocol", "all"])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(ln) for ln in r.stdout.strip().splitlines()]
+    per_image, summary = lines[:-1], lines[-1]["summary"]
+    assert len(per_image) == len(SCENES)
+    assert [p["name"] for p in per_image] == open_dataset(f"synth:{synth_dir}").sample_names
+    for key in ("rel", "log10", "rms", "delta1", "delta2", "delta3"):
+        assert math.isfinite(summary[key]), key
+        assert all(math.isfinite(p[key]) for p in per_image)
+    assert summary["images"] == len(SCENES) and summary["protocol"] == "all"
+    assert summary["n"] == len(SCENES) * W * H
+    assert 0 <= summary["delta1"] <= summary["delta2"] <= summary["delta3"] <= 1
+    # on its own training scenes the model is far better than chance
+    assert summary["log10"] < 0.1 and summary["delta1"] > 0.7
+
+
+def test_train_refuses_to_overwrite(runner, synth_dir, tmp_path):
+    out = tmp_path / "m.npz"
+    out.write_bytes(b"keep me")
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out)])
+    assert r.exit_code == 2 and "--overwrite" in r.stderr
+    assert out.read_bytes() == b"keep me"
+
+
+def test_train_missing_dataset(runner, tmp_path):
+    for spec in (f"synth:{tmp_path / 'nope'}", str(tmp_path / "nope")):
+        r = runner.invoke(cli, ["train", spec, "--out", str(tmp_path / "m.npz")])
+        assert r.exit_code == 1, r.output
+        err = r.stderr.strip().splitlines()
+        assert len(err) == 1 and "nope" in err[0] and err[0].startswith("make3d: error:")
+        assert "Traceback" not in r.output
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_train_excluding_every_scene_fails_cleanly(runner, synth_dir, tmp_path):
+    args = ["train", f"synth:{synth_dir}", "--out", str(tmp_path / "m.npz"), "--no-pointwise"]
+    for scene, _, _ in SCENES:
+        args += ["--exclude-scene", scene]
+    r = runner.invoke(cli, args)
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert "no training point" in r.stderr
+    assert not (tmp_path / "m.npz").exists()
+
+
+@pytest.mark.slow
+def test_train_exclude_scene(runner, synth_dir, tmp_path):
+    """--exclude-scene matches the samples' scene, and the model records what it used."""
+    out = tmp_path / "m.npz"
+    with one_blas_thread():
+        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
+                                "--no-pointwise", "--max-images", "2", "--exclude-scene",
+                                "yard"])
+    assert r.exit_code == 0, r.output
+    assert "excluded" in r.stderr
+    meta = load_model(out).meta
+    names = open_dataset(f"synth:{synth_dir}").sample_names
+    assert meta["training_data"]["images"] == [names[1]]
+    assert "--exclude-scene yard" in meta["command"] and "--max-images 2" in meta["command"]
+
+
+def test_eval_corrupt_model(runner, synth_dir, tmp_path):
+    m = tmp_path / "broken.npz"
+    m.write_bytes(b"PK\x03\x04 definitely not a model")
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model", str(m)])
+    assert r.exit_code == 1
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "broken.npz" in err[0] and "Traceback" not in r.output
+    assert r.stdout == ""
+
+
+def test_eval_truncated_model(runner, synth_dir, tmp_path):
+    from make3d.io.models import default_model_path
+
+    m = tmp_path / "cut.npz"
+    m.write_bytes(default_model_path().read_bytes()[:2000])
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model", str(m)])
+    assert r.exit_code == 1 and "cut.npz" in r.stderr and "Traceback" not in r.output
+
+
+def test_eval_missing_dataset(runner, tmp_path):
+    r = runner.invoke(cli, ["eval", f"synth:{tmp_path / 'nope'}"])
+    assert r.exit_code == 1 and "nope" in r.stderr and "Traceback" not in r.output
+
+
+def test_depth_jobs_2_same_as_jobs_1(runner, tmp_path):
+    srcs = []
+    for i, seed in enumerate((11, 12)):
+        p = tmp_path / f"photo{i}.png"
+        Image.fromarray((synthetic_photo(W, H, seed=seed) * 255).astype(np.uint8)).save(p)
+        srcs.append(str(p))
+    for jobs in ("1", "2"):
+        r = runner.invoke(cli, ["depth", *srcs, "--out", str(tmp_path / f"j{jobs}"),
+                                "--jobs", jobs, "--no-preview", "--json"])
+        assert r.exit_code == 0, r.output
+        assert len(r.stdout.strip().splitlines()) == 2
+    for i in range(2):
+        a = (tmp_path / "j1" / f"photo{i}.depth.npy").read_bytes()
+        b = (tmp_path / "j2" / f"photo{i}.depth.npy").read_bytes()
+        assert a == b
