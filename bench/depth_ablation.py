@@ -41,7 +41,8 @@ def scene_folds(scenes, n_folds):
     return np.array([fold_of[s] for s in scenes])
 
 
-def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0):
+def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
+         shared_penalty=1e-3, band_penalty=1e-2):
     from make3d.core.camera import z_to_range
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene, working_copy
     from make3d.core.filters import filter_bank
@@ -87,12 +88,13 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     for f in range(n_folds):
         train = [i for i in range(len(samples)) if fold[i] != f]
         test = [i for i in range(len(samples)) if fold[i] == f]
-        full = train_depth_model([rows[i] for i in train], settings=settings, rng=seed)
+        pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty)
+        full = train_depth_model([rows[i] for i in train], settings=settings, rng=seed, **pen)
         prior_rows = []
         for i in train:
             r = rows[i]
             prior_rows.append(type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}))
-        prior = train_depth_model(prior_rows, settings=settings, rng=seed)
+        prior = train_depth_model(prior_rows, settings=settings, rng=seed, **pen)
         pm = None
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
@@ -142,5 +144,10 @@ if __name__ == "__main__":
     ap.add_argument("--max-images", type=int, default=None)
     ap.add_argument("--no-pointwise", action="store_true")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--shared-penalty", type=float, default=1e-3,
+                    help="L1 penalty of the shared regressor (see make3d.core.learning)")
+    ap.add_argument("--band-penalty", type=float, default=1e-2,
+                    help="L1 penalty of the row-band offsets")
     a = ap.parse_args()
-    main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise)
+    main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
+         shared_penalty=a.shared_penalty, band_penalty=a.band_penalty)

@@ -650,11 +650,15 @@ def _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx):
         Zi, yi, wi = Z[idx], y[idx], w[idx]
         if loss == "l2":
             return _ridge_solve(Zi, yi, wi, lam, prior)
-        A = sp.vstack([sp.csr_matrix(np.hstack([Zi, np.ones((len(idx), 1))])),
-                       sp.hstack([sp.identity(D), sp.csr_matrix((D, 1))])]).tocsr()
+        # dense L1 regression (a few hundred columns): IRLS on the normal equations is
+        # much faster here than the sparse LP solvers built for the MRF
+        from make3d.core.learning import l1_regression
+
+        A = np.vstack([np.hstack([Zi, np.ones((len(idx), 1))]),
+                       np.hstack([np.eye(D), np.zeros((D, 1))])])
         rhs = np.concatenate([yi, prior])
         ww = np.concatenate([wi, np.full(D, lam)])
-        return _l1(A, rhs, ww, method=solver).x
+        return l1_regression(A, rhs, ww)
 
     theta0 = solve(global_idx, np.zeros(D), ridge)
     theta = np.tile(theta0, (n_rows, 1))
