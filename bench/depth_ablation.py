@@ -43,12 +43,11 @@ def scene_folds(scenes, n_folds):
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2):
-    from make3d.core.camera import z_to_range
-    from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene, working_copy
-    from make3d.core.filters import filter_bank
+    from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS
-    from make3d.core.training import collect_scene_data, train_depth_model, truth_range
+    from make3d.core.training import (collect_scene_data, pointwise_training_data,
+                                      train_depth_model)
     from make3d.io.datasets import open_dataset
 
     settings = dict(DEFAULT_SETTINGS)
@@ -72,13 +71,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         scenes.append(sc)
         rows.append(collect_scene_data(s, settings, scene=sc))
         if pointwise:
-            from make3d.core.pointwise import patch_log_depth, pointwise_features
-            work, _ = working_copy(s.image, s.intrinsics, settings["work_long"],
-                                   settings["work_short"])
-            f = pointwise_features(filter_bank(work))
-            tr = truth_range(s)
-            tr = np.where((tr > 0) & (tr <= settings["max_depth"]), tr, np.nan)
-            pw.append((f, patch_log_depth(tr, f.grid_shape)))
+            pw.append(pointwise_training_data(s, settings))
         print(f"\r  features {k + 1}/{len(samples)}", end="", file=sys.stderr)
     print(f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
 

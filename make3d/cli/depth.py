@@ -68,7 +68,7 @@ def _preview_size(image, depth, max_long=1200, max_short=900):
     """Photo and depth shrunk to at most 1200x900 for the preview (it is twice as wide)."""
     import cv2
 
-    from make3d.core.depth import fit_size
+    from make3d.core.imageops import fit_size
 
     H, W = depth.shape
     w, h = fit_size(W, H, max_long, max_short)

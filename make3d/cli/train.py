@@ -29,23 +29,17 @@ def _rows_of(args):
 
 def _pointwise_rows(args):
     spec, index, settings = args
-    import numpy as np
-
-    from make3d.core.depth import working_copy
-    from make3d.core.filters import filter_bank
-    from make3d.core.pointwise import patch_log_depth, pointwise_features
-    from make3d.core.training import truth_range
+    from make3d.core.training import pointwise_training_data
     from make3d.io.datasets import open_dataset
 
-    sample = open_dataset(spec)[index]
-    if sample.depth is None:
+    try:
+        sample = open_dataset(spec)[index]
+        if sample.depth is None:
+            return None
+        return pointwise_training_data(sample, settings)
+    except Make3DError as exc:
+        click.echo(f"make3d: {spec}[{index}]: {exc}", err=True)
         return None
-    work, _ = working_copy(sample.image, sample.intrinsics, settings["work_long"],
-                           settings["work_short"])
-    feats = pointwise_features(filter_bank(work))
-    truth = truth_range(sample)
-    truth = np.where((truth > 0) & (truth <= settings["max_depth"]), truth, np.nan)
-    return feats, patch_log_depth(truth, feats.grid_shape)
 
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs):

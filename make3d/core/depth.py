@@ -24,9 +24,8 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core.camera import (CameraIntrinsics, depth_from_planes, pixel_rays,
-                                scale_intrinsics)
-from make3d.core.imageops import fit_size, working_copy  # noqa: F401 (re-export)
+from make3d.core.camera import CameraIntrinsics, depth_from_planes, pixel_rays
+from make3d.core.imageops import working_copy
 from make3d.core.learning import interpolate_bands, sigmoid, standardise
 from make3d.core.model import DEFAULT_SETTINGS
 from make3d.errors import InvalidInputError
@@ -37,7 +36,6 @@ log = logging.getLogger(__name__)
 METHODS = ("plane", "point-gaussian", "point-laplacian")
 #: MRF terms of the plane model; the ablation switches them off one by one.
 TERMS = ("connect", "coplanar", "colinear")
-
 
 @dataclass
 class SceneData:
@@ -89,7 +87,6 @@ class SceneData:
     def n_superpixels(self):
         return int(self.graph.n)
 
-
 @dataclass
 class DepthResult:
     """Depth of one photo.
@@ -127,7 +124,6 @@ class DepthResult:
     objective: float = float("nan")
     timings: dict = field(default_factory=dict)
 
-
 def _check_image(image):
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:
@@ -138,7 +134,6 @@ def _check_image(image):
     if image.dtype.kind in "ui":
         image = image.astype(np.float32) / np.iinfo(image.dtype).max
     return np.ascontiguousarray(image, dtype=np.float32)
-
 
 def analyse_image(image, intrinsics, settings=None, *, callback=None):
     """Compute everything the plane MRF needs from the photo alone.
@@ -201,11 +196,9 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
     return SceneData(work, wk, segs, graph, X, E, pts_sp, pts_rows, pts_cols, first,
                      colin, timings)
 
-
 def _log_range_at(scores, sp, rows, height):
     """Predicted natural-log range of superpixels ``sp`` at image rows ``rows``."""
     return interpolate_bands(scores, sp, np.asarray(rows, float) / height)
-
 
 def build_plane_mrf(scene, model, *, terms=TERMS):
     """The plane MRF of one photo: data term from the model, pair terms from the graph.
@@ -293,7 +286,6 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
                    data_dhat=np.exp(logd), data_weight=data_w, **pairs)
     return mrf, y
 
-
 def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", terms=TERMS,
                    callback=None):
     """Metric depth of one photo.
@@ -336,6 +328,8 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
             f"intrinsics are for {intrinsics.width}x{intrinsics.height} but the image is {W}x{H}")
     if method != "plane":
         return _estimate_pointwise(image, intrinsics, model, method, solver, callback)
+    if isinstance(terms, str) or not set(terms) <= set(TERMS):
+        raise InvalidInputError(f"terms must be a subset of {TERMS}, got {terms!r}")
 
     scene = analyse_image(image, intrinsics, model.settings, callback=callback)
     res, y = solve_scene(scene, model, terms=terms, solver=solver)
@@ -349,7 +343,6 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
                        alpha=res.alpha, work_intrinsics=scene.intrinsics,
                        edges=scene.graph.edges, y=y, method=method, solver=solver,
                        objective=float(res.objective), timings=scene.timings)
-
 
 def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
     """MAP plane parameters of an analysed photo.
@@ -380,13 +373,11 @@ def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
     scene.timings["map"] = time.perf_counter() - t0
     return res, y
 
-
 def upsample_labels(labels, width, height):
     """Nearest-neighbour resize of a label map to ``width`` x ``height``."""
     if labels.shape == (height, width):
         return labels
     return cv2.resize(labels.astype(np.int32), (width, height), interpolation=cv2.INTER_NEAREST)
-
 
 def planes_to_depth(labels, alpha, work_intrinsics, intrinsics, settings=None):
     """Per-pixel z-depth at the photo's resolution from the working copy's planes.
@@ -429,7 +420,6 @@ def planes_to_depth(labels, alpha, work_intrinsics, intrinsics, settings=None):
     depth[bad] = s["max_depth"]
     return depth.astype(np.float32)
 
-
 def _estimate_pointwise(image, intrinsics, model, method, solver, callback):
     from make3d.core.filters import filter_bank
     from make3d.core.pointwise import (PointwiseModel, pointwise_depth_map,
@@ -437,8 +427,8 @@ def _estimate_pointwise(image, intrinsics, model, method, solver, callback):
 
     if model.pointwise is None:
         raise InvalidInputError(
-            f"this model has no point-wise MRF; train one with `make3d train` "
-            f"or use --method plane")
+            "this model has no point-wise MRF; train one with `make3d train` "
+            "or use --method plane")
     pm = PointwiseModel.from_arrays(model.pointwise)
     s = model.settings
     timings = {}

@@ -14,7 +14,7 @@ import numpy as np
 from make3d.core.camera import pixel_rays, z_to_range
 from make3d.core.depth import analyse_image
 from make3d.core.learning import (N_ROW_BANDS, band_predict, boundary_labels, fit_l1_bands,
-                                  fit_logistic, fit_planes_to_points, sigmoid, standardise)
+                                  fit_logistic, fit_planes_to_points, standardise)
 from make3d.core.model import DEFAULT_SETTINGS, DepthModel
 from make3d.errors import InvalidInputError
 
@@ -167,3 +167,31 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
     m["fit"] = fit
     return DepthModel(feat_mean=mean, feat_scale=scale, theta=theta, phi=phi, psi=psi,
                       settings=dict(settings or DEFAULT_SETTINGS), meta=m)
+
+
+def pointwise_training_data(sample, settings=None):
+    """Point-wise MRF training data of one photo: patch features and patch log range.
+
+    Parameters
+    ----------
+    sample : object
+        As for :func:`collect_scene_data`.
+    settings : dict, optional
+
+    Returns
+    -------
+    features : make3d.core.pointwise.PointFeatures
+    log_range : ndarray of shape (R, C), float32
+        Natural log of the true range per patch, NaN where unknown.
+    """
+    from make3d.core.filters import filter_bank
+    from make3d.core.imageops import working_copy
+    from make3d.core.pointwise import patch_log_depth, pointwise_features
+
+    s = dict(DEFAULT_SETTINGS)
+    s.update(settings or {})
+    work, _ = working_copy(sample.image, sample.intrinsics, s["work_long"], s["work_short"])
+    feats = pointwise_features(filter_bank(work))
+    truth = truth_range(sample)
+    truth = np.where((truth > 0) & (truth <= s["max_depth"]), truth, np.nan)
+    return feats, patch_log_depth(truth, feats.grid_shape)

@@ -28,7 +28,7 @@ import numpy as np
 from PIL import Image, ImageFile, ImageOps, UnidentifiedImageError
 from PIL.ExifTags import IFD
 
-from make3d.core.camera import DEFAULT_FOV_DEG, CameraIntrinsics, scale_intrinsics
+from make3d.core.camera import DEFAULT_FOV_DEG, CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
 
