@@ -78,6 +78,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     fold = scene_folds([s.scene for s in samples], n_folds)
     methods = list(SEED_ROWS) if pointwise else list(SEED_ROWS)[:5]
     sums = {m: [] for m in methods}
+    group_of = {}  # test-sum index -> data set (first part of the sample name)
     for f in range(n_folds):
         train = [i for i in range(len(samples)) if fold[i] != f]
         test = [i for i in range(len(samples)) if fold[i] == f]
@@ -94,6 +95,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
             pm = fit_pointwise([pw[i][0] for i in train], [pw[i][1] for i in train], rng=seed)
         for i in test:
             s, sc = samples[i], scenes[i]
+            group_of[len(sums[methods[0]])] = s.name.split("/")[0]
             runs = {"row prior (no features)": (prior, ()), "row prior + MRF": (prior, TERMS),
                     "features only": (full, ()), "co-planar only": (full, ("coplanar",)),
                     "full PP-MRF": (full, TERMS)}
@@ -117,16 +119,21 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}",
               file=sys.stderr)
     table = {m: summarise(sums[m]) for m in methods}
+    groups = sorted(set(group_of.values()))
+    per_set = {g: {m: summarise([x for k, x in enumerate(sums[m]) if group_of[k] == g])
+                   for m in methods} for g in groups}
     if as_json:
         print(json.dumps({"data": specs, "folds": n_folds, "photos": len(samples),
-                          "rows": table}))
+                          "rows": table, "per_dataset": per_set}))
     else:
-        print(f"{'method':<26} {'log10':>6} {'rel':>6} {'rms m':>6} {'d<1.25':>7}   "
-              f"seed (Make3D outdoor, log10/rel)")
-        for m in methods:
-            t = table[m]
-            print(f"{m:<26} {t['log10']:>6.3f} {t['rel']:>6.3f} {t['rms']:>6.2f} "
-                  f"{t['delta1']:>7.3f}   {SEED_ROWS[m]}")
+        for title, tab in [("all", table)] + [(g, per_set[g]) for g in groups]:
+            print(f"\n[{title}]")
+            print(f"{'method':<26} {'log10':>6} {'rel':>6} {'rms m':>6} {'d<1.25':>7}   "
+                  f"seed (Make3D outdoor, log10/rel)")
+            for m in methods:
+                t = tab[m]
+                print(f"{m:<26} {t['log10']:>6.3f} {t['rel']:>6.3f} {t['rms']:>6.2f} "
+                      f"{t['delta1']:>7.3f}   {SEED_ROWS[m]}")
     return table
 
 

@@ -54,6 +54,30 @@ def run_size(photo, width, height, runs, solver):
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
+def map_2000(runs=5):
+    """Median MAP time on the synthetic 2000-superpixel problem, fast vs HiGHS."""
+    import time
+
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from make3d.core.mrf_plane import solve_plane_mrf, synthetic_plane_problem
+
+    mrf, _ = synthetic_plane_problem(2000, 10, rng=0)
+    with threadpool_limits(1):
+        solve_plane_mrf(mrf, solver="fast", tol=1e-3)
+        ts = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            fast = solve_plane_mrf(mrf, solver="fast", tol=1e-3)
+            ts.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        exact = solve_plane_mrf(mrf, solver="highs")
+        th = time.perf_counter() - t0
+    return {"fast_s": float(np.median(ts)), "highs_s": th,
+            "rel_gap": (fast.objective - exact.objective) / exact.objective}
+
+
 def main(photo=None, runs=5, solver="fast"):
     photo = str(photo or HERE.parent / "examples" / "outdoor_rocket.jpg")
     rows = []
@@ -68,6 +92,9 @@ def main(photo=None, runs=5, solver="fast"):
         st = " ".join(f"{k}={v:.3f}" for k, v in r["stages_s"].items())
         print(f"{r['size']:>10} {r['median_s']:>9.3f} {r['peak_rss_mb']:>8.0f} "
               f"{r['superpixels']:>5}  {st}")
+    m = map_2000(runs)
+    print(f"MAP, synthetic 2000 superpixels x 10 points: fast {m['fast_s']:.3f} s, "
+          f"HiGHS {m['highs_s']:.1f} s, objective gap {m['rel_gap']:.1e}")
     print("seed: MATLAB 60-120 s/photo (LP 22 s); seed solver 4-5 s for ~2000 superpixels")
     print("goal: <= 1.5 s at 640x480, MAP <= 0.5 s, <= 1500 MB at 2272x1704")
     return rows
