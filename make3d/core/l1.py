@@ -352,7 +352,12 @@ def _etree(n, a_ptr, a_idx, c_ptr, c_idx, inv, perm):
 
 
 @njit(cache=True)
-def _postorder(parent):
+def _children(parent):
+    """Children of each node of an elimination tree as linked lists, in increasing order.
+
+    ``head[p]`` is the first child of ``p`` and ``nxt[c]`` the next sibling of
+    ``c`` (-1 ends a list).
+    """
     n = parent.size
     head = np.full(n, -1, np.int64)
     nxt = np.full(n, -1, np.int64)
@@ -361,6 +366,13 @@ def _postorder(parent):
         if p != -1:
             nxt[j] = head[p]
             head[p] = j
+    return head, nxt
+
+
+@njit(cache=True)
+def _postorder(parent):
+    n = parent.size
+    head, nxt = _children(parent)
     post = np.empty(n, np.int64)
     stack = np.empty(n, np.int64)
     k = 0
@@ -387,13 +399,7 @@ def _postorder(parent):
 def _col_structure(n, ap_ptr, ap_idx, at_ptr, at_idx, at_pos, parent):
     """Row indices of every column of L, struct(j) = {j} + A_j + children's, the
     diagonal first and the rest unsorted."""
-    head = np.full(n, -1, np.int64)
-    nxt = np.full(n, -1, np.int64)
-    for j in range(n - 1, -1, -1):
-        p = parent[j]
-        if p != -1:
-            nxt[j] = head[p]
-            head[p] = j
+    head, nxt = _children(parent)
     li = np.empty(max(16, 2 * ap_idx.size + n), np.int64)
     lp = np.zeros(n + 1, np.int64)
     mark = np.full(n, -1, np.int64)
