@@ -134,9 +134,7 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
                                      param_hint="--out")
         if not os.access(out_dir, os.W_OK):
             raise click.BadParameter(f"{out_dir} is not writable", param_hint="--out")
-    model = load_model_or_exit(model_path) if jobs == 1 else None
-    if jobs > 1:
-        load_model_or_exit(model_path)  # fail fast, once, on a bad model
+    model = load_model_or_exit(model_path)  # also fails fast, once, before workers start
     kw = dict(out_dir=out_dir, method=method, solver=solver, focal_px=focal_px,
               fov_deg=fov_deg, overwrite=overwrite, preview=not no_preview)
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0

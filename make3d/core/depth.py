@@ -189,10 +189,8 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
     colin = colinear_terms(segs[0], lines)
     stage("features", t0)
 
-    # the first sample point of each superpixel is its centre point
-    first = np.full(graph.n, -1, dtype=np.int64)
-    order = np.arange(len(pts_sp))[::-1]
-    first[pts_sp[order]] = order
+    # points come grouped by superpixel, each group led by its centre point
+    first = np.searchsorted(pts_sp, np.arange(graph.n))
     return SceneData(work, wk, segs, graph, X, E, pts_sp, pts_rows, pts_cols, first,
                      colin, timings)
 

@@ -38,15 +38,22 @@ class SceneRows:
     seconds: float
 
 
-def truth_range(sample):
-    """The sample's true depth as range along the ray (float32, NaN unknown)."""
+def truth_range(sample, max_range=None):
+    """The sample's true depth as range along the ray (float32, NaN unknown).
+
+    Non-positive values, and values beyond ``max_range`` if given, become NaN.
+    """
     if sample.depth is None:
         raise InvalidInputError(f"{sample.name} has no true depth")
     if sample.depth_kind == "range":
-        return np.asarray(sample.depth, dtype=np.float32)
-    if sample.depth_kind == "z":
-        return z_to_range(sample.depth, sample.intrinsics)
-    raise InvalidInputError(f"{sample.name}: unknown depth kind {sample.depth_kind!r}")
+        r = np.asarray(sample.depth, dtype=np.float32)
+    elif sample.depth_kind == "z":
+        r = z_to_range(sample.depth, sample.intrinsics)
+    else:
+        raise InvalidInputError(f"{sample.name}: unknown depth kind {sample.depth_kind!r}")
+    with np.errstate(invalid="ignore"):
+        ok = (r > 0) if max_range is None else (r > 0) & (r <= max_range)
+    return np.where(ok, r, np.float32(np.nan))
 
 
 def sample_truth(truth, rows, cols, work_shape):
@@ -84,8 +91,7 @@ def collect_scene_data(sample, settings=None, *, max_range=None, scene=None):
     s = dict(DEFAULT_SETTINGS)
     s.update(settings or {})
     max_range = s["max_depth"] if max_range is None else max_range
-    truth = truth_range(sample)
-    truth = np.where((truth > 0) & (truth <= max_range), truth, np.nan)
+    truth = truth_range(sample, max_range)
     if scene is None:
         scene = analyse_image(sample.image, sample.intrinsics, s)
     h, w = scene.image.shape[:2]
@@ -192,6 +198,5 @@ def pointwise_training_data(sample, settings=None):
     s.update(settings or {})
     work, _ = working_copy(sample.image, sample.intrinsics, s["work_long"], s["work_short"])
     feats = pointwise_features(filter_bank(work))
-    truth = truth_range(sample)
-    truth = np.where((truth > 0) & (truth <= s["max_depth"]), truth, np.nan)
+    truth = truth_range(sample, s["max_depth"])
     return feats, patch_log_depth(truth, feats.grid_shape)
