@@ -19,11 +19,15 @@ COMMANDS = {
     "depth": "make3d.cli.depth:depth",
     "train": "make3d.cli.train:train",
     "eval": "make3d.cli.evaluate:evaluate",
+    "synth": "make3d.cli.synth:synth",
+    "mesh": "make3d.cli.mesh:mesh",
 }
 _HELP = {
     "depth": "Metric depth maps from single photos (Make3D's plane MRF).",
     "train": "Train a depth model on photos with true depth.",
     "eval": "Depth errors of a model on a dataset with true depth.",
+    "synth": "Render simulated photos with exact depth (pybullet worlds).",
+    "mesh": "Textured 3D models (glb, gltf, obj, ply, wrl) from photos or plane files.",
 }
 
 

@@ -42,6 +42,9 @@ def truth_range(sample, max_range=None):
     """The sample's true depth as range along the ray (float32, NaN unknown).
 
     Non-positive values, and values beyond ``max_range`` if given, become NaN.
+    Where ``sample.meta["sky"]`` (a boolean mask, given by synthetic worlds)
+    is set and ``max_range`` is given, the range is ``max_range``: the sky is
+    farther than anything, as Make3D's laser reports its 80 m cap there.
     """
     if sample.depth is None:
         raise InvalidInputError(f"{sample.name} has no true depth")
@@ -53,7 +56,14 @@ def truth_range(sample, max_range=None):
         raise InvalidInputError(f"{sample.name}: unknown depth kind {sample.depth_kind!r}")
     with np.errstate(invalid="ignore"):
         ok = (r > 0) if max_range is None else (r > 0) & (r <= max_range)
-    return np.where(ok, r, np.float32(np.nan))
+    r = np.where(ok, r, np.float32(np.nan))
+    sky = (sample.meta or {}).get("sky") if isinstance(sample.meta, dict) else None
+    if sky is not None and max_range is not None:
+        sky = np.asarray(sky, dtype=bool)
+        if sky.shape != r.shape:
+            raise InvalidInputError(f"{sample.name}: sky mask {sky.shape} != depth {r.shape}")
+        r = np.where(sky, np.float32(max_range), r)
+    return r
 
 
 def sample_truth(truth, rows, cols, work_shape):

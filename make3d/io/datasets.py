@@ -43,7 +43,23 @@ A folder ``DIR`` written by ``make3d synth`` holds::
 ``K`` follows the package convention (OpenCV frame, centre of pixel (0, 0)
 at (0, 0)); ``world_from_camera`` maps camera to world coordinates in metres.
 A sample's ``.json`` is written last, so a sample is complete when its
-``.json`` exists.  :func:`write_synth_sample` and :func:`write_synth_index`
+``.json`` exists.
+
+Optional files of a sample, written by ``make3d synth`` (readers that do not
+know them ignore them; their names are listed in the sample's JSON under
+``"files"``)::
+
+    DIR/NNNNNN.depth.png        uint16 z-depth in millimetres, 0 = unknown, 65535 = 65.535 m or more
+    DIR/NNNNNN.seg.png          uint16 body id + 1 per pixel, 0 = nothing hit (sky)
+    DIR/NNNNNN.right.png        right image of a rectified stereo pair
+    DIR/NNNNNN.right.depth.npy  its z-depth; JSON "stereo": {"baseline_m", ...}
+    DIR/NNNNNN.viewKK.png       view KK (01, 02, ...) of a multi-view set,
+    DIR/NNNNNN.viewKK.depth.npy with JSON "views": [{"world_from_camera", ...}]
+
+When a world has a sky, the JSON says ``"labels": {"background": "sky"}``
+and :class:`Synth` gives the sky mask (``seg == 0``) as ``meta["sky"]``:
+the sky is infinitely far, so its depth is NaN, and training treats it as
+the farthest range (like Make3D's laser cap).  :func:`write_synth_sample` and :func:`write_synth_index`
 are the writer; :class:`Synth` is the reader.
 """
 
@@ -1359,8 +1375,32 @@ def write_synth_index(folder, *, world, count, **extra):
     return path
 
 
-def write_synth_sample(folder, index, image, depth, intrinsics, meta=None):
-    """Write one sample of a make3d synth dataset (PNG, depth .npy, then JSON).
+def _write_extra(path, arr):
+    """An optional sample file by its suffix: 8-bit RGB or 16-bit PNG, or .npy."""
+    from PIL import Image
+
+    arr = np.asarray(arr)
+    name = path.name
+    if name.endswith(".npy"):
+        with atomic_write(path) as fh:
+            np.save(fh, arr.astype(np.float32) if arr.dtype.kind == "f" else arr, allow_pickle=False)
+    elif name.endswith(".png") and arr.ndim == 3 and arr.dtype == np.uint8:
+        with atomic_write(path) as fh:
+            Image.fromarray(arr, "RGB").save(fh, format="PNG")
+    elif name.endswith(".png") and arr.ndim == 2 and arr.dtype == np.uint16:
+        import cv2
+        ok, buf = cv2.imencode(".png", arr)
+        if not ok:  # pragma: no cover - cv2 encodes any uint16 array
+            raise FormatError(f"cannot encode {path}")
+        with atomic_write(path) as fh:
+            fh.write(buf.tobytes())
+    else:
+        raise InvalidInputError(f"extra file {name}: need .npy, an (H, W, 3) uint8 or an (H, W) "
+                                f"uint16 .png, got {arr.shape} {arr.dtype}")
+
+
+def write_synth_sample(folder, index, image, depth, intrinsics, meta=None, extras=None):
+    """Write one sample of a make3d synth dataset (PNG, depth .npy, extras, then JSON).
 
     Parameters
     ----------
@@ -1378,11 +1418,16 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None):
         ``scene`` (str, default ``"synth/NNNNNN"``), ``world_from_camera``
         ((4, 4), default identity), ``labels`` (dict, default empty), and any
         other JSON-serialisable keys.
+    extras : dict, optional
+        Optional files, ``{"depth.png": uint16 array, "right.png": uint8 RGB,
+        "right.depth.npy": float array, ...}``: the key is the file name after
+        ``NNNNNN.``; the format follows from it (see the module docstring).
+        Their names go into the JSON under ``"files"``.
 
     Returns
     -------
     dict
-        Paths written: ``image``, ``depth``, ``json``.
+        Paths written: ``image``, ``depth``, ``json`` and one per extra.
 
     Raises
     ------
@@ -1425,11 +1470,19 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None):
     pose = np.asarray(meta.pop("world_from_camera", np.eye(4)), dtype=np.float64)
     if pose.shape != (4, 4):
         raise InvalidInputError(f"world_from_camera must be (4, 4), got {pose.shape}")
+    extras = dict(extras or {})
+    for key in extras:
+        if not re.fullmatch(r"[a-z0-9]+(\.[a-z0-9]+)*\.(png|npy)", key) or key in ("png", "json",
+                                                                                "depth.npy"):
+            raise InvalidInputError(f"extra file name {key!r} must look like 'right.png' or "
+                                    f"'view01.depth.npy'")
     record = {**meta, "K": intrinsics.K, "width": W, "height": H, "world_from_camera": pose,
               "scene": str(meta.get("scene", f"synth/{index:06d}")),
               "labels": meta.get("labels", {})}
     folder = Path(folder)
     stem = f"{index:06d}"
+    if extras:
+        record["files"] = sorted(f"{stem}.{k}" for k in extras)
     paths = {"image": folder / f"{stem}.png", "depth": folder / f"{stem}.depth.npy",
              "json": folder / f"{stem}.json"}
     record_text = _json_text(record)  # fail before writing anything
@@ -1437,6 +1490,9 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None):
         Image.fromarray(img8, "RGB").save(fh, format="PNG")
     with atomic_write(paths["depth"]) as fh:
         np.save(fh, dep.astype(np.float32), allow_pickle=False)
+    for key, arr in sorted(extras.items()):
+        paths[key] = folder / f"{stem}.{key}"
+        _write_extra(paths[key], arr)
     with atomic_write(paths["json"], "w") as fh:  # last: marks the sample complete
         fh.write(record_text)
     return paths
@@ -1535,6 +1591,13 @@ class Synth(Dataset):
         meta = {k: v for k, v in rec.items() if k not in ("K", "width", "height")}
         meta.update(world_from_camera=pose, labels=rec.get("labels", {}),
                     world=self.header.get("world"), image_path=str(root / f"{s}.png"))
+        labels = meta["labels"] if isinstance(meta["labels"], dict) else {}
+        seg_path = root / f"{s}.seg.png"
+        if labels.get("background") == "sky" and seg_path.is_file():
+            seg = _read_gray(seg_path, np.uint16)
+            if seg.shape != (H, W):
+                raise FormatError(f"{seg_path}: {seg.shape[::-1]} but the image is {W}x{H}")
+            meta["sky"] = seg == 0
         return DepthSample(entry.name, entry.scene, image, depth.astype(np.float32), "z", intr,
                            "synthetic", None, meta)
 

@@ -1,0 +1,331 @@
+"""Render datasets of simulated photos with exact ground truth (``make3d synth``).
+
+Sample ``i`` of a run with seed ``S`` is the world reset with
+:func:`sample_seed` ``(S, i)``: it depends on nothing else, so a run split
+over processes (``jobs``), resumed after an interruption (``resume``) or
+made one sample at a time gives byte-identical files.  The folder format is
+that of :mod:`make3d.io.datasets` (``synth:DIR``).
+"""
+
+from dataclasses import dataclass
+import json
+import logging
+import os
+from pathlib import Path
+import re
+import time
+
+import numpy as np
+
+import make3d
+from make3d.errors import FormatError, InvalidInputError
+from make3d.io.datasets import SYNTH_FORMAT, SYNTH_VERSION, write_synth_index, write_synth_sample
+from make3d.sim import WORLDS, make_world
+from make3d.sim.world import DETAIL_LEVELS, MAX_PIXELS
+
+log = logging.getLogger(__name__)
+
+__all__ = ["SynthOptions", "sample_seed", "render_sample", "write_sample", "generate",
+           "MAX_COUNT"]
+
+#: Most samples in one folder (file names are NNNNNN).
+MAX_COUNT = 1_000_000
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    """What to render for every sample of a run.
+
+    Attributes
+    ----------
+    world : str
+        A key of :data:`make3d.sim.WORLDS`.
+    width, height : int
+        Image size in pixels.
+    detail : int
+        Level of graphical detail, 1..8.
+    stereo_baseline_m : float or None
+        Also render the right image of a rectified pair this far to the right.
+    views : int
+        Also render this many views around the scene (0: none).
+    """
+
+    world: str = "outdoor"
+    width: int = 320
+    height: int = 240
+    detail: int = 8
+    stereo_baseline_m: float = None
+    views: int = 0
+
+    def __post_init__(self):
+        if self.world not in WORLDS:
+            raise InvalidInputError(f"unknown world {self.world!r}; choose one of "
+                                    f"{', '.join(sorted(WORLDS))}")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 8:
+                raise InvalidInputError(f"{name} must be an integer >= 8 pixels, got {v!r}")
+        if self.width * self.height > MAX_PIXELS:
+            raise InvalidInputError(
+                f"size {self.width}x{self.height} is too large for memory (at most "
+                f"{MAX_PIXELS} pixels, e.g. 4096x4096)")
+        if self.detail not in DETAIL_LEVELS:
+            raise InvalidInputError(f"detail must be 1..8, got {self.detail!r}")
+        b = self.stereo_baseline_m
+        if b is not None and not (np.isfinite(b) and 0 < b <= 10):
+            raise InvalidInputError(f"stereo baseline must be in (0, 10] metres, got {b!r}")
+        if not isinstance(self.views, (int, np.integer)) or not 0 <= self.views <= 99:
+            raise InvalidInputError(f"views must be an integer 0..99, got {self.views!r}")
+
+    def to_json(self):
+        return {"world": self.world, "width": int(self.width), "height": int(self.height),
+                "detail": int(self.detail), "stereo_baseline_m": self.stereo_baseline_m,
+                "views": int(self.views)}
+
+
+def sample_seed(seed, index):
+    """The world seed of sample ``index`` of a run seeded with ``seed``.
+
+    Examples
+    --------
+    >>> sample_seed(0, 1) == sample_seed(0, 1) != sample_seed(0, 2)
+    True
+    """
+    state = np.random.SeedSequence(entropy=int(seed), spawn_key=(int(index),)).generate_state(2)
+    return int(state[0]) << 32 | int(state[1])
+
+
+def render_sample(world, seed, options):
+    """Reset ``world`` with ``seed`` and render what ``options`` ask for.
+
+    Parameters
+    ----------
+    world : make3d.sim.world.SimWorld
+    seed : int
+    options : SynthOptions
+
+    Returns
+    -------
+    main : View
+    extras : dict
+        Views by file key: ``"right"`` and ``"view01"`` ...
+    info : dict
+        From ``world.reset``.
+    """
+    main, info = world.reset(seed=seed)
+    extras = {}
+    if options.stereo_baseline_m:
+        _, extras["right"] = world.render_stereo(options.stereo_baseline_m)
+    if options.views:
+        for k, v in enumerate(world.render_views(options.views), 1):
+            extras[f"view{k:02d}"] = v
+    return main, extras, info
+
+
+def _depth_mm(depth):
+    mm = np.rint(np.nan_to_num(depth, nan=0.0) * 1000.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+def _seg_u16(seg):
+    return np.clip(seg.astype(np.int64) + 1, 0, 65535).astype(np.uint16)
+
+
+def write_sample(folder, index, main, extras, info, options, seed):
+    """Write one rendered sample into a synth folder (JSON last).
+
+    Returns
+    -------
+    dict
+        ``index``, ``seconds`` is not included; ``median_depth_m``,
+        ``sky_fraction`` and the paths written.
+    """
+    files = {"depth.png": _depth_mm(main.depth), "seg.png": _seg_u16(main.seg)}
+    meta = {"scene": f"{options.world}/{index:06d}", "world_from_camera": main.world_from_camera,
+            "labels": main.labels, "world": options.world, "detail": options.detail,
+            "seed": str(seed), "n_bodies": info.get("n_bodies")}
+    if "right" in extras:
+        r = extras["right"]
+        files["right.png"], files["right.depth.npy"] = r.rgb, r.depth
+        files["right.seg.png"] = _seg_u16(r.seg)
+        meta["stereo"] = {"baseline_m": float(options.stereo_baseline_m),
+                          "world_from_right": r.world_from_camera,
+                          "right": f"{index:06d}.right.png",
+                          "disparity": "fx * baseline_m / z (pixels)"}
+    views = []
+    for key in sorted(k for k in extras if k.startswith("view")):
+        v = extras[key]
+        files[f"{key}.png"], files[f"{key}.depth.npy"] = v.rgb, v.depth
+        views.append({"image": f"{index:06d}.{key}.png", "depth": f"{index:06d}.{key}.depth.npy",
+                      "world_from_camera": v.world_from_camera, "K": v.intrinsics.K,
+                      "labels": v.labels})
+    if views:
+        meta["views"] = views
+    paths = write_synth_sample(folder, index, main.rgb, main.depth, main.intrinsics, meta, files)
+    finite = main.depth[np.isfinite(main.depth)]
+    return {"index": index, "json": str(paths["json"]),
+            "median_depth_m": float(np.median(finite)) if finite.size else None,
+            "sky_fraction": float((main.seg < 0).mean())}
+
+
+_WORKER = {}
+
+
+def _init_worker(options):
+    _WORKER["world"] = make_world(options.world, width=options.width, height=options.height,
+                                  detail=options.detail)
+    _WORKER["options"] = options
+
+
+def _work(job):
+    folder, index, seed = job
+    world, options = _WORKER["world"], _WORKER["options"]
+    t0 = time.perf_counter()
+    try:
+        s = sample_seed(seed, index)
+        main, extras, info = render_sample(world, s, options)
+        out = write_sample(folder, index, main, extras, info, options, s)
+    except (InvalidInputError, FormatError) as exc:
+        return {"index": index, "error": str(exc)}
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def _header(options, count, seed):
+    return {"world": options.world, "count": int(count), "seed": int(seed),
+            "options": options.to_json(), "make3d": make3d.__version__,
+            "truth": "synthetic: pybullet TinyRenderer depth buffer, exact z-depth"}
+
+
+def _existing(folder):
+    return {int(m.group(1)) for m in (re.fullmatch(r"(\d{6})\.json", f) for f in os.listdir(folder))
+            if m}
+
+
+def _remove_partials(folder):
+    """Temporary files of an interrupted run (atomic writes that never finished)."""
+    for name in os.listdir(folder):
+        if name.startswith(".") and name.endswith(".part"):
+            try:
+                os.remove(os.path.join(folder, name))
+            except OSError:  # pragma: no cover - raced away
+                pass
+
+
+def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overwrite=False,
+             callback=None):
+    """Render ``count`` samples of a world into a synth folder.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created if missing.  Must be empty of samples unless ``resume`` (go on
+        with the same settings) or ``overwrite`` (start again).
+    count : int
+        Number of samples, 0 .. :data:`MAX_COUNT`.
+    options : SynthOptions, optional
+    seed : int
+        Run seed; sample ``i`` depends only on ``(seed, i)``.
+    jobs : int
+        Worker processes.
+    resume : bool
+        Keep complete samples already there and render the rest.  The
+        folder's settings must match.
+    overwrite : bool
+        Replace samples already there.
+    callback : callable, optional
+        ``callback(done, total, result)`` after each sample.
+
+    Returns
+    -------
+    dict
+        ``folder``, ``count``, ``rendered``, ``skipped``, ``failed`` (list of
+        ``{"index", "error"}``), ``seconds``.
+
+    Raises
+    ------
+    InvalidInputError
+        On a bad count, seed or jobs, or a resume with other settings.
+    FormatError
+        If the folder cannot be made or written, or holds samples and neither
+        ``resume`` nor ``overwrite`` is given.
+    """
+    options = options or SynthOptions()
+    if not isinstance(count, (int, np.integer)) or not 0 <= count <= MAX_COUNT:
+        raise InvalidInputError(f"count must be an integer 0..{MAX_COUNT}, got {count!r}")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
+    if not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise InvalidInputError(f"jobs must be a positive integer, got {jobs!r}")
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FormatError(f"cannot make folder {folder}: {exc.strerror or exc}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise FormatError(f"folder {folder} is not writable; choose another --out")
+    header = _header(options, count, seed)
+    have = _existing(folder)
+    index_path = folder / "dataset.json"
+    if have or index_path.exists():
+        if resume:
+            try:
+                old = json.loads(index_path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                raise FormatError(f"{folder} has samples but no readable dataset.json; "
+                                  f"cannot resume: use --overwrite to start again") from None
+            if old.get("format") != SYNTH_FORMAT or old.get("version") != SYNTH_VERSION:
+                raise FormatError(f"{index_path} is not a make3d synth version {SYNTH_VERSION} "
+                                  f"folder; cannot resume")
+            for key in ("world", "seed", "options"):
+                if old.get(key) != header[key]:
+                    raise InvalidInputError(
+                        f"cannot resume {folder}: it was made with {key}={old.get(key)!r}, "
+                        f"this run has {key}={header[key]!r}; use the same settings or --overwrite")
+        elif overwrite:
+            for i in have:
+                for name in os.listdir(folder):
+                    if name.startswith(f"{i:06d}."):
+                        os.remove(folder / name)
+            have = set()
+        else:
+            raise FormatError(f"{folder} already holds a dataset ({len(have)} samples); "
+                              f"use --resume to finish it or --overwrite to start again")
+    _remove_partials(folder)
+    extra_samples = sorted(i for i in have if i >= count)
+    if extra_samples:
+        raise InvalidInputError(f"{folder} holds samples up to {max(have):06d} but count is "
+                                f"{count}; use a larger --count or another folder")
+    # the index first, with the target count: an interrupted folder reads as incomplete
+    write_synth_index(folder, **header)
+    todo = [i for i in range(count) if i not in have]
+    t0 = time.perf_counter()
+    failed, done = [], len(have)
+    jobs_list = [(str(folder), i, int(seed)) for i in todo]
+    if callback and done:
+        callback(done, count, None)
+    if jobs == 1 or len(todo) < 2:
+        _init_worker(options)
+        try:
+            results = map(_work, jobs_list)
+            for res in results:
+                done += 1
+                if "error" in res:
+                    failed.append(res)
+                if callback:
+                    callback(done, count, res)
+        finally:
+            _WORKER.pop("world").close()
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # pybullet clients do not survive fork
+        with ctx.Pool(min(jobs, len(todo)), initializer=_init_worker, initargs=(options,)) as pool:
+            for res in pool.imap_unordered(_work, jobs_list, chunksize=4):
+                done += 1
+                if "error" in res:
+                    failed.append(res)
+                if callback:
+                    callback(done, count, res)
+    return {"folder": str(folder), "count": int(count), "rendered": len(todo) - len(failed),
+            "skipped": len(have), "failed": failed, "seconds": time.perf_counter() - t0}

@@ -1,0 +1,395 @@
+"""The base of every simulated world: one pybullet client, seeded, Gymnasium-style.
+
+A world follows the Gymnasium ``Env`` conventions (``../shared/STYLE.md``
+§4, house rule 19) as far as a world without actions has them:
+
+* ``reset(*, seed=None, options=None) -> (obs, info)`` builds a new scene
+  from ``self.np_random`` and renders its main camera; the same seed gives the
+  same scene and the same pixels;
+* ``render()`` renders the main camera again (``render_mode`` is fixed at
+  construction and listed in ``metadata``);
+* ``close()`` is idempotent; ``with World() as w:`` closes on exit;
+* one ``p.connect(p.DIRECT)`` per instance, ``physicsClientId`` passed on
+  every call, no global state.
+
+Subclasses implement the hook :meth:`SimWorld.build_scene` (add bodies,
+choose the camera, the light and the labels) and may override
+:meth:`SimWorld.finish_view` (sky, haze, exposure) and
+:meth:`SimWorld.view_labels` (labels projected into a view).  The robot
+environments of ``make3d.robots`` add ``step`` on top.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from make3d.core.camera import CameraIntrinsics
+from make3d.errors import InvalidInputError
+from make3d.sim.camera import connect, import_pybullet, render_camera
+from make3d.sim.shapes import add_body
+from make3d.sim.textures import N_VARIANTS, TextureBank, pooled_texture
+
+__all__ = ["View", "SimWorld", "DETAIL_LEVELS", "detail_flags", "MAX_PIXELS"]
+
+#: Largest render (pixels) a world accepts: 4096 x 4096 (TinyRenderer keeps
+#: several float buffers of this size; beyond it memory, not quality, grows).
+MAX_PIXELS = 4096 * 4096
+
+#: Levels of graphical detail, after the seed's Fig. 4.5 (a)-(h).
+DETAIL_LEVELS = {
+    1: "uniform objects of one kind and size, flat colours",
+    2: "several kinds of object, of uniform size",
+    3: "several kinds of varying size",
+    4: "more objects (higher density)",
+    5: "texture on objects only",
+    6: "texture on the ground only",
+    7: "texture on objects and ground",
+    8: "texture, varied lighting and shadows",
+}
+
+
+def detail_flags(level):
+    """What a level of detail switches on (see :data:`DETAIL_LEVELS`).
+
+    Parameters
+    ----------
+    level : int
+        1 .. 8.
+
+    Returns
+    -------
+    dict
+        ``kinds`` (bool: several kinds of object), ``sizes`` (varied sizes),
+        ``dense`` (more objects), ``object_texture``, ``ground_texture``,
+        ``lighting`` (varied light and exposure), ``shadows``.
+
+    Examples
+    --------
+    >>> detail_flags(6)["ground_texture"], detail_flags(6)["object_texture"]
+    (True, False)
+    """
+    if level not in DETAIL_LEVELS:
+        raise InvalidInputError(f"detail must be an integer 1..8, got {level!r}")
+    return {
+        "kinds": level >= 2,
+        "sizes": level >= 3,
+        "dense": level >= 4,
+        "object_texture": level in (5, 7, 8),
+        "ground_texture": level >= 6,
+        "lighting": level >= 8,
+        "shadows": level >= 8,
+    }
+
+
+@dataclass
+class View:
+    """One rendered camera view with its exact ground truth.
+
+    Attributes
+    ----------
+    rgb : ndarray of shape (H, W, 3), uint8
+    depth : ndarray of shape (H, W), float32
+        z-depth in metres; NaN where nothing was hit (sky, background).
+    seg : ndarray of shape (H, W), int32
+        pybullet body id per pixel, -1 where nothing was hit.
+    intrinsics : CameraIntrinsics
+    world_from_camera : ndarray of shape (4, 4), float64
+    labels : dict
+        World-specific labels in this view (JSON-serialisable).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    seg: np.ndarray
+    intrinsics: CameraIntrinsics
+    world_from_camera: np.ndarray
+    labels: dict = field(default_factory=dict)
+
+
+def _check_size(width, height):
+    for name, v in (("width", width), ("height", height)):
+        if int(v) != v or v < 8:
+            raise InvalidInputError(f"render {name} must be an integer >= 8, got {v!r}")
+    if width * height > MAX_PIXELS:
+        raise InvalidInputError(
+            f"render size {width}x{height} is too large (at most {MAX_PIXELS} pixels, "
+            f"e.g. 4096x4096); render smaller")
+    return int(width), int(height)
+
+
+class SimWorld:
+    """Base class of the procedurally generated pybullet worlds.
+
+    Parameters
+    ----------
+    width, height : int
+        Render size in pixels.
+    detail : int
+        Level of graphical detail 1..8 (:data:`DETAIL_LEVELS`).
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`View` (RGB, depth, segmentation).
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+        Rendering does not need them.
+    near, far : float
+        Clipping distances in metres.
+    """
+
+    metadata = {"render_modes": ["rgbd"]}
+    #: World name as used by ``make3d synth``.
+    name = "world"
+
+    def __init__(self, width=320, height=240, *, detail=8, render_mode="rgbd", collision=False,
+                 near=0.05, far=200.0):
+        if render_mode not in self.metadata["render_modes"]:
+            raise InvalidInputError(f"render_mode must be one of {self.metadata['render_modes']}, "
+                                    f"got {render_mode!r}")
+        self.width, self.height = _check_size(width, height)
+        self.flags = detail_flags(detail)
+        self.detail = detail
+        self.render_mode = render_mode
+        self.collision = bool(collision)
+        self.near, self.far = float(near), float(far)
+        self.client = connect()
+        self.textures = TextureBank(self.client)
+        self.np_random = np.random.default_rng()
+        self.np_random_seed = None
+        self.world_from_camera = np.eye(4)
+        self.intrinsics = CameraIntrinsics.from_fov(self.width, self.height)
+        self.light = None
+        self.shadow = False
+        self.exposure = (1.0, 1.0)
+        self.labels = {}
+        self._built = False
+        self._closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def reset(self, *, seed=None, options=None):
+        """Build a new scene and render its main camera.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds ``self.np_random`` (PCG64 from a SeedSequence, as
+            Gymnasium); without it the generator goes on from its state.
+        options : dict, optional
+            World-specific options.
+
+        Returns
+        -------
+        obs : View
+        info : dict
+            ``seed``, ``world``, ``detail``, ``n_bodies`` and ``labels``.
+        """
+        self._check_open()
+        if seed is not None:
+            if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+                raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
+            self.np_random = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed))))
+            self.np_random_seed = int(seed)
+        p = import_pybullet()
+        p.resetSimulation(physicsClientId=self.client)
+        self.textures.forget()
+        self.labels = {}
+        self.light, self.shadow, self.exposure = None, False, (1.0, 1.0)
+        self.build_scene(dict(options or {}))
+        self._built = True
+        obs = self.render()
+        info = {"seed": self.np_random_seed, "world": self.name, "detail": self.detail,
+                "n_bodies": p.getNumBodies(physicsClientId=self.client), "labels": obs.labels}
+        return obs, info
+
+    def close(self):
+        """Disconnect the pybullet client (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            p = import_pybullet()
+            p.disconnect(physicsClientId=self.client)
+        except Exception:  # pragma: no cover - already disconnected
+            pass
+        self.textures.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def __del__(self):  # pragma: no cover - best effort at interpreter exit
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def _check_open(self):
+        if self._closed:
+            raise InvalidInputError(f"this {type(self).__name__} is closed; make a new one")
+
+    # ------------------------------------------------------------------ hooks
+
+    def build_scene(self, options):
+        """Add the scene's bodies and set the main camera (override).
+
+        Draw every random number from ``self.np_random``.  Set
+        ``self.world_from_camera``, ``self.intrinsics`` (of the render size),
+        and optionally ``self.light``, ``self.shadow``, ``self.exposure``
+        ``(gain, gamma)`` and ``self.labels``.
+        """
+        raise NotImplementedError
+
+    def finish_view(self, view):
+        """Post-process a raw render in place (sky, haze, exposure). Override as needed."""
+        self.apply_exposure(view)
+
+    def view_labels(self, view):
+        """Labels of the world as seen in ``view`` (override). JSON-serialisable dict."""
+        return {}
+
+    # ------------------------------------------------------------------ helpers for subclasses
+
+    def add(self, mesh, *, position=(0, 0, 0), yaw=0.0, rgba=(1, 1, 1, 1), texture=None,
+            collision=None, mass=0.0):
+        """Add a mesh body (see :func:`make3d.sim.shapes.add_body`); returns its id.
+
+        ``texture`` may be a material name of
+        :data:`make3d.sim.textures.TEXTURES` (a pooled variant is drawn), an
+        ``(S, S, 3)`` uint8 image (uploaded once) or a pybullet texture id; ``collision`` defaults to the world's setting.
+        """
+        p = import_pybullet()
+        if isinstance(texture, str):
+            texture = pooled_texture(texture, int(self.np_random.integers(N_VARIANTS)))
+        if isinstance(texture, np.ndarray):
+            texture = self.textures.upload(texture)
+        orn = p.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
+        return add_body(self.client, mesh, position=position, orientation=orn, rgba=rgba,
+                        texture=texture,
+                        collision=self.collision if collision is None else collision, mass=mass)
+
+    def apply_exposure(self, view):
+        """Apply ``self.exposure = (gain, gamma)`` to ``view.rgb`` in place."""
+        gain, gamma = self.exposure
+        if gain == 1.0 and gamma == 1.0:
+            return
+        x = view.rgb.astype(np.float32) / 255.0
+        x = np.clip(gain * x, 0.0, 1.0) ** gamma
+        view.rgb[...] = np.rint(x * 255.0).astype(np.uint8)
+
+    def random_light(self):
+        """A random sun: direction from above, warm or cool colour, ambient level."""
+        rng = self.np_random
+        az, el = rng.uniform(0, 2 * math.pi), rng.uniform(math.radians(25), math.radians(75))
+        return {"direction": [math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)],
+                "color": (np.clip(1.0 + rng.normal(0, 0.06, 3), 0.8, 1.1)).tolist(),
+                "ambient": float(rng.uniform(0.45, 0.7)), "diffuse": float(rng.uniform(0.4, 0.65)),
+                "specular": 0.05, "distance": 100.0}
+
+    # ------------------------------------------------------------------ rendering
+
+    def render(self, world_from_camera=None, intrinsics=None):
+        """Render a view (the main camera by default) with its ground truth.
+
+        Parameters
+        ----------
+        world_from_camera : array_like of shape (4, 4), optional
+        intrinsics : CameraIntrinsics, optional
+
+        Returns
+        -------
+        View
+        """
+        self._check_open()
+        if not self._built:
+            raise InvalidInputError("call reset() before render()")
+        T = self.world_from_camera if world_from_camera is None else np.asarray(world_from_camera,
+                                                                                 np.float64)
+        K = self.intrinsics if intrinsics is None else intrinsics
+        rgb, depth, seg = render_camera(self.client, K, T, self.near, self.far,
+                                        light=self.light, shadow=self.shadow)
+        view = View(rgb, depth, seg, K, T.copy())
+        self.finish_view(view)
+        view.labels = self.view_labels(view)
+        return view
+
+    def render_stereo(self, baseline_m):
+        """A rectified stereo pair: the main camera and one ``baseline_m`` to its right.
+
+        Parameters
+        ----------
+        baseline_m : float
+            Positive baseline in metres along the camera's x axis.
+
+        Returns
+        -------
+        left, right : View
+            Same intrinsics and orientation; disparity = fx * B / z.
+        """
+        if not baseline_m > 0 or not math.isfinite(baseline_m):
+            raise InvalidInputError(f"stereo baseline must be positive metres, got {baseline_m!r}")
+        left = self.render()
+        right_pose = self.world_from_camera.copy()
+        right_pose[:3, 3] += baseline_m * self.world_from_camera[:3, 0]
+        return left, self.render(right_pose)
+
+    def view_poses(self, n):
+        """Poses of ``n`` views around the scene (override for a world-specific path).
+
+        The default moves the camera along an arc of +-20 degrees around the
+        point it looks at (at the median scene depth), keeping it level.
+        """
+        T = self.world_from_camera
+        view = self.render()
+        d = float(np.nanmedian(view.depth)) if np.isfinite(view.depth).any() else 5.0
+        target = T[:3, 3] + d * T[:3, 2]
+        angles = np.linspace(-math.radians(20), math.radians(20), n) if n > 1 else [0.0]
+        poses = []
+        for a in angles:
+            c, s = math.cos(a), math.sin(a)
+            R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+            M = np.eye(4)
+            M[:3, :3] = R
+            M[:3, 3] = target - R @ target
+            poses.append(M @ T)
+        return poses
+
+    def render_views(self, n):
+        """``n`` views around the scene with their poses (multi-view sets).
+
+        Returns
+        -------
+        list of View
+        """
+        if int(n) != n or n < 1:
+            raise InvalidInputError(f"views must be a positive integer, got {n!r}")
+        return [self.render(T) for T in self.view_poses(int(n))]
+
+    def project(self, points, view):
+        """Pixel coordinates and depth of world points in a view.
+
+        Parameters
+        ----------
+        points : array_like of shape (N, 3)
+        view : View
+
+        Returns
+        -------
+        uv : ndarray of shape (N, 2)
+            ``(col, row)`` in the package convention.
+        z : ndarray of shape (N,)
+            Depth along the optical axis (negative: behind the camera).
+        """
+        P = np.atleast_2d(np.asarray(points, np.float64))
+        cam = (np.linalg.inv(view.world_from_camera) @ np.c_[P, np.ones(len(P))].T)[:3].T
+        K = view.intrinsics
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = K.fx * cam[:, 0] / cam[:, 2] + K.cx
+            v = K.fy * cam[:, 1] / cam[:, 2] + K.cy
+        return np.stack([u, v], 1), cam[:, 2]
+
+    def camera_intrinsics(self, fov_deg):
+        """Centred intrinsics of the render size with a horizontal field of view."""
+        return CameraIntrinsics.from_fov(self.width, self.height, fov_deg)

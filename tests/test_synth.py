@@ -1,0 +1,182 @@
+"""make3d synth: the dataset writer, determinism, resume and bad input (issue 3)."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from make3d.cli.main import cli  # noqa: E402
+from make3d.core.training import truth_range  # noqa: E402
+from make3d.errors import FormatError, InvalidInputError  # noqa: E402
+from make3d.io.datasets import open_dataset  # noqa: E402
+from make3d.sim.synth import SynthOptions, generate, sample_seed  # noqa: E402
+
+SMALL = SynthOptions("outdoor", 48, 36)
+
+
+def _files(folder):
+    return {n: (folder / n).read_bytes() for n in sorted(os.listdir(folder))}
+
+
+def test_same_seed_byte_identical_any_jobs(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    generate(a, 4, SMALL, seed=3)
+    generate(b, 4, SMALL, seed=3, jobs=2)
+    generate(c, 4, SMALL, seed=4)
+    fa, fb = _files(a), _files(b)
+    assert fa == fb
+    assert fa["000001.png"] != _files(c)["000001.png"]
+    assert {"000000.png", "000000.depth.npy", "000000.depth.png", "000000.seg.png",
+            "000000.json", "dataset.json"} <= set(fa)
+
+
+def test_sample_depends_only_on_seed_and_index(tmp_path):
+    generate(tmp_path / "all", 3, SMALL, seed=1)
+    # rendering sample 2 in a fresh process-level world gives the same bytes
+    from make3d.sim import make_world
+    from make3d.sim.synth import render_sample, write_sample
+    (tmp_path / "one").mkdir()
+    with make_world("outdoor", width=48, height=36) as w:
+        s = sample_seed(1, 2)
+        main, extras, info = render_sample(w, s, SMALL)
+        write_sample(tmp_path / "one", 2, main, extras, info, SMALL, s)
+    for ext in ("png", "depth.npy", "json"):
+        assert (tmp_path / "one" / f"000002.{ext}").read_bytes() == \
+            (tmp_path / "all" / f"000002.{ext}").read_bytes()
+
+
+def test_reader_and_truth(tmp_path):
+    generate(tmp_path, 3, SynthOptions("outdoor", 64, 48), seed=0)
+    ds = open_dataset(f"synth:{tmp_path}")
+    assert len(ds) == 3
+    s = max(ds, key=lambda x: x.meta["sky"].mean())  # one that sees the sky
+    assert s.depth_kind == "z" and s.truth == "synthetic"
+    assert s.image.shape == (48, 64, 3) and s.depth.shape == (48, 64)
+    rec = json.loads((tmp_path / "000000.json").read_text())
+    assert rec["labels"]["background"] == "sky" and rec["files"]
+    sky = s.meta["sky"]
+    assert sky.any() and np.isnan(s.depth[sky]).all() and np.isfinite(s.depth[~sky]).all()
+    # the 16-bit PNG holds the same depth in millimetres
+    import cv2
+    mm = cv2.imread(s.meta["image_path"].replace(".png", ".depth.png"), cv2.IMREAD_UNCHANGED)
+    assert mm.dtype == np.uint16
+    fin = np.isfinite(s.depth) & (s.depth < 65.5)
+    assert np.abs(mm[fin] / 1000.0 - s.depth[fin]).max() <= 0.0005 + 1e-6
+    assert (mm[s.depth >= 65.5] == 65535).all()  # saturates, as make3d depth's PNG
+    assert (mm[np.isnan(s.depth)] == 0).all()
+    # training sees the sky as the farthest range
+    r = truth_range(s, max_range=80.0)
+    assert (r[sky] == 80.0).all()
+    near = ~sky & (s.depth < 50)  # range >= z: whatever is finite stays within the cap
+    assert np.isfinite(r[near]).all() and not (r[~sky] > 80).any()
+    assert np.isnan(truth_range(s)[sky]).all()
+
+
+def test_stereo_and_views_files(tmp_path):
+    generate(tmp_path, 1, SynthOptions("outdoor", 48, 36, stereo_baseline_m=0.12, views=2))
+    rec = json.loads((tmp_path / "000000.json").read_text())
+    assert rec["stereo"]["baseline_m"] == 0.12
+    for n in ("000000.right.png", "000000.right.depth.npy", "000000.view01.png",
+              "000000.view02.depth.npy"):
+        assert (tmp_path / n).is_file() and n in rec["files"]
+    assert len(rec["views"]) == 2 and np.asarray(rec["views"][0]["world_from_camera"]).shape == (4, 4)
+    right = np.load(tmp_path / "000000.right.depth.npy")
+    assert right.shape == (36, 48) and right.dtype == np.float32
+
+
+def test_resume_finishes_an_interrupted_run(tmp_path):
+    ref = tmp_path / "ref"
+    generate(ref, 4, SMALL, seed=2)
+    run = tmp_path / "run"
+    generate(run, 4, SMALL, seed=2)
+    # simulate a kill during sample 2 and 3: their JSON never written, a temp file left
+    for n in ("000002.json", "000003.json", "000003.png"):
+        os.remove(run / n)
+    (run / ".000003.depth.npy.abc.part").write_bytes(b"half")
+    with pytest.raises(FormatError, match="incomplete"):
+        open_dataset(f"synth:{run}")
+    with pytest.raises(FormatError, match="--resume"):
+        generate(run, 4, SMALL, seed=2)
+    with pytest.raises(InvalidInputError, match="seed"):
+        generate(run, 4, SMALL, seed=9, resume=True)
+    out = generate(run, 4, SMALL, seed=2, resume=True)
+    assert out["skipped"] == 2 and out["rendered"] == 2
+    assert _files(run) == _files(ref)
+    assert len(open_dataset(f"synth:{run}")) == 4
+
+
+def test_overwrite_starts_again(tmp_path):
+    generate(tmp_path, 2, SMALL, seed=0)
+    out = generate(tmp_path, 2, SMALL, seed=5, overwrite=True)
+    assert out["rendered"] == 2 and json.loads((tmp_path / "dataset.json").read_text())["seed"] == 5
+
+
+@pytest.mark.parametrize("kw, err, match", [
+    (dict(count=-1), InvalidInputError, "count"),
+    (dict(seed=-2), InvalidInputError, "seed"),
+    (dict(jobs=0), InvalidInputError, "jobs"),
+])
+def test_bad_arguments(tmp_path, kw, err, match):
+    args = dict(count=1, seed=0, jobs=1) | kw
+    with pytest.raises(err, match=match):
+        generate(tmp_path, args.pop("count"), SMALL, **args)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(world="moon"), "unknown world"),
+    (dict(width=100000, height=100000), "too large"),
+    (dict(detail=0), "detail"),
+    (dict(stereo_baseline_m=-0.1), "baseline"),
+])
+def test_bad_options(kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        SynthOptions(**kw)
+
+
+def test_cli_synth(runner, tmp_path):
+    out = tmp_path / "d"
+    r = runner.invoke(cli, ["--seed", "1", "synth", "outdoor", "--count", "2", "--size", "40x30",
+                            "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [d["index"] for d in sorted(lines, key=lambda d: d["index"])] == [0, 1]
+    assert "2 rendered" in r.stderr
+    assert len(open_dataset(f"synth:{out}")) == 2
+    # exists already: one line, exit 1
+    r = runner.invoke(cli, ["synth", "outdoor", "--count", "2", "--out", str(out)])
+    assert r.exit_code == 1 and "--resume" in r.stderr and "Traceback" not in r.output
+    r = runner.invoke(cli, ["--seed", "1", "synth", "outdoor", "--count", "3", "--size", "40x30",
+                            "--out", str(out), "--resume"])
+    assert r.exit_code == 0 and "1 rendered, 2 kept" in r.stderr
+
+
+@pytest.mark.parametrize("args, code, match", [
+    (["synth", "moon", "--count", "1"], 1, "unknown world"),
+    (["synth", "outdoor", "--count", "-3"], 1, "count"),
+    (["synth", "outdoor", "--count", "1", "--size", "big"], 2, "WIDTHxHEIGHT"),
+    (["synth", "outdoor", "--count", "1", "--size", "90000x90000"], 1, "too large"),
+    (["synth", "outdoor", "--count", "1", "--detail", "9"], 2, "detail"),
+])
+def test_cli_bad_input(runner, tmp_path, args, code, match):
+    r = runner.invoke(cli, args + ["--out", str(tmp_path / "x")])
+    assert r.exit_code == code, r.output
+    assert match in r.stderr and "Traceback" not in r.output
+
+
+def test_cli_unwritable_folder(runner, tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(blocker / "sub")])
+    assert r.exit_code == 1 and "cannot make folder" in r.stderr and "Traceback" not in r.output
+    # a folder without write permission (checked with os.access, as root may write anyway)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode: real(path, mode) and not (
+        str(path) == str(ro) and mode & os.W_OK))
+    r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(ro)])
+    assert r.exit_code == 1 and "not writable" in r.stderr
+    assert os.listdir(ro) == []
