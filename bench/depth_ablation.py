@@ -1,10 +1,13 @@
 """The seed's Table 2.1/2.2 ablation on our data, trained and tested on disjoint scenes.
 
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
+                                      [--extra-train synth:DIR ...] [--max-extra N]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
 grouped into folds by scene (leave-scene-out: no scene is in both the training and the test
 part of a fold); each fold trains every model on the other folds and tests on its own.
+--extra-train adds samples (e.g. make3d synth worlds) to the training part of every fold;
+they are never tested on.
 
 Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, as Make3D's C2):
   row prior (no features)   theta with the bias only, per row band; no MRF terms
@@ -42,7 +45,7 @@ def scene_folds(scenes, n_folds):
 
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
-         shared_penalty=1e-3, band_penalty=1e-2):
+         shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS
@@ -74,6 +77,17 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
             pw.append(pointwise_training_data(s, settings))
         print(f"\r  features {k + 1}/{len(samples)}", end="", file=sys.stderr)
     print(f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    extra_rows, extra_pw = [], []
+    for spec in extra_train:
+        ds = open_dataset(spec)
+        n = len(ds) if max_extra is None else min(len(ds), max_extra)
+        for i in range(n):
+            s = ds[i]
+            extra_rows.append(collect_scene_data(s, settings))
+            if pointwise:
+                extra_pw.append(pointwise_training_data(s, settings))
+            print(f"\r  extra training {spec} {i + 1}/{n}", end="", file=sys.stderr)
+        print(file=sys.stderr)
 
     fold = scene_folds([s.scene for s in samples], n_folds)
     methods = list(SEED_ROWS) if pointwise else list(SEED_ROWS)[:5]
@@ -83,16 +97,15 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         train = [i for i in range(len(samples)) if fold[i] != f]
         test = [i for i in range(len(samples)) if fold[i] == f]
         pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty)
-        full = train_depth_model([rows[i] for i in train], settings=settings, rng=seed, **pen)
-        prior_rows = []
-        for i in train:
-            r = rows[i]
-            prior_rows.append(type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}))
+        train_rows = [rows[i] for i in train] + extra_rows
+        full = train_depth_model(train_rows, settings=settings, rng=seed, **pen)
+        prior_rows = [type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}) for r in train_rows]
         prior = train_depth_model(prior_rows, settings=settings, rng=seed, **pen)
         pm = None
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
-            pm = fit_pointwise([pw[i][0] for i in train], [pw[i][1] for i in train], rng=seed)
+            pw_train = [pw[i] for i in train] + extra_pw
+            pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed)
         for i in test:
             s, sc = samples[i], scenes[i]
             group_of[len(sums[methods[0]])] = s.name.split("/")[0]
@@ -123,7 +136,8 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     per_set = {g: {m: summarise([x for k, x in enumerate(sums[m]) if group_of[k] == g])
                    for m in methods} for g in groups}
     if as_json:
-        print(json.dumps({"data": specs, "folds": n_folds, "photos": len(samples),
+        print(json.dumps({"data": specs, "extra_train": list(extra_train),
+                          "n_extra": len(extra_rows), "folds": n_folds, "photos": len(samples),
                           "rows": table, "per_dataset": per_set}))
     else:
         for title, tab in [("all", table)] + [(g, per_set[g]) for g in groups]:
@@ -144,10 +158,14 @@ if __name__ == "__main__":
     ap.add_argument("--max-images", type=int, default=None)
     ap.add_argument("--no-pointwise", action="store_true")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--extra-train", nargs="+", default=(),
+                    help="more training data for every fold (never tested on), e.g. synth:DIR")
+    ap.add_argument("--max-extra", type=int, default=None)
     ap.add_argument("--shared-penalty", type=float, default=1e-3,
                     help="L1 penalty of the shared regressor (see make3d.core.learning)")
     ap.add_argument("--band-penalty", type=float, default=1e-2,
                     help="L1 penalty of the row-band offsets")
     a = ap.parse_args()
     main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
-         shared_penalty=a.shared_penalty, band_penalty=a.band_penalty)
+         shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
+         extra_train=a.extra_train, max_extra=a.max_extra)

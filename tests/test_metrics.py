@@ -3,6 +3,7 @@ import pytest
 
 from make3d.core.camera import CameraIntrinsics, z_to_range
 from make3d.core.metrics import compare_to_truth, depth_errors, resample_to, summarise
+from make3d.errors import InvalidInputError
 
 
 def test_perfect_prediction_has_zero_error():
@@ -47,3 +48,21 @@ def test_resample_identity_and_shape():
     assert resample_to(p, (4, 5)) is not None
     np.testing.assert_array_equal(resample_to(p, (4, 5)), p)
     assert resample_to(p, (2, 3)).shape == (2, 3)
+
+
+def test_median_scaling_removes_a_global_scale():
+    # issue 3: transfer from synthetic streets to rooms is judged with and without scale
+    from make3d.core.camera import CameraIntrinsics
+    rng = np.random.default_rng(0)
+    truth = rng.uniform(1.0, 9.0, (30, 40))
+    k = CameraIntrinsics.from_fov(40, 30, 60)
+    wrong_scale = 3.0 * truth
+    plain = summarise([compare_to_truth(wrong_scale, truth, "z", k)])
+    scaled = summarise([compare_to_truth(wrong_scale, truth, "z", k, scale="median")])
+    assert plain["rel"] > 1.9 and scaled["rel"] < 1e-6
+    noisy = truth * np.exp(rng.normal(0, 0.1, truth.shape))
+    a = summarise([compare_to_truth(noisy, truth, "z", k)])
+    b = summarise([compare_to_truth(noisy, truth, "z", k, scale="median")])
+    assert abs(a["log10"] - b["log10"]) < 0.01  # already at scale: median scaling changes little
+    with pytest.raises(InvalidInputError, match="scale"):
+        compare_to_truth(noisy, truth, "z", k, scale="mean")

@@ -90,7 +90,7 @@ def resample_to(pred, shape):
 PROTOCOLS = {"c1": 70.0, "c2": 80.0, "all": None}
 
 
-def compare_to_truth(pred_z, truth, truth_kind, intrinsics, *, max_truth=None):
+def compare_to_truth(pred_z, truth, truth_kind, intrinsics, *, max_truth=None, scale="none"):
     """Error sums of a z-depth prediction against truth of either kind.
 
     The prediction is resampled to the truth's grid (Make3D's laser grid is
@@ -108,12 +108,19 @@ def compare_to_truth(pred_z, truth, truth_kind, intrinsics, *, max_truth=None):
         Of the photo (H, W).
     max_truth : float, optional
         Only truth below this counts (the C1/C2 protocols).
+    scale : {"none", "median"}
+        ``"median"`` multiplies the prediction by the median of truth /
+        prediction over the counted pixels first: the errors of the depth's
+        shape alone, without its overall scale (for models trained on another
+        kind of scene, e.g. synthetic streets tested on rooms).
 
     Returns
     -------
     dict
         As :func:`depth_errors`.
     """
+    if scale not in ("none", "median"):
+        raise InvalidInputError(f"scale must be 'none' or 'median', got {scale!r}")
     from make3d.core.camera import z_to_range
 
     pred = resample_to(pred_z, truth.shape)
@@ -125,4 +132,10 @@ def compare_to_truth(pred_z, truth, truth_kind, intrinsics, *, max_truth=None):
     if max_truth is not None:
         with np.errstate(invalid="ignore"):
             mask = np.asarray(truth) < max_truth
+    if scale == "median":
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.asarray(truth, np.float64) / pred
+            ok = np.isfinite(ratio) & (ratio > 0) & (True if mask is None else mask)
+        if ok.any():
+            pred = pred * np.median(ratio[ok])
     return depth_errors(pred, truth, mask)
