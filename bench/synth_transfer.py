@@ -37,7 +37,7 @@ def _rows_of(spec, settings, max_train):
     return rows
 
 
-def main(train_specs, test_specs, max_train=None, as_json=False, seed=0):
+def main(train_specs, test_specs, max_train=None, as_json=False, seed=0, max_points=2000):
     from threadpoolctl import threadpool_limits
 
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
@@ -57,9 +57,10 @@ def main(train_specs, test_specs, max_train=None, as_json=False, seed=0):
         results = []
         for spec in train_specs:
             rows = _rows_of(spec, settings, max_train)
-            full = train_depth_model(rows, settings=settings, rng=seed)
+            full = train_depth_model(rows, settings=settings, rng=seed, max_points=max_points)
             prior_rows = [type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}) for r in rows]
-            prior = train_depth_model(prior_rows, settings=settings, rng=seed)
+            prior = train_depth_model(prior_rows, settings=settings, rng=seed,
+                                      max_points=max_points)
             runs = {"row prior": (prior, ()), "row prior + MRF": (prior, TERMS),
                     "features only": (full, ()), "full PP-MRF": (full, TERMS)}
             sums = {(name, sc): [] for name in runs for sc in ("none", "median")}

@@ -42,7 +42,8 @@ def _pointwise_rows(args):
         return None
 
 
-def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs):
+def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
+                  max_points=4000):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
     parts = ["make3d"] + (["--seed", str(seed)] if seed else []) + ["train", *datasets,
                                                                      "--out", out_path]
@@ -52,6 +53,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
         parts += ["--max-images", str(max_images)]
     for scene in exclude_scene:
         parts += ["--exclude-scene", scene]
+    if max_points != 4000:
+        parts += ["--max-points", str(max_points)]
     if jobs != 1:
         parts += ["--jobs", str(jobs)]
     return " ".join(shlex.quote(str(a)) for a in parts)
@@ -67,10 +70,13 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Use at most this many images per dataset (the first ones).")
 @click.option("--exclude-scene", multiple=True,
               help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out tests.")
+@click.option("--max-points", type=click.IntRange(min=100), default=4000, show_default=True,
+              help="Training points drawn per image (memory: about 4 kB a point).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing model file.")
 @jobs_opt
 @click.pass_context
-def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, overwrite, jobs):
+def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, overwrite,
+          jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
@@ -123,9 +129,10 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, overwri
                err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
-                                     exclude_scene, jobs)}
+                                     exclude_scene, jobs, max_points)}
     try:
-        model = train_depth_model(rows, settings=settings, rng=seed, meta=meta)
+        model = train_depth_model(rows, settings=settings, rng=seed, meta=meta,
+                                  max_points=max_points)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)

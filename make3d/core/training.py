@@ -5,7 +5,7 @@ training rows; ``train_depth_model`` pools them and fits theta, phi and psi
 (:mod:`make3d.core.learning`), and optionally the point-wise MRF.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import logging
 import time
 
@@ -120,8 +120,25 @@ def collect_scene_data(sample, settings=None, *, max_range=None, scene=None):
                      E=scene.E[ky], y=y[ky], seconds=time.perf_counter() - t0)
 
 
+def _subsample_points(rows, max_points, rng):
+    """Rows with at most ``max_points`` training points each (uniform, seeded)."""
+    if max_points is None:
+        return rows
+    gen = np.random.default_rng(rng)
+    out = []
+    for r in rows:
+        n = len(r.log_range)
+        if n <= max_points:
+            out.append(r)
+            continue
+        keep = np.sort(gen.choice(n, max_points, replace=False))
+        out.append(replace(r, pts_sp=r.pts_sp[keep], row_frac=r.row_frac[keep],
+                           log_range=r.log_range[keep]))
+    return out
+
+
 def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalty=1e-3,
-                      band_penalty=1e-2, rng=0, meta=None):
+                      band_penalty=1e-2, rng=0, meta=None, max_points=None):
     """Fit theta_r, phi and psi on pooled training rows.
 
     Parameters
@@ -137,12 +154,16 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
     rng : int or Generator
     meta : dict, optional
         Extra metadata (training data names, command).
+    max_points : int, optional
+        Use at most this many points of each image (drawn uniformly with
+        ``rng``).  Memory grows as points x 524 features: about 4 kB a point,
+        so a few hundred photos need a cap (``make3d train`` uses 4000).
 
     Returns
     -------
     DepthModel
     """
-    rows = [r for r in rows if len(r.log_range)]
+    rows = _subsample_points([r for r in rows if len(r.log_range)], max_points, rng)
     if not rows:
         raise InvalidInputError("no training point has true depth; check the dataset")
     X = np.vstack([r.X[r.pts_sp] for r in rows])
@@ -166,6 +187,7 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         psi[0] = 2.0
     fit = {
         "train_points": int(len(target)),
+        "max_points_per_image": max_points,
         "train_images": len(rows),
         "train_log10_mae": float(np.mean(np.abs(pred - target)) / np.log(10)),
         "train_reliable_fraction": float(reliable.mean()),
