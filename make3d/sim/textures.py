@@ -160,8 +160,11 @@ def _foliage(rng, size):
 def _wood(rng, size):
     y = np.linspace(0, 1, size, endpoint=False)
     warp = periodic_noise(rng, size, 3, 2)
-    rings = 0.5 + 0.5 * np.sin(2 * np.pi * (8 * y[:, None] + 2.0 * warp))
-    return _colourise(rings, _jitter(rng, (0.35, 0.2, 0.1), 0.05), _jitter(rng, (0.7, 0.5, 0.3), 0.05))
+    rings = 0.5 + 0.5 * np.sin(2 * np.pi * (4 * y[:, None] + 0.8 * warp))
+    grain = periodic_noise(rng, size, 5, 16, 0.7)
+    level = 0.45 * rings + 0.55 * grain
+    return _colourise(level, _jitter(rng, (0.42, 0.27, 0.15), 0.05),
+                      _jitter(rng, (0.62, 0.45, 0.28), 0.05))
 
 
 def _carpet(rng, size):
