@@ -51,7 +51,8 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
     if method == "plane":
         write_planes(paths[".planes.npz"], labels=res.labels, alpha=res.alpha,
                      intrinsics=res.work_intrinsics, image_shape=d.shape,
-                     extra={"edges": res.edges, "y": res.y})
+                     extra={"edges": res.edges, "y": res.y},
+                     source=src)
     valid = np.isfinite(d)
     return {"input": str(src), "outputs": out, "width": int(d.shape[1]),
             "height": int(d.shape[0]), "focal_px": round(photo.intrinsics.fx, 3),

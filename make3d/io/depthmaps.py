@@ -426,7 +426,7 @@ class Planes:
             raise AttributeError(f"Planes has no field or extra array {name!r}") from None
 
 
-def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None):
+def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, source=None):
     """Write a piecewise-planar model to a compressed ``.npz``, atomically.
 
     Parameters
@@ -446,6 +446,9 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None):
         as they come under their names, which must be identifiers other
         than ``labels``, ``alpha`` and ``meta``.  Object arrays are refused
         (the file is read without pickle).
+    source : str or Path, optional
+        The photo the planes were estimated from, stored as ``meta["source"]``
+        (absolute), so ``make3d mesh`` finds its texture without a recompute.
 
     Raises
     ------
@@ -500,6 +503,8 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None):
             "make3d_version": make3d.__version__, "intrinsics": intrinsics.to_dict(),
             "image_shape": shape, "labels_shape": list(lab.shape), "num_planes": K,
             "extra": sorted(arrays)}
+    if source is not None:
+        meta["source"] = os.path.abspath(os.fspath(source))
     with atomic_write(path) as fh:
         np.savez_compressed(fh, labels=lab.astype(np.int32), alpha=a,
                             meta=np.array(json.dumps(meta)), **arrays)

@@ -1,0 +1,333 @@
+"""``make3d mesh``: textured 3D models from photos or from ``make3d depth`` plane files."""
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from make3d.cli.options import (expand_inputs, fail, focal_opts, json_opt, load_model_or_exit,
+                                model_opt, overwrite_opt, solver_opt)
+from make3d.core.mesh import OCCLUSION_GAP
+from make3d.errors import InvalidInputError, Make3DError
+
+FORMATS = ("glb", "gltf", "obj", "ply", "wrl")
+
+
+def is_planes_file(src):
+    """True for ``NAME.planes.npz`` (any ``.npz``): the input is a plane file, not a photo."""
+    return str(src).lower().endswith(".npz")
+
+
+def output_path(src, fmt, *, out_file=None, out_dir=None):
+    """Where the model of input ``src`` goes: ``out_file``, else ``NAME.fmt`` in ``out_dir``
+    or beside the input."""
+    from make3d.io.meshes import planes_stem
+
+    if out_file is not None:
+        return Path(out_file)
+    src = Path(src)
+    stem = planes_stem(src) if is_planes_file(src) else src.stem
+    folder = Path(out_dir) if out_dir else src.parent
+    return folder / f"{stem}.{fmt}"
+
+
+def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, photo=None):
+    """Planes and texture of one input: a plane file (no recompute) or a photo (runs depth).
+
+    Returns
+    -------
+    dict
+        ``labels``, ``alpha``, ``intrinsics`` (of the label grid), ``texture``
+        (the photo), ``texture_source``, ``sky_mask`` (or None),
+        ``occluded_pairs`` (or None), ``min_depth``, ``max_depth``.
+    """
+    import numpy as np
+
+    from make3d.core.model import DEFAULT_SETTINGS
+
+    if is_planes_file(src):
+        from make3d.io.depthmaps import read_planes
+        from make3d.io.meshes import texture_for_planes
+
+        pl = read_planes(src)
+        texture, source = texture_for_planes(src, pl, photo)
+        occluded = None
+        if "edges" in pl.extra and "occluded" in pl.extra:
+            e, o = np.asarray(pl.extra["edges"]), np.asarray(pl.extra["occluded"], bool)
+            if e.ndim == 2 and e.shape[1] == 2 and o.shape == (len(e),):
+                occluded = e[o]
+        sky = pl.extra.get("sky_mask")
+        if sky is not None and (sky.shape != pl.labels.shape or sky.dtype != bool):
+            raise InvalidInputError(f"{src}: its sky_mask is {sky.dtype} {sky.shape}, not a "
+                                    f"bool mask of the labels' shape {pl.labels.shape}; "
+                                    f"re-create the file")
+        return {"labels": pl.labels, "alpha": pl.alpha, "intrinsics": pl.intrinsics,
+                "texture": texture, "texture_source": source, "sky_mask": sky,
+                "occluded_pairs": occluded,
+                "min_depth": float(pl.meta.get("min_depth", DEFAULT_SETTINGS["min_depth"])),
+                "max_depth": float(pl.meta.get("max_depth", DEFAULT_SETTINGS["max_depth"]))}
+    from make3d.core.depth import estimate_depth
+    from make3d.io.images import read_image
+
+    ph = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
+    res = estimate_depth(ph.image, ph.intrinsics, model, solver=solver)
+    s = model.settings
+    return {"labels": res.labels, "alpha": res.alpha, "intrinsics": res.work_intrinsics,
+            "texture": ph.image, "texture_source": str(src), "sky_mask": None,
+            "occluded_pairs": None, "min_depth": float(s["min_depth"]),
+            "max_depth": float(s["max_depth"])}
+
+
+def _no_depth(src, max_depth):
+    return InvalidInputError(f"{src} has no valid depth: every superpixel is sky, behind the "
+                             f"camera or beyond {max_depth:g} m, so there is nothing to mesh")
+
+
+def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=False,
+            sky="backdrop", max_faces=None, grid_step=None, occlusion_gap=None,
+            texture_size=4096, photo=None, overwrite=False, model=None, solver="fast",
+            focal_px=None, fov_deg=None):
+    """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict."""
+    import numpy as np
+
+    from make3d.core.mesh import build_mesh, point_cloud_from_planes
+    from make3d.io.images import write_image
+    from make3d.io.meshes import output_files, write_mesh, write_point_cloud
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    groups = {"model": output_files(out, point_cloud=point_cloud)}
+    if preview is not None:
+        groups["preview"] = [Path(preview)]
+    if flythrough is not None:
+        groups["flythrough"] = [Path(flythrough) / f"{out.stem}_{i:04d}.png"
+                                for i in range(frames)]
+    src_real = os.path.realpath(src)
+    for files in groups.values():
+        for f in files:
+            if os.path.realpath(f) == src_real:
+                raise InvalidInputError(f"output {f} would replace the input {src}; choose "
+                                        f"another --out or --format")
+    todo = [g for g, files in groups.items()
+            if overwrite or not all(f.exists() for f in files)]
+    if not todo:
+        return {"input": str(src), "skipped": True,
+                "reason": "outputs exist (use --overwrite to replace them)"}
+
+    data = load_input(src, model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg,
+                      photo=photo)
+    t_load = time.perf_counter() - t0
+    kw = dict(sky=sky, sky_mask=data["sky_mask"], min_depth=data["min_depth"],
+              max_depth=data["max_depth"])
+    planes = (data["labels"], data["alpha"], data["intrinsics"])
+    summary = {"input": str(src), "texture": data["texture_source"]}
+    mesh = None
+    if not point_cloud or "preview" in todo or "flythrough" in todo:
+        mesh = build_mesh(*planes, max_faces=max_faces, step=grid_step,
+                          occlusion_gap=OCCLUSION_GAP if occlusion_gap is None
+                          else occlusion_gap, occluded_pairs=data["occluded_pairs"], **kw)
+        if not (~mesh.backdrop).any():
+            raise _no_depth(src, data["max_depth"])
+        summary.update(vertices=mesh.n_vertices, faces=mesh.n_faces,
+                       backdrop_faces=int(mesh.backdrop.sum()), grid_step=mesh.step,
+                       open_nodes=mesh.stats.get("open_nodes"),
+                       simplify=mesh.stats.get("simplify"))
+    written = {}
+    if "model" in todo:
+        if point_cloud:
+            cloud = point_cloud_from_planes(*planes, data["texture"], **kw)
+            if not (~cloud.backdrop).any():
+                raise _no_depth(src, data["max_depth"])
+            written["model"] = write_point_cloud(out, cloud)
+            summary["points"] = cloud.n_points
+        else:
+            written["model"] = write_mesh(out, mesh, data["texture"], texture_size=texture_size)
+    if "preview" in todo:
+        from make3d.sim.meshview import render_preview
+
+        write_image(groups["preview"][0], render_preview(mesh, data["texture"]))
+        written["preview"] = groups["preview"]
+    if "flythrough" in todo:
+        from make3d.sim.meshview import render_flythrough
+
+        done = []
+        try:
+            for path, rgb in zip(groups["flythrough"],
+                                 render_flythrough(mesh, data["texture"], frames)):
+                write_image(path, rgb)
+                done.append(path)
+        except BaseException:
+            for path in done:  # no partial sequence
+                path.unlink(missing_ok=True)
+            raise
+        written["flythrough"] = done
+    outputs = {g: [str(f) for f in files] for g, files in written.items()}
+    size = sum(os.path.getsize(f) for f in written.get("model", []))
+    summary.update(outputs=outputs, format=out.suffix.lower().lstrip("."),
+                   point_cloud=bool(point_cloud), bytes=int(size),
+                   load_seconds=round(t_load, 3),
+                   seconds=round(time.perf_counter() - t0, 3))
+    if mesh is not None and "model" in written and not point_cloud:
+        summary["depth_m"] = [round(float(np.min(mesh.vertices[:, 2])), 3),
+                              round(float(np.max(mesh.vertices[:, 2])), 3)]
+    return summary
+
+
+def _usage(message):
+    """A usage error: one line on stderr, exit status 2."""
+    fail(message)
+    sys.exit(2)
+
+
+def _makedirs(path, what):
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        fail(f"cannot create the {what} folder {path}: {exc.strerror or exc}")
+        sys.exit(1)
+    if not os.access(path, os.W_OK):
+        fail(f"the {what} folder {path} is not writable; choose another")
+        sys.exit(1)
+
+
+def _resolve_outputs(paths, out, preview, photo, flythrough):
+    """Check --out, --preview, --photo against the inputs and create the folders.
+
+    Returns ``(out_file, out_dir, preview_dir)``; usage errors exit 2 with one line.
+    """
+    from make3d.io.meshes import MESH_FORMATS
+
+    out_file = out_dir = preview_dir = None
+    if out is not None:
+        suffix = Path(out).suffix.lower()
+        if suffix in MESH_FORMATS:
+            out_file = Path(out)
+            if len(paths) > 1:
+                _usage(f"--out {out} names one file but there are {len(paths)} inputs; "
+                       f"give a folder")
+        elif Path(out).is_dir() or not suffix:
+            out_dir = Path(out)
+        else:
+            _usage(f"unknown mesh format {Path(out).suffix!r} in --out {out}; use one of "
+                   f"{', '.join(MESH_FORMATS)} (or a folder)")
+    if preview is not None:
+        p = Path(preview)
+        if len(paths) > 1 or p.is_dir() or not p.suffix:
+            if p.suffix:
+                _usage(f"--preview {preview}: with several inputs give a folder")
+            preview_dir = p
+        elif p.suffix.lower() != ".png":
+            _usage(f"--preview {preview}: the preview is a PNG; give a .png file name")
+    if photo is not None and len(paths) > 1 and not Path(photo).is_dir():
+        _usage("--photo names one file but there are several inputs; give a folder")
+    for folder, what in ((out_dir, "output"), (out_file.parent if out_file else None, "output"),
+                         (preview_dir, "preview"),
+                         (Path(preview).parent if preview and not preview_dir else None,
+                          "preview"),
+                         (Path(flythrough) if flythrough else None, "fly-through")):
+        if folder is not None and str(folder):
+            _makedirs(folder, what)
+    return out_file, out_dir, preview_dir
+
+
+@click.command(short_help="Textured 3D models (glb, gltf, obj, ply, wrl) from photos.")
+@click.argument("inputs", nargs=-1, required=True, metavar="PHOTO|PLANES... | -")
+@click.option("--out", "out", type=click.Path(), default=None,
+              help="Output file (.glb .gltf .obj .ply .wrl; one input) or folder "
+                   "(created if missing; default: beside each input).")
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default="glb", show_default=True,
+              help="Format when the output is named after the input.")
+@click.option("--photo", type=click.Path(exists=True), default=None,
+              help="Photo (or folder of photos NAME.jpg) to texture plane files with "
+                   "(default: found beside the plane file, or its depth preview).")
+@click.option("--sky", type=click.Choice(["drop", "backdrop"]), default="backdrop",
+              show_default=True,
+              help="Sky and beyond-range regions: leave out, or put on a far backdrop.")
+@click.option("--max-faces", type=click.IntRange(min=2), default=None,
+              help="At most this many triangles (quadric decimation if fast-simplification "
+                   "is installed, else a coarser grid).")
+@click.option("--grid-step", type=click.IntRange(min=1), default=None,
+              help="Vertex spacing in working-copy pixels (default: adapted to the size).")
+@click.option("--occlusion-gap", type=click.FloatRange(min=0.0), default=OCCLUSION_GAP,
+              show_default=True,
+              help="Relative depth gap above which neighbours are left apart as an occlusion.")
+@click.option("--point-cloud", is_flag=True, help="Write a coloured point cloud instead.")
+@click.option("--texture-size", type=click.IntRange(min=16), default=4096, show_default=True,
+              help="Longest side of the texture, pixels.")
+@click.option("--preview", type=click.Path(), default=None,
+              help="Render the model from a new viewpoint (15 degrees aside, a step forward) "
+                   "to this PNG (a folder for several inputs: NAME.view.png).")
+@click.option("--flythrough", type=click.Path(file_okay=False), default=None,
+              help="Render a looping fly-through into this folder (NAME_0000.png, ...).")
+@click.option("--frames", type=click.IntRange(min=1, max=10000), default=24,
+              show_default=True, help="Frames of the fly-through.")
+@model_opt
+@solver_opt
+@focal_opts
+@overwrite_opt
+@json_opt
+@click.pass_context
+def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap, point_cloud,
+         texture_size, preview, flythrough, frames, model_path, solver, focal_px, fov_deg,
+         overwrite, as_json):
+    """Build a textured 3D model of each PHOTO, or of each PLANES file from `make3d depth`.
+
+    Plane files (NAME.planes.npz) are meshed without recomputing depth; their
+    texture is the photo (--photo, NAME.jpg beside the file, or the photo half
+    of NAME.preview.png). Models are in metres, +Y up, with the photo's
+    camera at the origin looking down -Z (a camera node in glTF). `-` reads
+    input paths from stdin.
+
+    \b
+    Examples:
+      make3d mesh photo.jpg --out scene.glb --preview view.png
+      make3d depth *.jpg --out d/ && make3d mesh d/*.planes.npz --out models/
+      make3d mesh d/photo.planes.npz --format wrl --flythrough fly/ --frames 36
+    """
+    paths = expand_inputs(inputs)
+    if not paths:
+        _usage("no inputs given")
+    if max_faces is not None and grid_step is not None:
+        _usage("give --max-faces or --grid-step, not both")
+    out_file, out_dir, preview_dir = _resolve_outputs(paths, out, preview, photo, flythrough)
+    model = None
+    if any(not is_planes_file(p) for p in paths):
+        model = load_model_or_exit(model_path)
+    verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
+
+    failed = 0
+    for k, src in enumerate(paths, 1):
+        prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 else ""
+        target = output_path(src, fmt, out_file=out_file, out_dir=out_dir)
+        view = (preview_dir / f"{target.stem}.view.png") if preview_dir else preview
+        try:
+            r = run_one(src, out=target, preview=view, flythrough=flythrough, frames=frames,
+                        point_cloud=point_cloud, sky=sky, max_faces=max_faces,
+                        grid_step=grid_step, occlusion_gap=occlusion_gap,
+                        texture_size=texture_size, photo=photo, overwrite=overwrite,
+                        model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg)
+        except Make3DError as exc:
+            msg = str(exc)
+            r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
+        except MemoryError:
+            r = {"input": str(src), "error": "out of memory; try --max-faces or a smaller photo"}
+        if "error" in r:
+            failed += 1
+            fail(r["error"])
+        elif r.get("skipped"):
+            if verbosity >= 0:
+                click.echo(f"{prefix}{src}: skipped, {r['reason']}", err=True)
+        elif verbosity >= 0:
+            what = (f"{r['points']} points" if "points" in r
+                    else f"{r.get('faces', 0)} faces, {r.get('vertices', 0)} vertices")
+            where = ", ".join(f for fs in r["outputs"].values() for f in fs[:1])
+            click.echo(f"{prefix}{src}: {what} -> {where} ({r['bytes'] / 1e6:.1f} MB), "
+                       f"{r['seconds']:.2f} s", err=True)
+        if as_json:
+            click.echo(json.dumps(r))
+            sys.stdout.flush()
+    if failed:
+        sys.exit(1)

@@ -1,0 +1,1083 @@
+"""Textured 3D models from the plane MRF: planes -> vertices, faces and texture coordinates.
+
+A plane file (or :class:`~make3d.core.depth.DepthResult`) gives, on the
+working copy's pixel grid, a superpixel label per pixel and a plane
+``alpha[k]`` per superpixel (``z = 1 / ((x, y, 1) @ alpha)`` with
+``x = (col - cx) / fx``, ``y = (row - cy) / fy``).  :func:`mesh_from_planes`
+turns that into a triangle mesh:
+
+1. A vertex grid at pixel *corners*, every ``step`` pixels (``step`` adapts
+   to the image so the grid has at most ``max_cells`` cells, see
+   :func:`grid_step`).  Each grid cell takes the superpixel of its centre
+   pixel and becomes two triangles on that superpixel's plane.
+2. At a grid node, every superpixel of the (up to four) cells around it
+   gives a candidate vertex on its own plane, on the node's ray.  Candidates
+   of superpixels that meet there are merged into one shared vertex (no
+   cracks between connected neighbours) when their depths agree: the
+   relative gap ``|z_i - z_j| / min(z_i, z_j)`` at the node is at most
+   ``occlusion_gap`` (default :data:`OCCLUSION_GAP`).  Where the gap is
+   larger the boundary is an occlusion and each side keeps its own vertex, so
+   no "rubber sheet" is stretched across the depth jump.  Because the
+   decision is made per node, a boundary whose planes meet at one end (a
+   fold) and part at the other is closed where they meet and open where they
+   do not.  A merged vertex sits at the mean depth of its candidates, still
+   on the node's ray.
+3. Cells with no plane (label -1, ``sky_mask``) or whose plane is behind the
+   camera or beyond ``max_depth`` at a corner are *sky*: left out
+   (``sky="drop"``) or put on a fronto-parallel backdrop at
+   ``backdrop_depth`` (``sky="backdrop"``), a sheet of its own that shares no
+   vertex with the scene.
+
+Every vertex lies on the ray of the pixel corner it was made for, so the
+texture coordinate of a vertex is simply its position in the photo
+(:func:`project_uv` recomputes it for moved vertices, e.g. after
+:func:`simplify_mesh`), and the model seen from the photo's camera is the
+photo.  Faces are wound counter-clockwise as seen from the camera, so their
+normals point toward it.
+
+Frames: meshes here are in the OpenCV camera frame of the photo (x right,
+y down, z forward, metres).  File formats want +Y up: :func:`to_y_up`
+(``diag(1, -1, -1)``, a rotation by 180 degrees about x) gives the glTF
+frame in which the camera sits at the origin looking down -Z.
+"""
+
+from dataclasses import dataclass, field
+import logging
+import math
+
+import numpy as np
+
+from make3d.core.camera import CameraIntrinsics
+from make3d.errors import DependencyNotInstalled, InvalidInputError
+
+__all__ = ["SKY_MODES", "OCCLUSION_GAP", "MAX_CELLS", "SceneMesh", "PointCloud", "grid_step",
+           "mesh_from_planes", "point_cloud_from_planes", "project_uv", "sample_colors",
+           "simplify_mesh", "build_mesh", "to_y_up", "Y_UP_FROM_CV", "planes_from_depth",
+           "occlusion_edges", "spanning_faces", "sample_surface", "depth_points",
+           "TrueSurface", "surface_distances"]
+
+log = logging.getLogger(__name__)
+
+#: What to do with sky and beyond-range cells.
+SKY_MODES = ("drop", "backdrop")
+#: Relative depth gap at a vertex above which two superpixels are taken as
+#: an occlusion (not joined).  The MRF's connectivity term makes connected
+#: neighbours meet exactly at their boundary points, so their gap at the
+#: grid nodes nearby is a few percent at most; real occlusions in photos are
+#: jumps of tens of percent.
+OCCLUSION_GAP = 0.1
+#: Default cell budget of the vertex grid (two triangles per cell): a
+#: 640 x 480 working copy gets a grid step of 3 pixels, about 68k faces
+#: (1.5 MB of glTF geometry, 3.5 MB as OBJ text).
+MAX_CELLS = 40_000
+#: Rotation from the OpenCV camera frame to the +Y-up (glTF) frame.
+Y_UP_FROM_CV = np.diag([1.0, -1.0, -1.0])
+Y_UP_FROM_CV.flags.writeable = False
+
+
+@dataclass(eq=False)
+class SceneMesh:
+    """A triangle mesh of a photo, in the photo's camera frame.
+
+    Attributes
+    ----------
+    vertices : ndarray of shape (N, 3), float64
+        Metres, OpenCV camera frame (x right, y down, z forward).
+    faces : ndarray of shape (M, 3), int64
+        Counter-clockwise seen from the camera (normals toward it).
+    uv : ndarray of shape (N, 2), float64
+        Texture coordinates in [0, 1]: ``u`` left to right, ``v`` bottom to
+        top of the photo (the OpenGL / trimesh convention).
+    intrinsics : CameraIntrinsics
+        Camera of the label grid the mesh was made on (any resolution of the
+        photo works for texturing: UVs are relative).
+    backdrop : ndarray of shape (M,), bool
+        Faces on the sky backdrop.
+    step : int
+        Grid step in label pixels (0 if the mesh was simplified).
+    stats : dict
+        Counts from the construction (cells, joined and open boundary nodes).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    intrinsics: CameraIntrinsics
+    backdrop: np.ndarray
+    step: int = 0
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self):
+        return int(len(self.vertices))
+
+    @property
+    def n_faces(self):
+        return int(len(self.faces))
+
+    def face_normals(self):
+        """Unit normals (M, 3) of the faces, from their winding."""
+        v = self.vertices[self.faces]
+        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        return n / np.where(norm > 0, norm, 1.0)
+
+
+@dataclass(eq=False)
+class PointCloud:
+    """Coloured points of a photo, in the photo's camera frame.
+
+    Attributes
+    ----------
+    points : ndarray of shape (N, 3), float64
+        Metres, OpenCV camera frame.
+    colors : ndarray of shape (N, 3), uint8
+        RGB.
+    intrinsics : CameraIntrinsics
+        Of the label grid.
+    backdrop : ndarray of shape (N,), bool
+        Points on the sky backdrop.
+    step : int
+        Sampling step in label pixels.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    intrinsics: CameraIntrinsics
+    backdrop: np.ndarray
+    step: int = 1
+
+    @property
+    def n_points(self):
+        return int(len(self.points))
+
+
+def to_y_up(points):
+    """Points from the OpenCV camera frame to the +Y-up frame of glTF.
+
+    Parameters
+    ----------
+    points : array_like of shape (N, 3)
+
+    Returns
+    -------
+    ndarray of shape (N, 3), float64
+        ``(x, -y, -z)``: x right, y up, the camera looking down -z.
+
+    Examples
+    --------
+    >>> to_y_up([[1.0, 2.0, 3.0]]).tolist()
+    [[1.0, -2.0, -3.0]]
+    """
+    return np.asarray(points, dtype=np.float64) @ Y_UP_FROM_CV.T
+
+
+def grid_step(height, width, max_cells=MAX_CELLS):
+    """Smallest grid step (pixels) whose grid on ``height`` x ``width`` has <= ``max_cells`` cells.
+
+    Examples
+    --------
+    >>> grid_step(480, 640, 40_000)
+    3
+    >>> grid_step(480, 640, 10**6)
+    1
+    """
+    if height < 1 or width < 1:
+        raise InvalidInputError(f"grid size must be positive, got {width}x{height}")
+    if not max_cells >= 1:
+        raise InvalidInputError(f"max_cells must be at least 1, got {max_cells}")
+    s = max(1, int(math.floor(math.sqrt(height * width / max_cells))))
+    while math.ceil(height / s) * math.ceil(width / s) > max_cells:
+        s += 1
+    return s
+
+
+def _check_planes(labels, alpha, intrinsics):
+    lab = np.asarray(labels)
+    if lab.ndim != 2 or not np.issubdtype(lab.dtype, np.integer):
+        raise InvalidInputError(f"labels must be an (h, w) integer array, got shape "
+                                f"{lab.shape} and dtype {lab.dtype}")
+    a = np.asarray(alpha, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InvalidInputError(f"alpha must be (K, 3), got {a.shape=}")
+    if not np.isfinite(a).all():
+        raise InvalidInputError("alpha must be finite; give planes with no estimate the "
+                                "label -1 instead")
+    if lab.size and int(lab.max()) >= len(a):
+        raise InvalidInputError(f"labels go up to {int(lab.max())} but there are only "
+                                f"{len(a)} planes")
+    if not isinstance(intrinsics, CameraIntrinsics):
+        raise InvalidInputError(f"intrinsics must be a CameraIntrinsics, got "
+                                f"{type(intrinsics).__name__}")
+    h, w = lab.shape
+    if (intrinsics.width, intrinsics.height) != (w, h):
+        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
+                                f"{intrinsics.width}x{intrinsics.height}; pass the "
+                                f"intrinsics of the label grid (the working copy)")
+    return lab, a
+
+
+def _check_sky(sky, sky_mask, shape, min_depth, max_depth, backdrop_depth):
+    if sky not in SKY_MODES:
+        raise InvalidInputError(f"sky must be one of {SKY_MODES}, got {sky!r}")
+    if not (0 <= min_depth < max_depth and math.isfinite(max_depth)):
+        raise InvalidInputError(f"need 0 <= min_depth < max_depth < inf, got "
+                                f"min_depth={min_depth}, max_depth={max_depth}")
+    if backdrop_depth is None:
+        backdrop_depth = max_depth
+    if not (backdrop_depth > 0 and math.isfinite(backdrop_depth)):
+        raise InvalidInputError(f"backdrop_depth must be positive metres, got {backdrop_depth}")
+    if sky_mask is not None:
+        sky_mask = np.asarray(sky_mask)
+        if sky_mask.shape != shape or sky_mask.dtype != np.bool_:
+            raise InvalidInputError(f"sky_mask must be a bool array of the labels' shape "
+                                    f"{shape}, got {sky_mask.dtype} {sky_mask.shape}")
+    return sky_mask, float(backdrop_depth)
+
+
+def _grid_lines(n, step):
+    """Corner positions 0, step, 2 step, ..., n (the last cell may be thinner)."""
+    return np.unique(np.r_[np.arange(0, n, step), n]).astype(np.int64)
+
+
+def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELLS,
+                     occlusion_gap=OCCLUSION_GAP, sky="drop", sky_mask=None,
+                     min_depth=0.0, max_depth=80.0, backdrop_depth=None,
+                     occluded_pairs=None):
+    """Triangle mesh of a piecewise-planar depth model (see the module notes).
+
+    Parameters
+    ----------
+    labels : ndarray of shape (h, w), int
+        Superpixel per pixel, ``0..K-1``; -1 = no plane (sky).
+    alpha : ndarray of shape (K, 3)
+        Plane parameters in the camera frame, 1/metres
+        (``range = 1 / (ray @ alpha)`` along unit rays).
+    intrinsics : CameraIntrinsics
+        Of the ``w`` x ``h`` label grid.
+    step : int, optional
+        Grid step in pixels; default :func:`grid_step` of ``max_cells``.
+    max_cells : int, optional
+        Cell budget for the default step.
+    occlusion_gap : float, optional
+        Largest relative depth gap at a vertex at which two superpixels are
+        joined; ``inf`` joins every neighbour, 0 only exactly equal depths.
+    sky : {"drop", "backdrop"}
+        Leave sky / beyond-range cells out, or put them on a backdrop.
+    sky_mask : ndarray of shape (h, w), bool, optional
+        Pixels that are sky whatever their plane says.
+    min_depth, max_depth : float, optional
+        z-depths (metres) are clipped up to ``min_depth``; a cell with a
+        corner beyond ``max_depth`` (or behind the camera) is sky.
+    backdrop_depth : float, optional
+        z of the backdrop, metres (default ``max_depth``).
+    occluded_pairs : array_like of shape (P, 2), int, optional
+        Superpixel pairs never to join (occlusion boundaries known from
+        elsewhere, e.g. stored in the plane file).
+
+    Returns
+    -------
+    SceneMesh
+
+    Raises
+    ------
+    InvalidInputError
+        For wrong shapes or values of the arguments.
+
+    Examples
+    --------
+    Two superpixels on one plane at z = 2 m share their boundary vertices:
+
+    >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    >>> lab = np.zeros((6, 8), np.int32); lab[:, 4:] = 1
+    >>> m = mesh_from_planes(lab, [[0, 0, 0.5], [0, 0, 0.5]], k, step=2)
+    >>> m.n_vertices, m.n_faces, float(m.vertices[:, 2].max())
+    (20, 24, 2.0)
+
+    Put the right one at 4 m: the boundary opens (4 more vertices, one per
+    boundary node):
+
+    >>> mesh_from_planes(lab, [[0, 0, 0.5], [0, 0, 0.25]], k, step=2).n_vertices
+    24
+    """
+    lab, alpha = _check_planes(labels, alpha, intrinsics)
+    h, w = lab.shape
+    sky_mask, bz = _check_sky(sky, sky_mask, (h, w), min_depth, max_depth, backdrop_depth)
+    if not occlusion_gap >= 0:
+        raise InvalidInputError(f"occlusion_gap must be >= 0, got {occlusion_gap}")
+    s = grid_step(h, w, max_cells) if step is None else int(step)
+    if s < 1:
+        raise InvalidInputError(f"step must be a positive number of pixels, got {step}")
+    K = len(alpha)
+    k = intrinsics
+
+    rows, cols = _grid_lines(h, s), _grid_lines(w, s)
+    nr, nc = len(rows), len(cols)
+    # pixel corner (row i, col j) is image point (j - 0.5, i - 0.5)
+    xn = (cols - 0.5 - k.cx) / k.fx
+    yn = (rows - 0.5 - k.cy) / k.fy
+    mid_r = (rows[:-1] + rows[1:] - 1) // 2
+    mid_c = (cols[:-1] + cols[1:] - 1) // 2
+    cell_lab = lab[mid_r[:, None], mid_c[None, :]].ravel().astype(np.int64)
+    nrc, ncc = nr - 1, nc - 1
+    tl = (np.arange(nrc)[:, None] * nc + np.arange(ncc)[None, :]).ravel()
+    corners = np.stack([tl, tl + 1, tl + nc + 1, tl + nc], axis=1)  # TL TR BR BL
+    cr, cc = corners // nc, corners % nc
+
+    if K:
+        a = alpha[np.clip(cell_lab, 0, None)]
+        denom = (a[:, 0:1] * xn[cc] + a[:, 1:2] * yn[cr] + a[:, 2:3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = 1.0 / denom
+        ok = np.isfinite(z) & (z > 0) & (z <= max_depth)
+    else:
+        z = np.full(corners.shape, np.nan)
+        ok = np.zeros(corners.shape, bool)
+    is_sky = cell_lab < 0
+    if sky_mask is not None:
+        is_sky |= sky_mask[mid_r[:, None], mid_c[None, :]].ravel()
+    scene = ~is_sky & ok.all(axis=1)
+    z = np.maximum(z, min_depth)
+
+    verts, uvs, faces, backdrop = [], [], [], []
+    stats = {"cells": int(len(cell_lab)), "scene_cells": int(scene.sum()),
+             "sky_cells": int((~scene).sum()), "joined_nodes": 0, "open_nodes": 0}
+    uv_u = cols / w
+    uv_v = 1.0 - rows / h
+
+    if scene.any():
+        sc = np.flatnonzero(scene)
+        sl = cell_lab[sc]
+        node = corners[sc]                                        # (S, 4)
+        key = node * K + sl[:, None]
+        ukey, first, cand = np.unique(key.ravel(), return_index=True, return_inverse=True)
+        cand = cand.reshape(node.shape)
+        cz = z[sc].ravel()[first]
+        cnode = ukey // K
+        clab = ukey % K
+        # neighbouring scene cells with different superpixels: shared corners
+        grid = np.full(nrc * ncc, -1, np.int64)
+        grid[sc] = np.arange(len(sc))
+        grid = grid.reshape(nrc, ncc)
+        pa, pb = [], []
+        # (slice of A, slice of B, [(corner of A, corner of B), ...])
+        for da, db, shared in (
+                ((slice(None), slice(None, -1)), (slice(None), slice(1, None)),
+                 [(1, 0), (2, 3)]),                                 # right neighbour
+                ((slice(None, -1), slice(None)), (slice(1, None), slice(None)),
+                 [(3, 0), (2, 1)]),                                 # lower neighbour
+                ((slice(None, -1), slice(None, -1)), (slice(1, None), slice(1, None)),
+                 [(2, 0)]),                                         # lower right
+                ((slice(None, -1), slice(1, None)), (slice(1, None), slice(None, -1)),
+                 [(3, 1)])):                                        # lower left
+            A = grid[da].ravel()
+            B = grid[db].ravel()
+            m = (A >= 0) & (B >= 0)
+            A, B = A[m], B[m]
+            m = sl[A] != sl[B]
+            A, B = A[m], B[m]
+            for ca, cb in shared:
+                pa.append(cand[A, ca])
+                pb.append(cand[B, cb])
+        pa = np.concatenate(pa) if pa else np.zeros(0, np.int64)
+        pb = np.concatenate(pb) if pb else np.zeros(0, np.int64)
+        # each node pair appears once per cell pair sharing it: dedupe
+        if len(pa):
+            pair = np.unique(np.stack([np.minimum(pa, pb), np.maximum(pa, pb)], 1), axis=0)
+            pa, pb = pair[:, 0], pair[:, 1]
+        za, zb = cz[pa], cz[pb]
+        gap = np.abs(za - zb) / np.minimum(za, zb)
+        join = gap <= occlusion_gap
+        if occluded_pairs is not None and len(pa):
+            op = np.asarray(occluded_pairs, dtype=np.int64).reshape(-1, 2)
+            okey = np.minimum(op[:, 0], op[:, 1]) * K + np.maximum(op[:, 0], op[:, 1])
+            la, lb = clab[pa], clab[pb]
+            join &= ~np.isin(np.minimum(la, lb) * K + np.maximum(la, lb), okey)
+        stats["joined_nodes"] = int(join.sum())
+        stats["open_nodes"] = int((~join).sum())
+        comp = _components(len(ukey), pa[join], pb[join])
+        nv = int(comp.max()) + 1
+        cnt = np.bincount(comp, minlength=nv)
+        vz = np.bincount(comp, weights=cz, minlength=nv) / cnt
+        vnode = np.zeros(nv, np.int64)
+        vnode[comp] = cnode
+        vr, vc = vnode // nc, vnode % nc
+        verts.append(np.stack([xn[vc] * vz, yn[vr] * vz, vz], axis=1))
+        uvs.append(np.stack([uv_u[vc], uv_v[vr]], axis=1))
+        f = comp[cand]
+        faces.append(_quads_to_triangles(f))
+        backdrop.append(np.zeros(2 * len(f), bool))
+
+    if sky == "backdrop" and (~scene).any():
+        bc = np.flatnonzero(~scene)
+        node = corners[bc]
+        unode, inv = np.unique(node.ravel(), return_inverse=True)
+        vr, vc = unode // nc, unode % nc
+        offset = sum(len(v) for v in verts)
+        verts.append(np.stack([xn[vc] * bz, yn[vr] * bz, np.full(len(unode), bz)], axis=1))
+        uvs.append(np.stack([uv_u[vc], uv_v[vr]], axis=1))
+        faces.append(_quads_to_triangles(inv.reshape(node.shape) + offset))
+        backdrop.append(np.ones(2 * len(bc), bool))
+
+    if not verts:
+        return SceneMesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2)),
+                         intrinsics, np.zeros(0, bool), s, stats)
+    return SceneMesh(np.concatenate(verts), np.concatenate(faces).astype(np.int64),
+                     np.concatenate(uvs), intrinsics, np.concatenate(backdrop), s, stats)
+
+
+def _quads_to_triangles(q):
+    """(n, 4) corner indices TL TR BR BL -> (2n, 3) triangles, counter-clockwise from the camera.
+
+    In the OpenCV frame (y down) the camera sees TL, BL, BR counter-clockwise.
+    """
+    tri = np.empty((2 * len(q), 3), np.int64)
+    tri[0::2] = q[:, [0, 3, 2]]
+    tri[1::2] = q[:, [0, 2, 1]]
+    return tri
+
+
+def _components(n, a, b):
+    """Connected-component id (0..C-1, in order of first appearance) of n nodes joined by (a, b)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(a) == 0:
+        return np.arange(n, dtype=np.int64)
+    g = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n)).tocsr()
+    _, comp = connected_components(g, directed=False)
+    # renumber in order of first appearance so vertex order follows the grid
+    _, first, inv = np.unique(comp, return_index=True, return_inverse=True)
+    order = np.argsort(np.argsort(first))
+    return order[inv].astype(np.int64)
+
+
+def point_cloud_from_planes(labels, alpha, intrinsics, image, *, step=None,
+                            max_points=400_000, sky="drop", sky_mask=None, min_depth=0.0,
+                            max_depth=80.0, backdrop_depth=None):
+    """Coloured 3D points at pixel centres of a piecewise-planar depth model.
+
+    Parameters
+    ----------
+    labels, alpha, intrinsics
+        As in :func:`mesh_from_planes`.
+    image : ndarray of shape (H, W, 3)
+        The photo (any resolution with the labels' field of view), float in
+        [0, 1] or uint8.
+    step : int, optional
+        Take every ``step``-th pixel; default: all pixels if there are at
+        most ``max_points``, else the smallest step that fits.
+    sky, sky_mask, min_depth, max_depth, backdrop_depth
+        As in :func:`mesh_from_planes`.
+
+    Returns
+    -------
+    PointCloud
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(4, 3, 60.0)
+    >>> pc = point_cloud_from_planes(np.zeros((3, 4), np.int32), [[0, 0, 0.5]], k,
+    ...                              np.ones((3, 4, 3)))
+    >>> pc.n_points, pc.points[:, 2].tolist()[:2], pc.colors[0].tolist()
+    (12, [2.0, 2.0], [255, 255, 255])
+    """
+    lab, alpha = _check_planes(labels, alpha, intrinsics)
+    h, w = lab.shape
+    sky_mask, bz = _check_sky(sky, sky_mask, (h, w), min_depth, max_depth, backdrop_depth)
+    s = grid_step(h, w, max_points) if step is None else int(step)
+    if s < 1:
+        raise InvalidInputError(f"step must be a positive number of pixels, got {step}")
+    k = intrinsics
+    r = np.arange(s // 2, h, s)
+    c = np.arange(s // 2, w, s)
+    R, C = np.meshgrid(r, c, indexing="ij")
+    R, C = R.ravel(), C.ravel()
+    L = lab[R, C].astype(np.int64)
+    x = (C - k.cx) / k.fx
+    y = (R - k.cy) / k.fy
+    if len(alpha):
+        a = alpha[np.clip(L, 0, None)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = 1.0 / (a[:, 0] * x + a[:, 1] * y + a[:, 2])
+        ok = np.isfinite(z) & (z > 0) & (z <= max_depth) & (L >= 0)
+    else:
+        z = np.full(len(L), np.nan)
+        ok = np.zeros(len(L), bool)
+    if sky_mask is not None:
+        ok &= ~sky_mask[R, C]
+    z = np.where(ok, np.maximum(z, min_depth), bz)
+    keep = ok | (sky == "backdrop")
+    pts = np.stack([x * z, y * z, z], axis=1)[keep]
+    uv = np.stack([(C + 0.5) / w, 1.0 - (R + 0.5) / h], axis=1)[keep]
+    return PointCloud(pts, sample_colors(image, uv), intrinsics, ~ok[keep], s)
+
+
+def project_uv(vertices, intrinsics):
+    """Texture coordinates of camera-frame points: where the photo's camera sees them.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (N, 3)
+        OpenCV camera frame, z > 0.
+    intrinsics : CameraIntrinsics
+        Of a ``w`` x ``h`` image covering the photo's field of view.
+
+    Returns
+    -------
+    uv : ndarray of shape (N, 2), float64
+        ``u = (col + 0.5) / w``, ``v = 1 - (row + 0.5) / h``.
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(4, 2, 90.0)
+    >>> project_uv([[0.0, 0.0, 1.0]], k).tolist()
+    [[0.5, 0.5]]
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    k = intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = k.fx * v[:, 0] / v[:, 2] + k.cx
+        row = k.fy * v[:, 1] / v[:, 2] + k.cy
+    return np.stack([(col + 0.5) / k.width, 1.0 - (row + 0.5) / k.height], axis=1)
+
+
+def sample_colors(image, uv):
+    """RGB of the photo at texture coordinates (bilinear).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+        float in [0, 1] or uint8.
+    uv : ndarray of shape (N, 2)
+        As in :class:`SceneMesh` (v up).
+
+    Returns
+    -------
+    ndarray of shape (N, 3), uint8
+    """
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise InvalidInputError(f"image must be (H, W, 3) RGB, got {img.shape=}")
+    if img.dtype != np.uint8:
+        img = (np.clip(np.nan_to_num(img.astype(np.float32)), 0, 1) * 255 + 0.5).astype(np.uint8)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    H, W = img.shape[:2]
+    if len(uv) == 0:
+        return np.zeros((0, 3), np.uint8)
+    x = np.clip(uv[:, 0] * W - 0.5, 0, W - 1)
+    y = np.clip((1.0 - uv[:, 1]) * H - 0.5, 0, H - 1)
+    x0 = np.minimum(x.astype(np.int64), max(W - 2, 0))
+    y0 = np.minimum(y.astype(np.int64), max(H - 2, 0))
+    x1, y1 = np.minimum(x0 + 1, W - 1), np.minimum(y0 + 1, H - 1)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    top = img[y0, x0] * (1 - fx) + img[y0, x1] * fx
+    bottom = img[y1, x0] * (1 - fx) + img[y1, x1] * fx
+    return np.clip(top * (1 - fy) + bottom * fy + 0.5, 0, 255).astype(np.uint8)
+
+
+def _fast_simplification():
+    try:
+        import fast_simplification
+    except ImportError:
+        return None
+    return fast_simplification
+
+
+def simplify_mesh(mesh, max_faces):
+    """Quadric edge-collapse decimation to at most ``max_faces`` faces, UVs re-projected.
+
+    Scene and backdrop are decimated separately, in proportion to their face
+    counts, so they stay apart.  Decimation only collapses edges, so open
+    (occlusion) boundaries stay open; vertices move, and their texture
+    coordinates are recomputed by projection into the photo
+    (:func:`project_uv`), which is exact for any point of the model.
+
+    Parameters
+    ----------
+    mesh : SceneMesh
+    max_faces : int
+
+    Returns
+    -------
+    SceneMesh
+        With ``step = 0``.
+
+    Raises
+    ------
+    DependencyNotInstalled
+        If ``fast-simplification`` is not installed.
+    InvalidInputError
+        If ``max_faces`` is below 2.
+    """
+    fs = _fast_simplification()
+    if fs is None:
+        raise DependencyNotInstalled("quadric decimation needs fast-simplification; run: "
+                                     "pip install fast-simplification (or use "
+                                     "simplify='grid')")
+    max_faces = int(max_faces)
+    if max_faces < 2:
+        raise InvalidInputError(f"max_faces must be at least 2, got {max_faces}")
+    if mesh.n_faces <= max_faces:
+        return mesh
+    verts, faces, back = [], [], []
+    offset = 0
+    for flag in (False, True):
+        sel = mesh.backdrop == flag
+        if not sel.any():
+            continue
+        f = mesh.faces[sel]
+        used, inv = np.unique(f.ravel(), return_inverse=True)
+        v = mesh.vertices[used]
+        f = inv.reshape(-1, 3)
+        target = max(1, int(max_faces * len(f) / mesh.n_faces))
+        for _ in range(3):  # the library may stop a few faces above the target
+            if len(f) <= target:
+                break
+            v, f = fs.simplify(v.astype(np.float64), f.astype(np.int64), target_count=target)
+            v, f = _drop_unused(np.asarray(v, np.float64), np.asarray(f, np.int64))
+        if len(f) > target:
+            raise InvalidInputError(f"quadric decimation stopped at {len(f)} faces above the "
+                                    f"budget of {target}; use simplify='grid'")
+        verts.append(np.asarray(v, np.float64))
+        faces.append(np.asarray(f, np.int64) + offset)
+        back.append(np.full(len(f), flag))
+        offset += len(v)
+    V = np.concatenate(verts)
+    F = np.concatenate(faces)
+    stats = dict(mesh.stats, simplified_from=mesh.n_faces)
+    return SceneMesh(V, F, project_uv(V, mesh.intrinsics), mesh.intrinsics,
+                     np.concatenate(back), 0, stats)
+
+
+def _drop_unused(v, f):
+    """Vertices referenced by faces only, faces renumbered."""
+    used, inv = np.unique(f.ravel(), return_inverse=True)
+    return v[used], inv.reshape(f.shape).astype(np.int64)
+
+
+def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **kwargs):
+    """:func:`mesh_from_planes` with a face budget.
+
+    Parameters
+    ----------
+    labels, alpha, intrinsics
+        As in :func:`mesh_from_planes`.
+    max_faces : int, optional
+        At most this many faces.
+    simplify : {"auto", "quadric", "grid"}
+        How to meet ``max_faces``: quadric decimation of the default grid
+        (:func:`simplify_mesh`, needs ``fast-simplification``), or a coarser
+        grid; ``"auto"`` takes quadric decimation when it is installed.
+    **kwargs
+        Passed to :func:`mesh_from_planes` (``step`` is not allowed with
+        ``max_faces``).
+
+    Returns
+    -------
+    SceneMesh
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(64, 48, 60.0)
+    >>> m = build_mesh(np.zeros((48, 64), np.int32), [[0, 0, 0.5]], k, max_faces=500,
+    ...                simplify="grid")
+    >>> m.n_faces <= 500
+    True
+    """
+    if simplify not in ("auto", "quadric", "grid"):
+        raise InvalidInputError(f"simplify must be 'auto', 'quadric' or 'grid', got "
+                                f"{simplify!r}")
+    if max_faces is None:
+        return mesh_from_planes(labels, alpha, intrinsics, **kwargs)
+    max_faces = int(max_faces)
+    if max_faces < 2:
+        raise InvalidInputError(f"max_faces must be at least 2, got {max_faces}")
+    if kwargs.get("step") is not None:
+        raise InvalidInputError("give either step or max_faces, not both")
+    kwargs.pop("step", None)
+    auto = simplify == "auto"
+    if auto:
+        simplify = "quadric" if _fast_simplification() is not None else "grid"
+    if simplify == "quadric":
+        m = mesh_from_planes(labels, alpha, intrinsics, **kwargs)
+        try:
+            out = simplify_mesh(m, max_faces)
+        except InvalidInputError:
+            if not auto:
+                raise
+            log.info("quadric decimation missed %d faces; using a coarser grid", max_faces)
+        else:
+            out.stats["simplify"] = "quadric"
+            return out
+    # a coarser grid: two faces per cell at most
+    m = mesh_from_planes(labels, alpha, intrinsics, max_cells=max(1, max_faces // 2), **kwargs)
+    m.stats["simplify"] = "grid"
+    return m
+
+
+# --------------------------------------------------------------------------- planes from depth
+
+def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3):
+    """Least-squares plane of each superpixel through a depth map.
+
+    Planes satisfy ``1 / z = (x, y, 1) @ alpha`` (inverse depth is linear in
+    the image on a plane), so the fit is one 3 x 3 linear system per
+    superpixel, solved for all at once.
+
+    Parameters
+    ----------
+    labels : ndarray of shape (h, w), int
+        Superpixels ``0..K-1`` (-1 = none).
+    depth : ndarray of shape (H, W)
+        z-depth in metres, NaN unknown; any resolution with the labels'
+        field of view (it is resampled to the labels' grid, nearest).
+    intrinsics : CameraIntrinsics
+        Of the label grid.
+    min_pixels : int
+        Superpixels with fewer valid depths get label -1.
+
+    Returns
+    -------
+    labels : ndarray of shape (h, w), int32
+        Input labels with unfit superpixels set to -1.
+    alpha : ndarray of shape (K, 3), float64
+        Planes (zeros for unfit superpixels).
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    >>> lab, a = planes_from_depth(np.zeros((6, 8), np.int32), np.full((6, 8), 4.0), k)
+    >>> np.round(a, 6).tolist()
+    [[0.0, 0.0, 0.25]]
+    """
+    import cv2
+
+    lab = np.asarray(labels)
+    if lab.ndim != 2 or not np.issubdtype(lab.dtype, np.integer):
+        raise InvalidInputError(f"labels must be an (h, w) integer array, got {lab.shape}")
+    h, w = lab.shape
+    if (intrinsics.width, intrinsics.height) != (w, h):
+        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
+                                f"{intrinsics.width}x{intrinsics.height}")
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim != 2:
+        raise InvalidInputError(f"depth must be (H, W), got {d.shape=}")
+    if d.shape != (h, w):
+        d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
+    K = int(lab.max(initial=-1)) + 1
+    k = intrinsics
+    x = ((np.arange(w) - k.cx) / k.fx)[None, :].repeat(h, 0)
+    y = ((np.arange(h) - k.cy) / k.fy)[:, None].repeat(w, 1)
+    ok = (lab >= 0) & np.isfinite(d) & (d > 0)
+    L, X, Y = lab[ok].astype(np.int64), x[ok], y[ok]
+    t = 1.0 / d[ok].astype(np.float64)
+    V = np.stack([X, Y, np.ones_like(X)], axis=1)
+    A = np.zeros((K, 3, 3))
+    b = np.zeros((K, 3))
+    for i in range(3):
+        b[:, i] = np.bincount(L, weights=V[:, i] * t, minlength=K)
+        for j in range(i, 3):
+            A[:, i, j] = A[:, j, i] = np.bincount(L, weights=V[:, i] * V[:, j], minlength=K)
+    n = np.bincount(L, minlength=K)
+    good = n >= min_pixels
+    # a tiny ridge keeps superpixels on one image line solvable (their tilt is unknown)
+    A[good] += 1e-9 * np.eye(3) * A[good][:, 2:3, 2:3]
+    alpha = np.zeros((K, 3))
+    if good.any():
+        alpha[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+    out = lab.astype(np.int32, copy=True)
+    bad = np.zeros(K + 1, bool)
+    bad[:K] = ~good
+    out[bad[np.where(lab >= 0, lab, K)] & (lab >= 0)] = -1
+    return out, alpha
+
+
+# --------------------------------------------------------------------------- accuracy
+
+def occlusion_edges(depth, *, jump=0.1, contrast=4.0):
+    """Pixels beside a true depth discontinuity (an occlusion boundary).
+
+    Between neighbouring pixels ``p``, ``q`` there is an occlusion when the
+    relative depth jump ``|z_p - z_q| / min(z_p, z_q)`` exceeds ``jump`` and
+    the step in inverse depth is more than ``contrast`` times the steps on
+    either side of it: inverse depth is linear across a plane, so a surface
+    seen at a grazing angle (large but steady steps) is not an occlusion.
+
+    Parameters
+    ----------
+    depth : ndarray of shape (H, W)
+        z-depth, metres, NaN unknown.
+    jump, contrast : float
+
+    Returns
+    -------
+    ndarray of shape (H, W), bool
+        True on both sides of every occlusion edge.
+
+    Examples
+    --------
+    >>> d = np.full((3, 6), 2.0); d[:, 3:] = 4.0
+    >>> occlusion_edges(d)[0].tolist()
+    [False, False, True, True, False, False]
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    if z.ndim != 2:
+        raise InvalidInputError(f"depth must be (H, W), got {z.shape=}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / z
+    out = np.zeros(z.shape, bool)
+    for axis in (0, 1):
+        zz = np.moveaxis(z, axis, -1)
+        ii = np.moveaxis(inv, axis, -1)
+        step = np.abs(np.diff(ii, axis=-1))                       # (..., n-1)
+        before = np.pad(step[..., :-1], [(0, 0)] * (step.ndim - 1) + [(1, 0)])
+        after = np.pad(step[..., 1:], [(0, 0)] * (step.ndim - 1) + [(0, 1)])
+        side = np.fmax(np.nan_to_num(before), np.nan_to_num(after))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = np.abs(np.diff(zz, axis=-1)) / np.fmin(zz[..., 1:], zz[..., :-1])
+            edge = (rel > jump) & (step > contrast * side)
+        o = np.moveaxis(out, axis, -1)
+        o[..., :-1] |= edge
+        o[..., 1:] |= edge
+    return out
+
+
+#: Barycentric sample points inside a triangle (vertices pulled 10% inward,
+#: edge points, centre) for footprint tests.
+_BARY = np.array([[0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.1, 0.1, 0.8],
+                  [0.45, 0.45, 0.1], [0.1, 0.45, 0.45], [0.45, 0.1, 0.45],
+                  [1 / 3, 1 / 3, 1 / 3], [0.6, 0.2, 0.2], [0.2, 0.6, 0.2], [0.2, 0.2, 0.6]])
+
+
+def spanning_faces(mesh, depth, *, jump=0.1, contrast=4.0):
+    """Faces stretched across an occlusion boundary of the true scene ("rubber sheets").
+
+    The footprint of a face is sampled at points inside it and at the four
+    pixels around each of its vertices (a vertex at a pixel corner touches
+    all four).  A face spans a true occlusion when its footprint touches
+    pixels beside a true depth discontinuity (:func:`occlusion_edges`) with a
+    true relative depth range ``r = (far - near) / near > jump`` over the
+    footprint, and the face itself reaches across a good part of that range:
+    the relative spread of its vertex depths is at least ``r / 4`` (a vertex
+    shared by both sides at their mean depth gives ``r / 2`` on the near side
+    and ``r / (2 + r)`` on the far side).  A face lying on one side of the
+    boundary, whose footprint touches the other side only through the grid's
+    resolution, has little spread and is not counted; neither are backdrop
+    faces.  The test is scale-free, so a depth model with a wrong overall
+    scale is judged the same.
+
+    Parameters
+    ----------
+    mesh : SceneMesh
+    depth : ndarray of shape (H, W)
+        True z-depth, metres, NaN unknown, covering the mesh's field of view.
+    jump, contrast : float
+        As in :func:`occlusion_edges`.
+
+    Returns
+    -------
+    ndarray of shape (M,), bool
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    if z.ndim != 2:
+        raise InvalidInputError(f"depth must be (H, W), got {z.shape=}")
+    H, W = z.shape
+    edges = occlusion_edges(z, jump=jump, contrast=contrast)
+    f = mesh.faces
+    uv = mesh.uv[f]                                              # (M, 3, 2)
+    s = np.einsum("kj,mjc->mkc", _BARY, uv)                      # (M, S, 2)
+    col = s[..., 0] * W - 0.5
+    row = (1.0 - s[..., 1]) * H - 0.5
+    col_i, row_i = np.rint(col), np.rint(row)
+    vc, vr = uv[..., 0] * W - 0.5, (1.0 - uv[..., 1]) * H - 0.5   # (M, 3)
+    around = [(np.floor(vr + dr), np.floor(vc + dc)) for dr in (0, 1) for dc in (0, 1)]
+    row_i = np.concatenate([row_i] + [a[0] for a in around], axis=1)
+    col_i = np.concatenate([col_i] + [a[1] for a in around], axis=1)
+    row_i = np.clip(row_i, 0, H - 1).astype(np.int64)
+    col_i = np.clip(col_i, 0, W - 1).astype(np.int64)
+    zt = z[row_i, col_i]
+    fin = np.isfinite(zt) & (zt > 0)
+    near = np.where(fin, zt, np.inf).min(axis=1)
+    far = np.where(fin, zt, -np.inf).max(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r_true = (far - near) / near
+        vz = mesh.vertices[f, 2]
+        r_mesh = (vz.max(axis=1) - vz.min(axis=1)) / vz.min(axis=1)
+    crosses = (edges[row_i, col_i] & fin).any(axis=1) & (r_true > jump)
+    return crosses & (r_mesh >= 0.25 * r_true) & ~mesh.backdrop
+
+
+def sample_surface(mesh, n, *, rng=None, backdrop=False, weight="area"):
+    """``n`` random points on the mesh's faces.
+
+    Parameters
+    ----------
+    mesh : SceneMesh
+    n : int
+    rng : int or numpy.random.Generator, optional
+    backdrop : bool
+        Include backdrop faces.
+    weight : {"area", "image"}
+        Spread the points uniformly over the surface (far surfaces, large
+        in metres, get most), or uniformly over the photo (by the faces'
+        area in texture space), like the pixels of a depth map.
+
+    Returns
+    -------
+    ndarray of shape (n, 3), float64
+        Camera frame, metres (empty if the mesh has no faces to sample).
+    """
+    rng = np.random.default_rng(rng)
+    f = mesh.faces if backdrop else mesh.faces[~mesh.backdrop]
+    if not len(f) or n < 1:
+        return np.zeros((0, 3))
+    if weight not in ("area", "image"):
+        raise InvalidInputError(f"weight must be 'area' or 'image', got {weight!r}")
+    v = mesh.vertices[f]
+    if weight == "area":
+        area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    else:
+        t = mesh.uv[f]
+        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    if not area.sum() > 0:
+        return np.zeros((0, 3))
+    idx = rng.choice(len(f), size=int(n), p=area / area.sum())
+    a, b = rng.random((2, int(n)))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = v[idx]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+
+
+def depth_points(depth, intrinsics, *, step=1):
+    """3D points (camera frame) of the valid pixels of a z-depth map.
+
+    Parameters
+    ----------
+    depth : ndarray of shape (H, W)
+        Metres, NaN unknown.
+    intrinsics : CameraIntrinsics
+        Of the map (W x H).
+    step : int
+        Take every ``step``-th pixel in both directions.
+
+    Returns
+    -------
+    ndarray of shape (N, 3), float64
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    H, W = z.shape
+    if (intrinsics.width, intrinsics.height) != (W, H):
+        raise InvalidInputError(f"depth is {W}x{H} but the intrinsics are for "
+                                f"{intrinsics.width}x{intrinsics.height}")
+    r, c = np.mgrid[0:H:step, 0:W:step]
+    zz = z[r, c]
+    ok = np.isfinite(zz) & (zz > 0)
+    r, c, zz = r[ok], c[ok], zz[ok]
+    k = intrinsics
+    return np.stack([(c - k.cx) / k.fx * zz, (r - k.cy) / k.fy * zz, zz], axis=1)
+
+
+class TrueSurface:
+    """The surface of a true depth map, for point-to-surface distances.
+
+    The surface is the point set of the valid pixels of ``depth``
+    (:func:`depth_points`) with a normal at each (from its neighbours).  A
+    point's distance is to the tangent plane of its nearest true point when
+    it lies over that point's pixel footprint (point-to-plane: exact on
+    planes, not limited by the pixel spacing), else -- beside occlusion
+    edges or off the side of the surface -- to the point itself.
+
+    Parameters
+    ----------
+    depth : ndarray of shape (H, W)
+        True z-depth, metres, NaN unknown.
+    intrinsics : CameraIntrinsics
+        Of ``depth``.
+    jump, contrast : float
+        Occlusion edges (:func:`occlusion_edges`), where no normal is used.
+
+    Raises
+    ------
+    InvalidInputError
+        If the sizes disagree or no pixel is valid.
+    """
+
+    def __init__(self, depth, intrinsics, *, jump=0.1, contrast=4.0):
+        from scipy.spatial import cKDTree
+
+        z = np.asarray(depth, dtype=np.float64)
+        if z.ndim != 2:
+            raise InvalidInputError(f"depth must be (H, W), got {z.shape=}")
+        H, W = z.shape
+        if (intrinsics.width, intrinsics.height) != (W, H):
+            raise InvalidInputError(f"depth is {W}x{H} but the intrinsics are for "
+                                    f"{intrinsics.width}x{intrinsics.height}")
+        k = intrinsics
+        r, c = np.mgrid[0:H, 0:W]
+        ok = np.isfinite(z) & (z > 0)
+        if not ok.any():
+            raise InvalidInputError("the true depth map has no valid pixel")
+        zz = np.where(ok, z, np.nan)
+        P = np.stack([(c - k.cx) / k.fx * zz, (r - k.cy) / k.fy * zz, zz], axis=-1)
+        du = np.gradient(P, axis=1) if W > 1 else np.zeros_like(P)
+        dv = np.gradient(P, axis=0) if H > 1 else np.zeros_like(P)
+        n = np.cross(du, dv)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+        has_n = np.isfinite(n).all(axis=-1) & ~occlusion_edges(z, jump=jump, contrast=contrast)
+        flat = np.flatnonzero(ok.ravel())
+        self.points = P.reshape(-1, 3)[flat]
+        self.normals = np.nan_to_num(n.reshape(-1, 3)[flat])
+        self.has_normal = has_n.ravel()[flat]
+        # pixel footprint on the surface (long on surfaces seen at a grazing angle)
+        foot = np.fmax(np.linalg.norm(du, axis=-1), np.linalg.norm(dv, axis=-1))
+        foot = np.where(np.isfinite(foot) & has_n, foot, zz / min(k.fx, k.fy))
+        self.spacing = foot.ravel()[flat]
+        self._tree = cKDTree(self.points)
+
+    def distances(self, points):
+        """Distances (metres) of ``points`` (N, 3), camera frame, to the surface.
+
+        A k-d tree query costs more the farther the point is from the surface
+        (about 0.1 ms at 2 m from a 640 x 480 map): a few thousand points
+        give a median to about 2%.
+        """
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if not len(pts):
+            return np.zeros(0)
+        d_pp, i = self._tree.query(pts, workers=1)
+        q = self.points[i]
+        d_pl = np.abs(np.einsum("ij,ij->i", self.normals[i], pts - q))
+        lateral = np.sqrt(np.maximum(d_pp ** 2 - d_pl ** 2, 0.0))
+        use_plane = self.has_normal[i] & (lateral <= self.spacing[i])
+        return np.where(use_plane, d_pl, d_pp)
+
+
+def surface_distances(points, depth, intrinsics, *, jump=0.1, contrast=4.0):
+    """Distance (metres) of each point to the surface of a true depth map (:class:`TrueSurface`).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        Camera frame, metres.
+    depth : ndarray of shape (H, W)
+        True z-depth, NaN unknown.
+    intrinsics : CameraIntrinsics
+        Of ``depth``.
+    jump, contrast : float
+        Occlusion edges (:func:`occlusion_edges`), where no normal is used.
+
+    Returns
+    -------
+    ndarray of shape (N,), float64
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(40, 30, 60.0)
+    >>> surface_distances([[0.1, 0.05, 2.5], [0.0, 0.0, 2.0]], np.full((30, 40), 2.0), k)
+    array([0.5, 0. ])
+    """
+    return TrueSurface(depth, intrinsics, jump=jump, contrast=contrast).distances(points)

@@ -1,0 +1,325 @@
+"""`make3d mesh` end to end, its bad inputs, the off-screen views, and the mesh benchmarks."""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from make3d.cli.main import cli
+from make3d.core.camera import CameraIntrinsics
+from make3d.core.mesh import mesh_from_planes, project_uv
+from make3d.io.depthmaps import write_planes
+from make3d.io.images import write_image
+from make3d.io.meshes import read_mesh
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _planes(folder, name="scene", *, labels=None, alpha=None, photo=True, size=(96, 64)):
+    """NAME.planes.npz of two planes (2 m and 4 m) and, beside it, NAME.png."""
+    W, H = size
+    k = CameraIntrinsics.from_fov(W, H, 60.0)
+    if labels is None:
+        labels = np.zeros((H, W), np.int32)
+        labels[:, W // 2:] = 1
+    if alpha is None:
+        alpha = np.array([[0.0, 0.05, 0.5], [0.0, 0.0, 0.25]])
+    path = Path(folder) / f"{name}.planes.npz"
+    write_planes(path, labels=labels, alpha=alpha, intrinsics=k, image_shape=(2 * H, 2 * W),
+                 extra={"edges": np.array([[0, 1]]), "y": np.array([0.2])})
+    if photo:
+        rng = np.random.default_rng(1)
+        write_image(Path(folder) / f"{name}.png", rng.random((2 * H, 2 * W, 3)))
+    return path
+
+
+def _json_lines(result):
+    return [json.loads(line) for line in result.stdout.splitlines() if line.strip()]
+
+
+def test_mesh_from_a_planes_file(runner, tmp_path):
+    src = _planes(tmp_path)
+    out = tmp_path / "model.glb"
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    (line,) = _json_lines(r)
+    assert line["outputs"]["model"] == [str(out)]
+    assert line["texture"].endswith("scene.png") and line["open_nodes"] > 0
+    back = read_mesh(out)
+    assert len(back.vertices) == line["vertices"] and len(back.faces) == line["faces"]
+    assert back.visual.material.baseColorTexture.size == (192, 128)
+    assert "faces" in r.stderr and str(out) in r.stderr
+
+
+def test_batch_into_a_folder_goes_on_after_a_bad_input(runner, tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    good = [_planes(d, "a"), _planes(d, "b")]
+    bad = d / "old.planes.npz"
+    np.savez(bad, labels=np.zeros((4, 4), np.int32), alpha=np.zeros((1, 3)),
+             meta=np.array(json.dumps({"format": "make3d-planes", "version": 0})))
+    out = tmp_path / "models"
+    r = runner.invoke(cli, ["mesh", str(good[0]), str(bad), str(good[1]), "--out", str(out),
+                            "--format", "obj", "--json"])
+    assert r.exit_code == 1
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: error")]
+    assert len(errors) == 1 and "version 0" in errors[0] and "Traceback" not in r.output
+    assert sorted(os.listdir(out)) == ["a.mtl", "a.obj", "a_texture.jpg",
+                                       "b.mtl", "b.obj", "b_texture.jpg"]
+    assert [("error" in x) for x in _json_lines(r)] == [False, True, False]
+
+
+@pytest.mark.parametrize("fmt", ["gltf", "ply", "wrl"])
+def test_formats_beside_the_input(runner, tmp_path, fmt):
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--format", fmt])
+    assert r.exit_code == 0, r.output
+    back = read_mesh(tmp_path / f"scene.{fmt}")
+    assert len(back.faces) > 0
+
+
+def test_point_cloud_and_max_faces(runner, tmp_path):
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "pc.ply"),
+                            "--point-cloud", "--json"])
+    assert r.exit_code == 0, r.output
+    assert len(read_mesh(tmp_path / "pc.ply").vertices) == _json_lines(r)[0]["points"] == 96 * 64
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "small.glb"),
+                            "--max-faces", "300", "--json"])
+    assert r.exit_code == 0, r.output
+    assert 0 < _json_lines(r)[0]["faces"] <= 300
+    assert len(read_mesh(tmp_path / "small.glb").faces) <= 300
+
+
+def test_sky_drop_and_backdrop(runner, tmp_path):
+    lab = np.zeros((64, 96), np.int32)
+    lab[:20] = -1
+    src = _planes(tmp_path, labels=lab, alpha=np.array([[0.0, 0.0, 0.5]]))
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "drop.glb"), "--sky",
+                            "drop", "--json"])
+    assert r.exit_code == 0 and _json_lines(r)[0]["backdrop_faces"] == 0
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "back.glb"), "--json"])
+    assert r.exit_code == 0 and _json_lines(r)[0]["backdrop_faces"] > 0
+
+
+def test_occlusions_from_the_gap_or_from_the_planes_file(runner, tmp_path):
+    src = _planes(tmp_path)                     # 2 m beside 4 m: an occlusion
+    args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite"]
+    assert _json_lines(runner.invoke(cli, args))[0]["open_nodes"] > 0
+    joined = _json_lines(runner.invoke(cli, args + ["--occlusion-gap", "inf"]))[0]
+    assert joined["open_nodes"] == 0
+    # the same plane on both sides, but the file marks their boundary as an occlusion
+    same = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.5]])
+    lab = np.zeros((64, 96), np.int32)
+    lab[:, 48:] = 1
+    k = CameraIntrinsics.from_fov(96, 64, 60.0)
+    for flag, opened in ((False, False), (True, True)):
+        write_planes(src, labels=lab, alpha=same, intrinsics=k, image_shape=(128, 192),
+                     extra={"edges": np.array([[0, 1]]), "occluded": np.array([flag])})
+        line = _json_lines(runner.invoke(cli, args))[0]
+        assert (line["open_nodes"] > 0) == opened
+
+
+def test_existing_outputs_are_kept_unless_overwrite(runner, tmp_path):
+    src = _planes(tmp_path)
+    out = tmp_path / "m.glb"
+    assert runner.invoke(cli, ["mesh", str(src), "--out", str(out)]).exit_code == 0
+    stamp = out.stat().st_mtime_ns
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out)])
+    assert r.exit_code == 0 and "skipped" in r.stderr and out.stat().st_mtime_ns == stamp
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out), "--overwrite"])
+    assert r.exit_code == 0 and out.stat().st_mtime_ns != stamp
+
+
+def test_paths_from_stdin(runner, tmp_path):
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", "-", "--out", str(tmp_path / "o")], input=f"{src}\n")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "o" / "scene.glb").is_file()
+
+
+def _one_error_line(r):
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("make3d: error: "), r.output
+    assert "Traceback" not in r.output and r.stdout == ""
+    return lines[0]
+
+
+def test_planes_file_of_another_version(runner, tmp_path):
+    src = tmp_path / "new.planes.npz"
+    np.savez(src, labels=np.zeros((4, 4), np.int32), alpha=np.zeros((1, 3)),
+             meta=np.array(json.dumps({"format": "make3d-planes", "version": 99})))
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "o.glb")])
+    assert r.exit_code == 1
+    assert "version 99" in _one_error_line(r) and "upgrade make3d" in r.stderr
+    assert not (tmp_path / "o.glb").exists()
+
+
+def test_no_valid_depth(runner, tmp_path):
+    behind = _planes(tmp_path, "behind", alpha=np.array([[0, 0, -0.5], [0, 0, -1.0]]))
+    r = runner.invoke(cli, ["mesh", str(behind), "--out", str(tmp_path / "o.glb")])
+    assert r.exit_code == 1 and "no valid depth" in _one_error_line(r)
+    sky = _planes(tmp_path, "sky", labels=np.full((64, 96), -1, np.int32))
+    r = runner.invoke(cli, ["mesh", str(sky), "--out", str(tmp_path / "o.glb"),
+                            "--point-cloud"])
+    assert r.exit_code == 1 and "no valid depth" in _one_error_line(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "behind.planes.npz", "behind.png", "sky.planes.npz", "sky.png"]
+
+
+def test_unknown_extension(runner, tmp_path):
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "scene.stl")])
+    assert r.exit_code == 2 and "unknown mesh format '.stl'" in _one_error_line(r)
+    r = runner.invoke(cli, ["mesh", str(src), "--preview", str(tmp_path / "v.jpg")])
+    assert r.exit_code == 2 and "PNG" in _one_error_line(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.planes.npz", "scene.png"]
+
+
+def test_unwritable_path(runner, tmp_path):
+    src = _planes(tmp_path)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(blocker / "m.glb")])
+    assert r.exit_code == 1 and "cannot create" in _one_error_line(r)
+    # a folder that exists but where the file cannot be made (a directory is in the way)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "scene.mtl").mkdir()
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "out"), "--format",
+                            "obj"])
+    assert r.exit_code == 1 and "scene.mtl" in _one_error_line(r)
+    assert os.listdir(tmp_path / "out") == ["scene.mtl"]
+
+
+def test_missing_texture_and_output_over_input(runner, tmp_path):
+    src = _planes(tmp_path, photo=False)
+    r = runner.invoke(cli, ["mesh", str(src)])
+    assert r.exit_code == 1 and "--photo" in _one_error_line(r)
+    photo = tmp_path / "p.ply"
+    photo.write_bytes(b"x")
+    r = runner.invoke(cli, ["mesh", str(photo), "--format", "ply"])
+    assert r.exit_code == 1 and "would replace the input" in _one_error_line(r)
+
+
+# --------------------------------------------------------------------------- from a photo
+
+def test_photo_to_mesh_with_preview_and_flythrough(runner, photo_path, tmp_path):
+    out = tmp_path / "scene.obj"
+    r = runner.invoke(cli, ["mesh", str(photo_path), "--out", str(out), "--preview",
+                            str(tmp_path / "view.png"), "--flythrough", str(tmp_path / "fly"),
+                            "--frames", "3", "--json"])
+    assert r.exit_code == 0, r.output
+    (line,) = _json_lines(r)
+    back = read_mesh(out)
+    assert len(back.vertices) == line["vertices"]
+    assert back.visual.material.image.size == (192, 144)
+    from PIL import Image
+    view = np.asarray(Image.open(tmp_path / "view.png"))
+    assert view.shape == (600, 800, 3) and view.std() > 5
+    frames = sorted(os.listdir(tmp_path / "fly"))
+    assert frames == ["scene_0000.png", "scene_0001.png", "scene_0002.png"]
+
+
+def test_stdout_carries_json_only(tmp_path):
+    """pybullet prints a banner from C: the JSON line must be all that reaches stdout."""
+    src = _planes(tmp_path)
+    r = subprocess.run([sys.executable, "-m", "make3d", "mesh", str(src), "--out",
+                        str(tmp_path / "m.glb"), "--preview", str(tmp_path / "v.png"),
+                        "--json"], capture_output=True, text=True, timeout=120,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 1 and json.loads(lines[0])["faces"] > 0
+    assert "pybullet" not in r.stderr
+
+
+# --------------------------------------------------------------------------- rendering
+
+def test_render_from_the_photo_viewpoint_is_the_photo():
+    from make3d.sim.meshview import MeshView, preview_pose
+
+    k = CameraIntrinsics.from_fov(80, 60, 60.0)
+    lab = np.zeros((60, 80), np.int32)
+    lab[15:45, 20:50] = 1
+    m = mesh_from_planes(lab, [[0.0, 0.0, 0.25], [0.0, 0.0, 0.5]], k, step=1)
+    rng = np.random.default_rng(3)
+    tex = np.kron(rng.integers(0, 256, (15, 20, 3)), np.ones((4, 4, 1))).astype(np.uint8)
+    with MeshView(m, tex) as view:
+        rgb, depth = view.render(np.eye(4), k)
+        assert np.abs(rgb.astype(int) - tex).mean() < 3
+        np.testing.assert_allclose(depth[lab == 0], 4.0, rtol=1e-3)
+        np.testing.assert_allclose(depth[lab == 1], 2.0, rtol=1e-3)
+        moved, _ = view.render(preview_pose(m), k, background=(255, 0, 255))
+    assert np.abs(moved.astype(int) - tex).mean() > 10          # the view changed
+    hole = (moved == [255, 0, 255]).all(axis=-1)
+    assert 0 < hole.mean() < 0.3                                 # disocclusion behind the box
+    np.testing.assert_allclose(project_uv(m.vertices, k), m.uv, atol=1e-9)
+
+
+def test_preview_pose_orbits_the_median_depth():
+    from make3d.sim.meshview import flythrough_poses, preview_pose
+
+    k = CameraIntrinsics.from_fov(40, 30, 60.0)
+    m = mesh_from_planes(np.zeros((30, 40), np.int32), [[0, 0, 0.25]], k)
+    T = preview_pose(m, 15.0, 0.1)
+    pivot = np.array([0, 0, 4.0, 1.0])
+    cam = np.linalg.inv(T) @ pivot                    # the pivot stays on the new optical axis
+    assert abs(cam[0]) < 1e-9 and abs(cam[1]) < 1e-9 and cam[2] == pytest.approx(3.6)
+    assert T[0, 3] > 0                                # moved to the right
+    poses = flythrough_poses(m, 8)
+    np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-12)
+    assert len(poses) == 8
+
+
+# --------------------------------------------------------------------------- benchmarks
+
+def _bench(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _synth_folder(folder, n=2, W=96, H=72):
+    """A tiny make3d synth folder: a box in front of a wall over a ground plane."""
+    from make3d.io.datasets import write_synth_index, write_synth_sample
+
+    k = CameraIntrinsics.from_fov(W, H, 60.0)
+    r, c = np.mgrid[0:H, 0:W]
+    y = (r - k.cy) / k.fy
+    for i in range(n):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zg = np.where(y > 0, 1.5 / y, np.inf)
+        z = np.where(zg < 8.0, zg, 8.0)
+        box = (r > 20 + 3 * i) & (r < 50) & (c > 30) & (c < 70 - 5 * i)
+        z[box] = 3.0
+        img = np.where(box[..., None], [0.8, 0.2, 0.1], np.where(
+            (zg < 8.0)[..., None], [0.3, 0.5, 0.2], [0.6, 0.6, 0.7]))
+        img = np.clip(img + 0.1 * np.sin(c / 3.0)[..., None] * np.cos(r / 4.0)[..., None],
+                      0, 1)
+        write_synth_sample(folder, i, img.astype(np.float32), z.astype(np.float32), k)
+    write_synth_index(folder, world="test-box", count=n)
+
+
+def test_mesh_accuracy_bench_on_a_tiny_synth_folder(tmp_path, capsys):
+    _synth_folder(tmp_path)
+    rows = _bench("mesh_accuracy").main([str(tmp_path)])
+    assert len(rows) == 2
+    for r in rows:
+        assert r["faces"] > 0 and r["oracle_median_m"] < 0.01
+        assert r["oracle_spanning"] <= r["spanning_joined"] or r["spanning_joined"] == 0
+        assert np.isfinite(r["mesh_median_m"]) and np.isfinite(r["depth_median_m"])
+    out = capsys.readouterr().out
+    assert "median" in out and "span@join" in out
+
+
+def test_mesh_speed_bench_runs(tmp_path, capsys):
+    rows = _bench("mesh_speed").main(["--runs", "1", "--size", "160x120", "--json"])
+    assert set(rows) == {"glb", "gltf", "obj", "ply", "wrl"}
+    assert all(r["total_s"] > 0 and r["faces"] > 0 for r in rows.values())
+    assert json.loads(capsys.readouterr().out.strip())["formats"]["glb"]["mb"] > 0

@@ -1,0 +1,285 @@
+"""make3d.core.mesh: planes to a textured mesh, occlusions, sky, simplification and accuracy."""
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from make3d.core.camera import CameraIntrinsics, depth_from_planes
+from make3d.core.mesh import (SceneMesh, build_mesh, grid_step, mesh_from_planes,
+                              occlusion_edges, planes_from_depth, point_cloud_from_planes,
+                              project_uv, sample_colors, sample_surface, simplify_mesh,
+                              spanning_faces, surface_distances, to_y_up)
+from make3d.errors import InvalidInputError
+
+
+def box_scene(W=160, H=120):
+    """A box at 3 m in front of a wall at 6 m, on a ground plane 1.5 m below the camera.
+
+    Returns intrinsics, true z-depth, superpixels (10 px blocks split along the
+    box outline and the ground line) and an image.
+    """
+    k = CameraIntrinsics.from_fov(W, H, 60.0)
+    r, c = np.mgrid[0:H, 0:W]
+    y = (r - k.cy) / k.fy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zg = np.where(y > 0, 1.5 / y, np.inf)
+    ground = zg < 6.0
+    z = np.where(ground, zg, 6.0)
+    box = (r > 30) & (r < 80) & (c > 50) & (c < 100)
+    z[box] = 3.0
+    cls = np.where(box, 2, np.where(ground, 1, 0))
+    blocks = (r // 10) * (W // 10 + 1) + c // 10
+    lab = np.unique(blocks * 3 + cls, return_inverse=True)[1].reshape(H, W).astype(np.int32)
+    img = np.dstack([cls / 2.0, (c % 16) / 16.0, (r % 16) / 16.0]).astype(np.float32)
+    return k, z.astype(np.float32), lab, img, box
+
+
+def boundary_edges(faces):
+    """Edges used by exactly one face, as sorted vertex pairs."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    u, n = np.unique(e, axis=0, return_counts=True)
+    return u[n == 1]
+
+
+def n_components(mesh):
+    e = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]]])
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(mesh.n_vertices,) * 2)
+    return connected_components(g, directed=False)[0]
+
+
+def test_grid_step_meets_the_cell_budget():
+    for h, w, cells in [(480, 640, 40_000), (427, 640, 40_000), (900, 1200, 40_000),
+                        (17, 3000, 100), (5, 5, 1)]:
+        s = grid_step(h, w, cells)
+        assert np.ceil(h / s) * np.ceil(w / s) <= cells
+        if s > 1:  # and it is the smallest such step
+            assert np.ceil(h / (s - 1)) * np.ceil(w / (s - 1)) > cells
+    with pytest.raises(InvalidInputError, match="max_cells"):
+        grid_step(10, 10, 0)
+
+
+@pytest.mark.parametrize("step", [1, 2, 3, 7])
+def test_one_plane_is_one_connected_sheet_on_its_rays(step):
+    """A tilted plane cut into many superpixels: no crack anywhere, vertices on their rays."""
+    k = CameraIntrinsics.from_fov(50, 40, 70.0)
+    r, c = np.mgrid[0:40, 0:50]
+    lab = ((r // 6) * 9 + c // 6).astype(np.int32)
+    K = lab.max() + 1
+    alpha = np.tile([0.05, 0.1, 0.3], (K, 1))
+    m = mesh_from_planes(lab, alpha, k, step=step)
+    rows, cols = np.unique(np.r_[np.arange(0, 40, step), 40]), \
+        np.unique(np.r_[np.arange(0, 50, step), 50])
+    assert m.n_vertices == len(rows) * len(cols)        # every node shared by all sides
+    assert m.n_faces == 2 * (len(rows) - 1) * (len(cols) - 1)
+    assert n_components(m) == 1
+    assert m.stats["open_nodes"] == 0
+    # the only open edges are on the image border
+    be = boundary_edges(m.faces)
+    uv = m.uv[be.ravel()]
+    on_border = np.isclose(uv, 0).any(axis=1) | np.isclose(uv, 1).any(axis=1)
+    assert on_border.all()
+    # every vertex is on its pixel corner's ray and on the plane
+    np.testing.assert_allclose(project_uv(m.vertices, k), m.uv, atol=1e-9)
+    np.testing.assert_allclose(m.vertices @ alpha[0], 1.0, atol=1e-9)
+    assert m.faces.dtype == np.int64 and m.vertices.dtype == np.float64
+
+
+def test_faces_face_the_camera():
+    k, z, lab, img, _ = box_scene()
+    lab2, alpha = planes_from_depth(lab, z, k)
+    m = mesh_from_planes(lab2, alpha, k, step=2)
+    centroid = m.vertices[m.faces].mean(axis=1)
+    facing = np.einsum("ij,ij->i", m.face_normals(), -centroid)
+    assert (facing > 0).all()
+    # and in the +Y-up frame too (a proper rotation keeps the winding)
+    v = to_y_up(m.vertices)
+    t = v[m.faces]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    assert (np.einsum("ij,ij->i", n, -t.mean(axis=1)) > 0).all()
+
+
+def test_occlusion_is_left_open_and_folds_are_joined():
+    k, z, lab, img, box = box_scene()
+    lab2, alpha = planes_from_depth(lab, z, k)
+    np.testing.assert_allclose(depth_from_planes(lab2, alpha, k), z, rtol=1e-5)
+    m = mesh_from_planes(lab2, alpha, k, step=2)
+    # three pieces: the wall and ground joined along their fold, the box apart
+    assert n_components(m) == 2
+    assert m.stats["open_nodes"] > 0
+    assert not spanning_faces(m, z).any()
+    # the same planes with every neighbour joined: rubber sheets around the box
+    sheet = mesh_from_planes(lab2, alpha, k, step=2, occlusion_gap=np.inf)
+    assert n_components(sheet) == 1
+    assert spanning_faces(sheet, z).sum() > 50
+    # vertices of the box stay on the box plane (z = 3 m) on both sides
+    boxz = m.vertices[np.isclose(m.vertices[:, 2], 3.0), 2]
+    assert len(boxz) > 0
+
+
+def test_occluded_pairs_force_a_boundary_open():
+    k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    lab = np.zeros((6, 8), np.int32)
+    lab[:, 4:] = 1
+    same = [[0, 0, 0.5], [0, 0, 0.5]]
+    assert mesh_from_planes(lab, same, k, step=2).n_vertices == 20
+    m = mesh_from_planes(lab, same, k, step=2, occluded_pairs=[[1, 0]])
+    assert m.n_vertices == 24 and m.stats["open_nodes"] == 4
+
+
+def test_sky_drop_and_backdrop():
+    k = CameraIntrinsics.from_fov(40, 30, 60.0)
+    lab = np.zeros((30, 40), np.int32)
+    lab[:10] = -1                      # no plane: sky
+    lab[10:12, :] = 1                  # a plane behind the camera
+    alpha = np.array([[0.0, 0.0, 0.25], [0.0, 0.0, -0.5]])
+    drop = mesh_from_planes(lab, alpha, k, step=2, sky="drop")
+    assert not drop.backdrop.any()
+    assert drop.stats["sky_cells"] == 6 * 20
+    np.testing.assert_allclose(drop.vertices[:, 2], 4.0)
+    back = mesh_from_planes(lab, alpha, k, step=2, sky="backdrop", backdrop_depth=50.0)
+    assert back.backdrop.sum() == 2 * 6 * 20
+    bv = np.unique(back.faces[back.backdrop])
+    sv = np.unique(back.faces[~back.backdrop])
+    assert not np.intersect1d(bv, sv).size           # the backdrop shares no vertex
+    np.testing.assert_allclose(back.vertices[bv, 2], 50.0)
+    np.testing.assert_allclose(project_uv(back.vertices, k), back.uv, atol=1e-9)
+    # beyond max_depth is sky too
+    far = mesh_from_planes(np.zeros((30, 40), np.int32), [[0, 0, 0.01]], k, max_depth=80.0)
+    assert far.n_faces == 0
+    # a sky mask
+    mask = np.zeros((30, 40), bool)
+    mask[:, :20] = True
+    masked = mesh_from_planes(np.zeros((30, 40), np.int32), [[0, 0, 0.5]], k, step=2,
+                              sky_mask=mask)
+    assert masked.n_faces == 2 * 15 * 10
+
+
+def test_min_depth_clips_along_the_ray():
+    k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    m = mesh_from_planes(np.zeros((6, 8), np.int32), [[0, 0, 10.0]], k, min_depth=0.2)
+    np.testing.assert_allclose(m.vertices[:, 2], 0.2)
+    np.testing.assert_allclose(project_uv(m.vertices, k), m.uv, atol=1e-9)
+
+
+def test_bad_arguments_raise():
+    k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    lab = np.zeros((6, 8), np.int32)
+    with pytest.raises(InvalidInputError, match="intrinsics are for"):
+        mesh_from_planes(np.zeros((5, 8), np.int32), [[0, 0, 1]], k)
+    with pytest.raises(InvalidInputError, match="sky must be"):
+        mesh_from_planes(lab, [[0, 0, 1]], k, sky="cloud")
+    with pytest.raises(InvalidInputError, match="finite"):
+        mesh_from_planes(lab, [[0, 0, np.nan]], k)
+    with pytest.raises(InvalidInputError, match="only 1 planes"):
+        mesh_from_planes(lab + 1, [[0, 0, 1]], k)
+    with pytest.raises(InvalidInputError, match="step"):
+        mesh_from_planes(lab, [[0, 0, 1]], k, step=0)
+    with pytest.raises(InvalidInputError, match="integer"):
+        mesh_from_planes(lab.astype(float), [[0, 0, 1]], k)
+    with pytest.raises(InvalidInputError, match="not both"):
+        build_mesh(lab, [[0, 0, 1]], k, max_faces=10, step=2)
+
+
+def test_point_cloud_colours_and_sky():
+    k, z, lab, img, box = box_scene(80, 60)
+    lab2, alpha = planes_from_depth(lab, z, k)
+    pc = point_cloud_from_planes(lab2, alpha, k, img)
+    assert pc.n_points == 80 * 60 and pc.colors.dtype == np.uint8
+    # points are at the true depth and carry their pixel's colour
+    np.testing.assert_allclose(pc.points[:, 2], z.ravel(), rtol=1e-5)
+    np.testing.assert_array_equal(pc.colors, (img.reshape(-1, 3) * 255 + 0.5).astype(np.uint8))
+    lab2[:5] = -1
+    assert point_cloud_from_planes(lab2, alpha, k, img).n_points == 80 * 55
+    back = point_cloud_from_planes(lab2, alpha, k, img, sky="backdrop", backdrop_depth=9.0)
+    assert back.n_points == 80 * 60 and back.backdrop.sum() == 80 * 5
+    np.testing.assert_allclose(back.points[back.backdrop, 2], 9.0)
+    assert point_cloud_from_planes(lab2, alpha, k, img, step=2).n_points == 40 * 30 - 40 * 2
+
+
+def test_sample_colors_bilinear_and_any_resolution():
+    img = np.zeros((4, 4, 3), np.uint8)
+    img[:, 2:] = 200
+    uv = np.array([[0.125, 0.5], [0.875, 0.5], [0.5, 0.5]])
+    c = sample_colors(img, uv)
+    assert c[0].tolist() == [0, 0, 0] and c[1].tolist() == [200, 200, 200]
+    assert c[2, 0] == 100
+    big = sample_colors(np.ones((3, 70000, 3), np.float32), np.full((70000, 2), 0.5))
+    assert big.shape == (70000, 3) and (big == 255).all()
+
+
+def test_grid_simplification_meets_the_budget():
+    k, z, lab, img, box = box_scene()
+    lab2, alpha = planes_from_depth(lab, z, k)
+    for n in (5000, 1000, 100):
+        m = build_mesh(lab2, alpha, k, max_faces=n, simplify="grid")
+        assert 0 < m.n_faces <= n and m.stats["simplify"] == "grid"
+        assert not spanning_faces(m, z).any()
+
+
+def test_quadric_simplification_keeps_occlusions_open():
+    pytest.importorskip("fast_simplification")
+    k, z, lab, img, box = box_scene()
+    lab2, alpha = planes_from_depth(lab, z, k)
+    lab2[:8] = -1
+    full = mesh_from_planes(lab2, alpha, k, step=1, sky="backdrop")
+    m = simplify_mesh(full, 3000)
+    assert m.n_faces <= 3000 and m.step == 0
+    assert m.backdrop.any() and (~m.backdrop).any()
+    bv = np.unique(m.faces[m.backdrop])
+    assert not np.intersect1d(bv, np.unique(m.faces[~m.backdrop])).size
+    np.testing.assert_allclose(m.uv, project_uv(m.vertices, k))
+    # planar pieces stay on their planes, and no sheet is stretched over the box outline
+    d = surface_distances(sample_surface(m, 5000, rng=1), z, k)
+    assert np.median(d) < 0.01
+    assert spanning_faces(m, z).sum() == 0
+    out = build_mesh(lab2, alpha, k, max_faces=3000, simplify="quadric")
+    assert out.n_faces <= 3000 and out.stats["simplify"] == "quadric"
+
+
+def test_planes_from_depth_recovers_planes():
+    k = CameraIntrinsics.from_fov(30, 20, 60.0)
+    lab = np.zeros((20, 30), np.int32)
+    lab[:, 15:] = 1
+    lab[0, 0] = 2                                     # one pixel: too few to fit
+    alpha = np.array([[0.02, 0.1, 0.25], [-0.05, 0.0, 0.5], [0, 0, 1.0]])
+    z = depth_from_planes(lab, alpha, k)
+    out, fit = planes_from_depth(lab, z, k)
+    np.testing.assert_allclose(fit[:2], alpha[:2], atol=1e-6)
+    assert out[0, 0] == -1 and (out[1:, :15] == 0).all()
+    # a depth map at twice the resolution covers the same view
+    big = depth_from_planes(np.kron(lab, np.ones((2, 2), np.int32)), alpha,
+                            CameraIntrinsics.from_fov(60, 40, 60.0))
+    np.testing.assert_allclose(planes_from_depth(lab, big, k)[1][:2], alpha[:2], atol=2e-3)
+
+
+def test_occlusion_edges_ignore_grazing_planes():
+    k, z, lab, img, box = box_scene()
+    e = occlusion_edges(z)
+    r, c = np.nonzero(e)
+    # edges only around the box outline (and the ground meeting the wall is a fold, not an edge)
+    ring = np.zeros_like(box)
+    ring[29:82, 49:102] = True
+    ring[32:79, 52:99] = False
+    assert ring[r, c].all() and e.sum() > 100
+    ground = np.full((60, 10), np.nan)
+    ground[30:] = 1.5 / ((np.arange(30, 60)[:, None] - 29.5) / 50.0)
+    assert not occlusion_edges(ground).any()
+
+
+def test_surface_distances_and_sampling():
+    k = CameraIntrinsics.from_fov(40, 30, 60.0)
+    z = np.full((30, 40), 2.0)
+    pts = sample_surface(mesh_from_planes(np.zeros((30, 40), np.int32), [[0, 0, 1 / 2.2]], k),
+                         500, rng=0)
+    assert pts.shape == (500, 3)
+    d = surface_distances(pts, z, k)
+    # point-to-plane: exact over the surface; only points off its edge (the last half
+    # pixel at the image border) are measured to the nearest true point instead
+    assert np.median(d) == pytest.approx(0.2, abs=1e-9) and d.min() >= 0.2 - 1e-9
+    assert np.mean(np.abs(d - 0.2) < 1e-9) > 0.8
+    with pytest.raises(InvalidInputError, match="no valid"):
+        surface_distances(pts, np.full((30, 40), np.nan), k)
+    empty = SceneMesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2)), k,
+                      np.zeros(0, bool))
+    assert sample_surface(empty, 10).shape == (0, 3)
