@@ -45,7 +45,7 @@ def scene_folds(scenes, n_folds):
 
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
-         shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None):
+         shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS
@@ -96,7 +96,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     for f in range(n_folds):
         train = [i for i in range(len(samples)) if fold[i] != f]
         test = [i for i in range(len(samples)) if fold[i] == f]
-        pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty)
+        pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty, max_points=max_points)
         train_rows = [rows[i] for i in train] + extra_rows
         full = train_depth_model(train_rows, settings=settings, rng=seed, **pen)
         prior_rows = [type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}) for r in train_rows]
@@ -161,6 +161,8 @@ if __name__ == "__main__":
     ap.add_argument("--extra-train", nargs="+", default=(),
                     help="more training data for every fold (never tested on), e.g. synth:DIR")
     ap.add_argument("--max-extra", type=int, default=None)
+    ap.add_argument("--max-points", type=int, default=4000,
+                    help="training points per image (as make3d train)")
     ap.add_argument("--shared-penalty", type=float, default=1e-3,
                     help="L1 penalty of the shared regressor (see make3d.core.learning)")
     ap.add_argument("--band-penalty", type=float, default=1e-2,
@@ -168,4 +170,4 @@ if __name__ == "__main__":
     a = ap.parse_args()
     main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
-         extra_train=a.extra_train, max_extra=a.max_extra)
+         extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points)

@@ -144,8 +144,8 @@ class ForestWorld(SimWorld):
     def finish_view(self, view):
         sky = view.seg < 0
         if sky.any():
-            s = sky_image(np.random.default_rng(self._sky_seed), view)
-            view.rgb[sky] = np.rint(s[sky] * 255.0).astype(np.uint8)
+            s = sky_image(np.random.default_rng(self._sky_seed), view, sky)
+            view.rgb[sky] = np.rint(s * 255.0).astype(np.uint8)
         self.apply_exposure(view)
 
     def view_labels(self, view):

@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 
-from make3d.core.camera import ray_grid
 from make3d.sim import shapes
 from make3d.sim.textures import N_VARIANTS, periodic_noise, pooled_facade, pooled_texture
 from make3d.sim.world import SimWorld
@@ -27,23 +26,31 @@ def _cloud_noise(variant, size):
     return noise
 
 
-def sky_image(rng, view, horizon=None, zenith=None):
-    """Sky colours for every pixel of a view from its ray elevation, with clouds.
+def sky_image(rng, view, mask=None, horizon=None, zenith=None):
+    """Sky colours from the ray elevation, with clouds, where ``mask`` is set.
 
     Parameters
     ----------
     rng : numpy.random.Generator
     view : make3d.sim.world.View
+    mask : ndarray of shape (H, W), bool, optional
+        Pixels to colour (default: all).
     horizon, zenith : (3,) float, optional
         Colours in [0, 1] at the horizon and straight up.
 
     Returns
     -------
-    ndarray of shape (H, W, 3), float32 in [0, 1]
+    ndarray of shape (N, 3), float32 in [0, 1]
+        The colours of the ``N`` pixels of ``mask``, in row-major order.
     """
-    rays = ray_grid(view.intrinsics)  # (H, W, 3) unit, camera frame
+    K = view.intrinsics
+    if mask is None:
+        mask = np.ones((K.height, K.width), bool)
+    rows, cols = np.nonzero(mask)
+    rays = np.stack([(cols - K.cx) / K.fx, (rows - K.cy) / K.fy, np.ones(len(rows))], 1)
     world = rays @ view.world_from_camera[:3, :3].T
-    elev = np.clip(world[..., 2], 0.0, 1.0)[..., None]
+    world /= np.linalg.norm(world, axis=1, keepdims=True)
+    elev = np.clip(world[:, 2], 0.0, 1.0)[:, None]
     horizon = np.asarray(horizon if horizon is not None else (0.78, 0.84, 0.9), np.float32)
     zenith = np.asarray(zenith if zenith is not None else (0.32, 0.5, 0.82), np.float32)
     t = elev ** 0.6
@@ -53,10 +60,10 @@ def sky_image(rng, view, horizon=None, zenith=None):
         size = 256
         noise = _cloud_noise(int(rng.integers(N_VARIANTS)), size)
         # project the rays onto a cloud layer: azimuth and 1/elevation as coordinates
-        az = np.arctan2(world[..., 1], world[..., 0])
+        az = np.arctan2(world[:, 1], world[:, 0])
         u = ((az / (2 * np.pi)) * 4 * size).astype(np.int64) % size
-        v = (np.clip(1.0 / np.maximum(world[..., 2], 0.02), 0, 60) * 6).astype(np.int64) % size
-        c = noise[v, u][..., None]
+        v = (np.clip(1.0 / np.maximum(world[:, 2], 0.02), 0, 60) * 6).astype(np.int64) % size
+        c = noise[v, u][:, None]
         c = np.clip((c - (1 - cover)) / max(cover, 1e-3) * 1.6, 0, 1) * np.clip(elev * 8, 0, 1)
         sky = (1 - c) * sky + c * np.float32(rng.uniform(0.85, 0.98))
     return sky.astype(np.float32)
@@ -277,8 +284,8 @@ class OutdoorWorld(SimWorld):
     def finish_view(self, view):
         sky = view.seg < 0
         if sky.any():
-            s = sky_image(np.random.default_rng(self._sky_seed), view, *self._sky_colours)
-            view.rgb[sky] = np.rint(s[sky] * 255.0).astype(np.uint8)
+            s = sky_image(np.random.default_rng(self._sky_seed), view, sky, *self._sky_colours)
+            view.rgb[sky] = np.rint(s * 255.0).astype(np.uint8)
         self.apply_exposure(view)
 
     def view_labels(self, view):
