@@ -13,9 +13,9 @@ from make3d.core.camera import CameraIntrinsics  # noqa: E402
 from make3d.errors import InvalidInputError  # noqa: E402
 from make3d.sim import make_world  # noqa: E402
 from make3d.sim.camera import import_pybullet  # noqa: E402
-from make3d.sim.tabletop import (convex_hull_2d, keypoint_visibility, lathe, quaternion,  # noqa: E402
-                                 rods, rotation, slab, tube)
-from make3d.sim.world import SimWorld, View  # noqa: E402
+from make3d.sim.shapes import (convex_hull_2d, lathe, quaternion, rods, rotation,  # noqa: E402
+                               slab, tube)
+from make3d.sim.world import SimWorld, View, keypoint_visibility  # noqa: E402
 
 WORLDS = ["indoor", "tabletop", "dishwasher", "door"]
 

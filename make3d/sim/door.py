@@ -39,7 +39,7 @@ Labels of a view
     ``axis_3d`` (the rotation axis at the handle's front), ``end_3d`` (the
     lever's free end; the knob's front for knobs), each with ``_2d``
     (``[col, row]``, None behind the camera) and ``_visible`` (see
-    :func:`make3d.sim.tabletop.keypoint_visibility`), and ``polygon_2d``
+    :func:`make3d.sim.world.keypoint_visibility`), and ``polygon_2d``
     (the convex hull of the handle's projected outline, for a mask with
     ``seg == body``).
 ``buttons`` (elevator) : list of dict
@@ -60,9 +60,8 @@ import numpy as np
 from make3d.errors import InvalidInputError
 from make3d.sim import shapes
 from make3d.sim.camera import import_pybullet, look_at
-from make3d.sim.tabletop import (_pose, convex_hull_2d, fast_box, keypoint_visibility, rotation,
-                                 slab, transform)
-from make3d.sim.world import SimWorld
+from make3d.sim.shapes import convex_hull_2d, fast_box, pose_matrix, rotation, slab, transform
+from make3d.sim.world import SimWorld, keypoint_visibility
 
 __all__ = ["DoorWorld", "HANDLE_TYPES", "handle_mesh", "button_texture"]
 
@@ -104,16 +103,16 @@ def handle_mesh(kind, length, rose_r=0.03):
     if kind not in HANDLE_TYPES:
         raise InvalidInputError(f"handle type must be one of {HANDLE_TYPES}, got {kind!r}")
     out = rotation("x", math.pi / 2)  # local z -> -y (out of the door)
-    rose = transform(shapes.cylinder(rose_r, 0.01, segments=16, tile=0.05), _pose(out))
+    rose = transform(shapes.cylinder(rose_r, 0.01, segments=16, tile=0.05), pose_matrix(out))
     parts, boxes = [rose], [((rose_r * 0.8, 0.005, rose_r * 0.8), [0, -0.005, 0], [0, 0, 0, 1])]
     if kind == "knob":
         kr = length / 2
         depth = 0.04
         parts.append(transform(shapes.cylinder(0.01, depth, segments=10, tile=0.05),
-                               _pose(out, (0, -0.01, 0))))
+                               pose_matrix(out, (0, -0.01, 0))))
         front = -(0.01 + depth + kr * 0.7)  # the knob's centre
         parts.append(transform(shapes.ellipsoid((kr, kr * 0.8, kr), rings=8, segments=14,
-                                                tile=0.05), _pose(t=(0, front, 0))))
+                                                tile=0.05), pose_matrix(t=(0, front, 0))))
         boxes += [((0.01, depth / 2, 0.01), [0, -(0.01 + depth / 2), 0], [0, 0, 0, 1]),
                   ((kr * 0.8, kr * 0.65, kr * 0.8), [0, front, 0], [0, 0, 0, 1])]
         points = {"grasp": np.array([0.0, front, 0.0]), "axis": np.array([0.0, front - 0.8 * kr, 0.0]),
@@ -125,7 +124,7 @@ def handle_mesh(kind, length, rose_r=0.03):
     sx = 1.0 if kind == "lever-right" else -1.0
     reach = 0.055
     parts.append(transform(shapes.cylinder(0.009, reach - 0.01, segments=10, tile=0.05),
-                           _pose(out, (0, -0.01, 0))))
+                           pose_matrix(out, (0, -0.01, 0))))
     bar_h, bar_t = 0.009, 0.007
     parts.append(fast_box((length / 2 + 0.01, bar_t, bar_h), tile=0.05,
                           centre=(sx * (length / 2 - 0.005), -reach, 0.0)))
@@ -195,7 +194,7 @@ def _button_mesh(radius, depth, segments=16):
     f = np.stack([np.zeros(segments, np.int64), 1 + k, 1 + (k + 1) % segments], 1)
     uv = 0.5 + v[:, :2] / (2 * radius)
     face = shapes.Mesh(v, f, uv, np.tile([0.0, 0.0, 1.0], (len(v), 1)))
-    return transform(shapes.merge([side, face]), _pose(rotation("x", math.pi / 2)))
+    return transform(shapes.merge([side, face]), pose_matrix(rotation("x", math.pi / 2)))
 
 
 class DoorWorld(SimWorld):

@@ -26,7 +26,7 @@ import numpy as np
 
 from make3d.sim import shapes
 from make3d.sim.camera import look_at
-from make3d.sim.tabletop import slab
+from make3d.sim.shapes import slab
 from make3d.sim.world import SimWorld
 
 __all__ = ["IndoorWorld", "wall_with_openings", "FURNITURE"]

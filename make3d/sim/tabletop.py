@@ -49,7 +49,6 @@ import functools
 import math
 import os
 import re
-import warnings
 
 import numpy as np
 
@@ -57,11 +56,12 @@ from make3d.errors import InvalidInputError
 from make3d.sim import shapes
 from make3d.sim.camera import import_pybullet, look_at
 from make3d.sim.textures import N_VARIANTS, pooled_texture
-from make3d.sim.world import SimWorld
+from make3d.sim.shapes import (_apply, _frame_z, lathe, pose_matrix, quaternion, rods, rotation,
+                               slab, transform, tube)
+from make3d.sim.world import SimWorld, _polygon, _uv_list, keypoint_visibility
 
 __all__ = ["TabletopWorld", "DishwasherWorld", "ObjectModel", "OBJECT_CLASSES", "make_object",
-           "random_urdf_path", "lathe", "tube", "rod", "rods", "fast_box", "slab", "transform",
-           "rotation", "quaternion", "keypoint_visibility", "convex_hull_2d"]
+           "random_urdf_path"]
 
 #: Classes of graspable objects, after the seed's training set (§5.3.2).
 OBJECT_CLASSES = ("mug", "martini_glass", "book", "eraser", "pencil", "plate", "bowl",
@@ -69,482 +69,6 @@ OBJECT_CLASSES = ("mug", "martini_glass", "book", "eraser", "pencil", "plate", "
 
 #: Number of meshes in pybullet_data's random_urdfs folder.
 N_RANDOM_URDFS = 1000
-
-
-# ---------------------------------------------------------------------- geometry helpers
-
-def rotation(axis, angle):
-    """A (3, 3) rotation of ``angle`` radians about ``axis`` ("x", "y", "z" or a vector).
-
-    Examples
-    --------
-    >>> rotation("z", math.pi / 2) @ [1.0, 0.0, 0.0]
-    array([0., 1., 0.])
-    """
-    if isinstance(axis, str):
-        axis = {"x": (1.0, 0, 0), "y": (0, 1.0, 0), "z": (0, 0, 1.0)}[axis]
-    a = np.asarray(axis, np.float64)
-    a = a / np.linalg.norm(a)
-    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    R = np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-    return np.where(np.abs(R) < 1e-15, 0.0, R)
-
-
-def quaternion(R):
-    """The unit quaternion ``(x, y, z, w)`` of a (3, 3) rotation matrix (pybullet's order).
-
-    Examples
-    --------
-    >>> [round(q, 6) for q in quaternion(np.eye(3))]
-    [0.0, 0.0, 0.0, 1.0]
-    """
-    R = np.asarray(R, np.float64)
-    t = np.trace(R)
-    if t > 0:
-        s = 2.0 * math.sqrt(t + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-12))
-        q = [0.0] * 4
-        q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-        q[3] = (R[k, j] - R[j, k]) / s
-    q = np.asarray(q)
-    return (q / np.linalg.norm(q)).tolist()
-
-
-def _pose(R=None, t=(0.0, 0.0, 0.0)):
-    T = np.eye(4)
-    if R is not None:
-        T[:3, :3] = R
-    T[:3, 3] = t
-    return T
-
-
-@functools.lru_cache(maxsize=1)
-def _unit_box():
-    m = shapes.box((1.0, 1.0, 1.0), tile=1.0)
-    axis = np.argmax(np.abs(m.normals), 1)
-    # the texture axes of each face, as in shapes.box: (x, y) on top and bottom, else
-    # (the other horizontal axis, z)
-    ax = np.stack([np.where(axis == 2, 0, 1 - np.minimum(axis, 1)), np.where(axis == 2, 1, 2)], 1)
-    sign = np.rint(m.uvs / np.take_along_axis(m.vertices, ax, 1))  # +-1: mirrored faces
-    return m, ax, sign
-
-
-def fast_box(half_extents, *, tile=1.0, centre=(0.0, 0.0, 0.0)):
-    """:func:`make3d.sim.shapes.box` with metric UVs, scaled from a cached unit box (fast).
-
-    Parameters
-    ----------
-    half_extents : (float, float, float)
-    tile : float
-        Metres per texture repeat.
-    centre : (float, float, float)
-        Where the box's centre goes.  The UVs are those of the moved
-        vertices, so boxes side by side continue one another's texture.
-
-    Returns
-    -------
-    Mesh
-
-    Examples
-    --------
-    >>> a, b = fast_box((0.3, 0.2, 0.1), tile=0.5), shapes.box((0.3, 0.2, 0.1), tile=0.5)
-    >>> bool(np.allclose(a.vertices, b.vertices) and np.allclose(a.uvs, b.uvs))
-    True
-    """
-    m, ax, sign = _unit_box()
-    v = m.vertices * np.asarray(half_extents, np.float64) + np.asarray(centre, np.float64)
-    return shapes.Mesh(v, m.indices, sign * np.take_along_axis(v, ax, 1) / tile, m.normals)
-
-
-def slab(half_extents, *, tile=1.0, centre=(0.0, 0.0, 0.0), cell=0.5):
-    """A box whose faces are split into cells of at most ``cell`` metres (walls, floors).
-
-    TinyRenderer maps textures affinely within a triangle, so a large face
-    seen at a slant shows its texture kinked along the diagonal; small
-    triangles keep the error below a pixel or so.  UVs are metric and
-    continuous as in :func:`fast_box`, which this equals for boxes no larger
-    than ``cell``.
-
-    Parameters
-    ----------
-    half_extents : (float, float, float)
-    tile : float
-        Metres per texture repeat.
-    centre : (float, float, float)
-    cell : float
-        Largest cell edge in metres.
-
-    Returns
-    -------
-    Mesh
-
-    Examples
-    --------
-    >>> slab((2.0, 0.05, 1.0), cell=0.5).n_triangles  # 2 x (8x4 + 1x4 + 8x1) cells, 2 each
-    176
-    """
-    h = np.asarray(half_extents, np.float64)
-    if (2 * h <= cell + 1e-9).all():
-        return fast_box(h, tile=tile, centre=centre)
-    m, ax, sign = _unit_box()
-    c = np.asarray(centre, np.float64)
-    verts, faces, uvs, normals = [], [], [], []
-    base = 0
-    for k in range(6):
-        q = m.vertices[4 * k:4 * k + 4] * h + c
-        eu, ev = q[1] - q[0], q[3] - q[0]
-        nu = max(1, int(math.ceil(np.linalg.norm(eu) / cell - 1e-9)))
-        nv = max(1, int(math.ceil(np.linalg.norm(ev) / cell - 1e-9)))
-        S, T = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
-        P = q[0] + S.reshape(-1, 1) * eu + T.reshape(-1, 1) * ev
-        idx = np.arange(P.shape[0]).reshape(nu + 1, nv + 1) + base
-        a, b, cc, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-        faces.append(np.stack([np.stack([a, b, cc], -1), np.stack([a, cc, d], -1)], 2).reshape(-1, 3))
-        verts.append(P)
-        uvs.append(sign[4 * k] * P[:, ax[4 * k]] / tile)
-        normals.append(np.tile(m.normals[4 * k], (len(P), 1)))
-        base += len(P)
-    return shapes.Mesh(np.vstack(verts), np.vstack(faces).astype(np.int64), np.vstack(uvs),
-                       np.vstack(normals))
-
-
-def transform(mesh, matrix):
-    """``mesh`` moved by a rigid (4, 4) ``matrix`` (vertices and normals).
-
-    Parameters
-    ----------
-    mesh : make3d.sim.shapes.Mesh
-    matrix : array_like of shape (4, 4)
-
-    Returns
-    -------
-    Mesh
-    """
-    T = np.asarray(matrix, np.float64)
-    R, t = T[:3, :3], T[:3, 3]
-    return shapes.Mesh(mesh.vertices @ R.T + t, mesh.indices.copy(), mesh.uvs.copy(),
-                       mesh.normals @ R.T)
-
-
-def _apply(T, points):
-    P = np.atleast_2d(np.asarray(points, np.float64))
-    return P @ T[:3, :3].T + T[:3, 3]
-
-
-def lathe(profile_r, profile_z, segments=16, *, tile=0.1, smooth_deg=50.0):
-    """A surface of revolution about the z axis (bowls, plates, glasses, mugs).
-
-    Parameters
-    ----------
-    profile_r, profile_z : array_like of shape (P,)
-        The profile polyline in the (r, z) half-plane, metres.  Traverse it
-        so that the solid lies to its left (e.g. out along the bottom, up
-        the outside, down the inside back to the axis): the outward normal
-        of a segment ``(dr, dz)`` is ``(dz, -dr)``.  A closed solid starts
-        and ends on the axis (``r = 0``).
-    segments : int
-        Divisions around the axis.
-    tile : float
-        Metres per texture repeat.
-    smooth_deg : float
-        Adjacent profile segments meeting at less than this angle share a
-        smooth normal; sharper corners stay creased.
-
-    Returns
-    -------
-    Mesh
-
-    Examples
-    --------
-    >>> cup = lathe([0, 0.04, 0.04, 0.035, 0.035, 0], [0, 0, 0.1, 0.1, 0.005, 0.005], 8)
-    >>> cup.n_triangles
-    80
-    """
-    r = np.asarray(profile_r, np.float64)
-    z = np.asarray(profile_z, np.float64)
-    if r.shape != z.shape or r.ndim != 1 or len(r) < 2 or (r < 0).any():
-        raise InvalidInputError(f"lathe needs two equal 1-d profiles of >= 2 radii >= 0, got "
-                                f"{r.shape} and {z.shape}")
-    d = np.diff(np.stack([r, z], 1), axis=0)
-    length = np.linalg.norm(d, axis=1)
-    keep = length > 1e-12
-    if not keep.any():
-        raise InvalidInputError("lathe profile has no segment of positive length")
-    starts, d, length = np.stack([r, z], 1)[:-1][keep], d[keep], length[keep]
-    ends = starts + d
-    n = np.stack([d[:, 1], -d[:, 0]], 1) / length[:, None]  # (S, 2) outward (nr, nz)
-    S = len(d)
-    cos_smooth = math.cos(math.radians(smooth_deg))
-    n_start, n_end = n.copy(), n.copy()
-    if S > 1:
-        dots = np.sum(n[1:] * n[:-1], 1)
-        joint = dots > cos_smooth
-        avg = n[1:] + n[:-1]
-        avg /= np.maximum(np.linalg.norm(avg, axis=1, keepdims=True), 1e-12)
-        n_start[1:][joint] = avg[joint]
-        n_end[:-1][joint] = avg[joint]
-    arc = np.concatenate([[0.0], np.cumsum(length)])
-    t = np.linspace(0.0, 2 * np.pi, segments + 1)
-    ct, st = np.cos(t), np.sin(t)
-    rmax = max(float(r.max()), 1e-3)
-
-    def ring(pts, nrm, v):  # (S, 2) -> (S, M, 3) positions, normals, uvs
-        pos = np.stack([pts[:, :1] * ct, pts[:, :1] * st, np.repeat(pts[:, 1:], len(t), 1)], -1)
-        nn = np.stack([nrm[:, :1] * ct, nrm[:, :1] * st, np.repeat(nrm[:, 1:], len(t), 1)], -1)
-        uv = np.stack([np.broadcast_to(t * rmax, pos.shape[:2]),
-                       np.broadcast_to(v[:, None], pos.shape[:2])], -1) / tile
-        return pos, nn, uv
-
-    pa, na, ua = ring(starts, n_start, arc[:-1])
-    pb, nb, ub = ring(ends, n_end, arc[1:])
-    M = segments + 1
-    V = np.concatenate([pa, pb], 1).reshape(-1, 3)  # per segment: ring A then ring B
-    N = np.concatenate([na, nb], 1).reshape(-1, 3)
-    UV = np.concatenate([ua, ub], 1).reshape(-1, 2)
-    base = (np.arange(S) * 2 * M)[:, None]
-    k = np.arange(segments)[None, :]
-    a0, a1, b0, b1 = base + k, base + k + 1, base + M + k, base + M + k + 1
-    f = np.concatenate([np.stack([a0, a1, b0], -1), np.stack([a1, b1, b0], -1)], 1).reshape(-1, 3)
-    return shapes.Mesh(V, f.astype(np.int64), UV, N)
-
-
-def tube(path, radius, segments=8, *, tile=0.05):
-    """A tube of constant radius along a planar polyline (a mug's handle); open ends.
-
-    Parameters
-    ----------
-    path : array_like of shape (N, 3)
-        Centre line, metres; N >= 2, all points in one plane.
-    radius : float
-    segments : int
-        Divisions around the tube.
-    tile : float
-        Metres per texture repeat.
-
-    Returns
-    -------
-    Mesh
-
-    Examples
-    --------
-    >>> tube([[0, 0, 0], [0.1, 0, 0], [0.1, 0, 0.1]], 0.01, 6).n_triangles
-    24
-    """
-    P = np.asarray(path, np.float64)
-    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2:
-        raise InvalidInputError(f"tube path must be (N >= 2, 3), got {P.shape}")
-    T = np.gradient(P, axis=0)
-    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-12)
-    centred = P - P.mean(0)
-    _, sv, vt = np.linalg.svd(np.vstack([centred, T]), full_matrices=True)
-    ref = vt[-1]  # the normal of the path's plane
-    U = np.cross(T, ref)
-    U /= np.maximum(np.linalg.norm(U, axis=1, keepdims=True), 1e-12)
-    W = np.cross(T, U)
-    a = np.linspace(0, 2 * np.pi, segments + 1)
-    off = np.cos(a)[None, :, None] * U[:, None, :] + np.sin(a)[None, :, None] * W[:, None, :]
-    V = (P[:, None, :] + radius * off).reshape(-1, 3)
-    Nrm = off.reshape(-1, 3)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
-    UV = np.stack(np.broadcast_arrays(s[:, None], (a * radius)[None, :]), -1).reshape(-1, 2) / tile
-    M = segments + 1
-    i = np.arange(len(P) - 1)[:, None] * M
-    k = np.arange(segments)[None, :]
-    p00, p01, p10, p11 = i + k, i + k + 1, i + M + k, i + M + k + 1
-    # counter-clockwise seen from outside
-    f = np.concatenate([np.stack([p00, p01, p10], -1), np.stack([p01, p11, p10], -1)], 1)
-    return shapes.Mesh(V, f.reshape(-1, 3).astype(np.int64), UV, Nrm)
-
-
-def rod(p0, p1, radius, segments=6, *, caps=False):
-    """A thin cylinder from ``p0`` to ``p1`` (wires, tines, legs).
-
-    Returns
-    -------
-    Mesh
-    """
-    p0, p1 = np.asarray(p0, np.float64), np.asarray(p1, np.float64)
-    axis = p1 - p0
-    L = float(np.linalg.norm(axis))
-    if not L > 0:
-        raise InvalidInputError(f"rod needs p0 != p1, got {p0.tolist()}")
-    m = shapes.cylinder(radius, L, segments=segments, tile=0.05, caps=caps)
-    return transform(m, _pose(_frame_z(axis / L), p0))
-
-
-def rods(p0, p1, radius, segments=6, *, max_len=0.06, tile=0.05):
-    """Many thin open cylinders in one mesh (wire racks), each cut into short pieces.
-
-    TinyRenderer rasterises a triangle by scanning its bounding box, so a
-    long thin wire seen across the image costs as much as a large face;
-    cutting it into pieces of at most ``max_len`` keeps the cost to the
-    pixels the wire covers.
-
-    Parameters
-    ----------
-    p0, p1 : array_like of shape (R, 3)
-        Ends of each rod, metres.
-    radius : float
-    segments : int
-        Divisions around each rod.
-    max_len : float
-        Longest piece (metres); all rods get the piece count of the longest.
-    tile : float
-        Metres per texture repeat.
-
-    Returns
-    -------
-    Mesh
-
-    Examples
-    --------
-    >>> rods([[0, 0, 0], [0, 1, 0]], [[0.1, 0, 0], [0.1, 1, 0]], 0.002, 4, max_len=0.05).n_triangles
-    32
-    """
-    A = np.atleast_2d(np.asarray(p0, np.float64))
-    B = np.atleast_2d(np.asarray(p1, np.float64))
-    axis = B - A
-    L = np.linalg.norm(axis, axis=1)
-    if A.shape != B.shape or A.shape[1] != 3 or not (L > 0).all():
-        raise InvalidInputError(f"rods need (R, 3) ends with p0 != p1, got {A.shape}, {B.shape}")
-    z = axis / L[:, None]
-    helper = np.where((np.abs(z[:, 0]) < 0.9)[:, None], [[1.0, 0, 0]], [[0, 1.0, 0]])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x, axis=1, keepdims=True)
-    y = np.cross(z, x)
-    n = max(1, int(math.ceil(L.max() / max_len)))
-    t = np.linspace(0.0, 1.0, n + 1)
-    a = np.linspace(0.0, 2 * np.pi, segments + 1)
-    ring = np.cos(a)[None, :, None] * x[:, None, :] + np.sin(a)[None, :, None] * y[:, None, :]
-    # (R, n+1, segments+1, 3)
-    V = A[:, None, None, :] + t[None, :, None, None] * axis[:, None, None, :] \
-        + radius * ring[:, None, :, :]
-    N = np.broadcast_to(ring[:, None, :, :], V.shape)
-    U = np.broadcast_to((t[None, :, None] * L[:, None, None]), V.shape[:3])
-    W = np.broadcast_to((a * radius)[None, None, :], V.shape[:3])
-    M = segments + 1
-    i = np.arange(n)[:, None] * M
-    k = np.arange(segments)[None, :]
-    # ring i along the rod, counter-clockwise about +z: (i, k) (i, k+1) (i+1, k+1) faces out
-    q00, q01, q10, q11 = i + k, i + k + 1, i + M + k, i + M + k + 1
-    f = np.concatenate([np.stack([q00, q01, q11], -1), np.stack([q00, q11, q10], -1)], 1)
-    f = f.reshape(1, -1, 3) + (np.arange(len(A)) * (n + 1) * M)[:, None, None]
-    return shapes.Mesh(V.reshape(-1, 3), f.reshape(-1, 3).astype(np.int64),
-                       np.stack([U, W], -1).reshape(-1, 2) / tile, N.reshape(-1, 3).copy())
-
-
-def _frame_z(zdir):
-    """A rotation whose third column is ``zdir`` (unit)."""
-    z = np.asarray(zdir, np.float64)
-    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z], 1)
-
-
-def convex_hull_2d(points):
-    """Convex hull of 2-D points, counter-clockwise in (col, row) (monotone chain).
-
-    Parameters
-    ----------
-    points : array_like of shape (N, 2)
-
-    Returns
-    -------
-    ndarray of shape (M, 2)
-
-    Examples
-    --------
-    >>> convex_hull_2d([[0, 0], [2, 0], [1, 1], [2, 2], [0, 2]]).tolist()
-    [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
-    """
-    P = np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0)
-    if len(P) < 3:
-        return P
-
-    def half(pts):
-        out = []
-        for q in pts:
-            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0:
-                out.pop()
-            out.append(q)
-        return out
-
-    lower, upper = half(P), half(P[::-1])
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def keypoint_visibility(world, view, points, slack=0.0, *, tol=0.003, pixels=1.0):
-    """Project world points into a view and tell which are seen.
-
-    A point is visible when it projects inside the image in front of the
-    camera and the surface the view sees at its pixel is the point's: the
-    view's depth ``d`` there and the point's depth ``z`` satisfy
-    ``-(tol + slack + g) <= d - z <= tol + g``, where ``g`` is ``pixels``
-    times the local depth change per pixel (one-sided differences, so a
-    depth edge next to the pixel does not count) and ``slack`` lets a
-    point on the axis of a thin part (a handle, a stem) sit behind the
-    part's front surface.  Parts much thinner than a pixel can pass as
-    visible without being drawn; render at 160 x 120 or more for such labels.
-
-    Parameters
-    ----------
-    world : SimWorld
-    view : View
-    points : array_like of shape (N, 3)
-        World coordinates, metres.
-    slack : float or array_like of shape (N,)
-        How far (metres) the seen surface may lie in front of each point.
-    tol, pixels : float
-
-    Returns
-    -------
-    uv : ndarray of shape (N, 2)
-        ``(col, row)``; NaN behind the camera.
-    z : ndarray of shape (N,)
-    visible : ndarray of shape (N,), bool
-    """
-    P = np.atleast_2d(np.asarray(points, np.float64))
-    uv, z = world.project(P, view)
-    uv = np.where((z > 1e-9)[:, None], uv, np.nan)
-    H, W = view.depth.shape
-    with np.errstate(invalid="ignore"):
-        col, row = np.rint(uv[:, 0]), np.rint(uv[:, 1])
-        inside = (z > world.near) & (col >= 0) & (col <= W - 1) & (row >= 0) & (row <= H - 1)
-    c = np.where(inside, col, 0).astype(np.int64)
-    r = np.where(inside, row, 0).astype(np.int64)
-    D = view.depth.astype(np.float64)
-    d = D[r, c]
-
-    def step(dr, dc):
-        return np.abs(D[np.clip(r + dr, 0, H - 1), np.clip(c + dc, 0, W - 1)] - d)
-
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbours
-        g = (np.nan_to_num(np.nanmin(np.stack([step(0, 1), step(0, -1)]), 0))
-             + np.nan_to_num(np.nanmin(np.stack([step(1, 0), step(-1, 0)]), 0)))
-        diff = d - z
-        visible = (inside & np.isfinite(d) & (diff <= tol + pixels * g)
-                   & (diff >= -(tol + np.asarray(slack, np.float64) + pixels * g)))
-    return uv, z, visible
-
-
-def _uv_list(uv):
-    return [None if not np.isfinite(q).all() else [float(q[0]), float(q[1])] for q in uv]
-
-
-def _polygon(world, view, points):
-    uv, z = world.project(points, view)
-    if not (z > world.near).all():
-        return None
-    return convex_hull_2d(uv).round(2).tolist()
 
 
 # ---------------------------------------------------------------------- objects
@@ -717,7 +241,7 @@ def make_book(rng, sizes=True, texture=False):
     w = rng.uniform(0.12, 0.2) if sizes else 0.15
     L = rng.uniform(0.18, 0.28) if sizes else 0.22
     th = rng.uniform(0.015, 0.05) if sizes else 0.03
-    mesh = transform(shapes.box((w / 2, L / 2, th / 2), tile=0.2), _pose(t=(0, 0, th / 2)))
+    mesh = transform(shapes.box((w / 2, L / 2, th / 2), tile=0.2), pose_matrix(t=(0, 0, th / 2)))
     grasp = [("spine", np.array([w / 2, y, th / 2]), 0.0) for y in (-L / 4, 0.0, L / 4)]
     spine = _box_corners((w / 2, -L / 2, 0.0), (w / 2, L / 2, th))
     col = _colour(rng, _COVERS)
@@ -732,7 +256,7 @@ def make_eraser(rng, sizes=True):
     a = rng.uniform(0.04, 0.06) if sizes else 0.05
     b = rng.uniform(0.018, 0.025) if sizes else 0.02
     c = rng.uniform(0.008, 0.012) if sizes else 0.01
-    mesh = transform(shapes.box((a / 2, b / 2, c / 2), tile=0.05), _pose(t=(0, 0, c / 2)))
+    mesh = transform(shapes.box((a / 2, b / 2, c / 2), tile=0.05), pose_matrix(t=(0, 0, c / 2)))
     col = _colour(rng, [(0.95, 0.6, 0.65), (0.95, 0.95, 0.92), (0.3, 0.45, 0.8), (0.4, 0.75, 0.4)])
     return ObjectModel("eraser", mesh, col, mass=0.02,
                        grasp=[("top", np.array([0.0, 0.0, c]), 0.0)],
@@ -746,12 +270,12 @@ def make_pencil(rng, sizes=True):
     rad = 0.0037
     shaft = shapes.cylinder(rad, 0.92 * L, segments=6, tile=0.02)
     tip = transform(shapes.cylinder(rad, 0.08 * L, segments=6, tile=0.02, top_radius=0.0),
-                    _pose(t=(0, 0, 0.92 * L)))
+                    pose_matrix(t=(0, 0, 0.92 * L)))
     m = shapes.merge([shaft, tip])
-    m = transform(m, _pose(rotation("y", math.pi / 2) @ rotation("z", math.pi / 6),
+    m = transform(m, pose_matrix(rotation("y", math.pi / 2) @ rotation("z", math.pi / 6),
                            (-L / 2, 0.0, 0.0)))
     zmin = float(m.vertices[:, 2].min())
-    m = transform(m, _pose(t=(0, 0, -zmin)))
+    m = transform(m, pose_matrix(t=(0, 0, -zmin)))
     zc = -zmin
     grasp = [("middle", np.array([x, 0.0, zc]), rad) for x in (-L / 6, 0.0, L / 6)]
     region = _box_corners((-L / 6, -rad, zc - rad), (L / 6, rad, zc + rad))
@@ -1054,7 +578,7 @@ class TabletopWorld(_GraspWorld):
         for sx in (-1, 1):
             for sy in (-1, 1):
                 parts.append(transform(shapes.box((leg, leg, (top_z - th) / 2), tile=0.6),
-                                       _pose(t=(sx * (hx - 0.06), sy * (hy - 0.06),
+                                       pose_matrix(t=(sx * (hx - 0.06), sy * (hy - 0.06),
                                                 (top_z - th) / 2))))
         wood = tuple(np.r_[np.array([0.55, 0.38, 0.22]) * rng.uniform(0.7, 1.3), 1.0].clip(0, 1))
         self._tag("table", self.add(shapes.merge(parts), rgba=(1, 1, 1, 1) if tex else wood,
@@ -1094,7 +618,7 @@ class TabletopWorld(_GraspWorld):
                 continue
             placed.append((x, y, model.radius))
             yaw = rng.uniform(-math.pi, math.pi)
-            self.add_object(model, _pose(rotation("z", yaw), (x, y, top_z)))
+            self.add_object(model, pose_matrix(rotation("z", yaw), (x, y, top_z)))
         self._light()
 
 
@@ -1125,11 +649,11 @@ class DishwasherWorld(_GraspWorld):
                                     texture="tiles" if tex else None))
         # the tub (x > 0 is inside the machine) under a counter top, with cabinets beside it
         W, D, Hc = 0.6, 0.6, 0.88
-        tub = [transform(shapes.box((D / 2, 0.01, Hc / 2 - 0.05)), _pose(t=(D / 2, sy * W / 2,
+        tub = [transform(shapes.box((D / 2, 0.01, Hc / 2 - 0.05)), pose_matrix(t=(D / 2, sy * W / 2,
                                                                                    Hc / 2)))
                for sy in (-1, 1)]
-        tub.append(transform(shapes.box((0.01, W / 2, Hc / 2 - 0.05)), _pose(t=(D, 0, Hc / 2))))
-        tub.append(transform(shapes.box((D / 2, W / 2, 0.01)), _pose(t=(D / 2, 0, 0.08))))
+        tub.append(transform(shapes.box((0.01, W / 2, Hc / 2 - 0.05)), pose_matrix(t=(D, 0, Hc / 2))))
+        tub.append(transform(shapes.box((D / 2, W / 2, 0.01)), pose_matrix(t=(D / 2, 0, 0.08))))
         self._tag("tub", self.add(shapes.merge(tub), rgba=steel))
         counter_col = tuple(np.r_[rng.uniform(0.3, 0.9, 3), 1.0])
         cab = [slab((D / 2 + 0.02, 1.2, 0.02), tile=0.6, centre=(D / 2 - 0.02, 0, Hc + 0.02))]
@@ -1159,7 +683,7 @@ class DishwasherWorld(_GraspWorld):
         tines = [(xr, y) for xr in rows for y in np.arange(-Ly / 2 + 0.03, Ly / 2 - 0.02, 0.045)]
         wires.append(rods([(x, y, 0) for x, y in tines], [(x, y, tine_h) for x, y in tines],
                           wr * 0.9, 5))
-        self._tag("rack", self.add(transform(shapes.merge(wires), _pose(t=(x0, 0, z0))),
+        self._tag("rack", self.add(transform(shapes.merge(wires), pose_matrix(t=(x0, 0, z0))),
                                    rgba=rack_col))
         slots = (rows[:-1] + rows[1:]) / 2
         wire_x = np.linspace(-Lx / 2, Lx / 2, int(Lx / 0.04) + 1)  # as in _rack_rods
@@ -1179,7 +703,7 @@ class DishwasherWorld(_GraspWorld):
             on_wire = (np.abs(wire_x - slots[k]) < model.height / 2 + wr).any()
             pos = (np.array([x0 + slots[k], y, z0 + (wr if on_wire else 0.0) + r * math.cos(tilt)])
                    - centre_from_origin)
-            self.add_object(model, _pose(R, pos))
+            self.add_object(model, pose_matrix(R, pos))
         # cups, bowls and glasses upside down on the back half
         cup_classes = (["mug", "bowl", "martini_glass"] if fl["kinds"] else ["mug"])
         n_cups = options.get("n_cups")
@@ -1198,7 +722,7 @@ class DishwasherWorld(_GraspWorld):
                 continue
             placed.append((x, y, model.radius))
             R = rotation("z", rng.uniform(-math.pi, math.pi)) @ rotation("x", math.pi)
-            self.add_object(model, _pose(R, (x0 + x, y, z0 + wr + model.height)))
+            self.add_object(model, pose_matrix(R, (x0 + x, y, z0 + wr + model.height)))
         # the tray's keypoint (seed Table 6.5): the middle of its front top rail, pulled out
         self._rack = {"body": self._classes["rack"][0],
                       "front_3d": np.array([x0 - Lx / 2, 0.0, z0 + wall_h]),

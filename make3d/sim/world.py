@@ -21,16 +21,18 @@ environments of ``make3d.robots`` add ``step`` on top.
 
 from dataclasses import dataclass, field
 import math
+import warnings
 
 import numpy as np
 
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import InvalidInputError
 from make3d.sim.camera import connect, import_pybullet, render_camera
+from make3d.sim import shapes
 from make3d.sim.shapes import add_body
 from make3d.sim.textures import N_VARIANTS, TextureBank, pooled_texture
 
-__all__ = ["View", "SimWorld", "DETAIL_LEVELS", "detail_flags", "MAX_PIXELS"]
+__all__ = ["View", "SimWorld", "DETAIL_LEVELS", "detail_flags", "MAX_PIXELS", "keypoint_visibility"]
 
 #: Largest render (pixels) a world accepts: 4096 x 4096 (TinyRenderer keeps
 #: several float buffers of this size; beyond it memory, not quality, grows).
@@ -393,3 +395,71 @@ class SimWorld:
     def camera_intrinsics(self, fov_deg):
         """Centred intrinsics of the render size with a horizontal field of view."""
         return CameraIntrinsics.from_fov(self.width, self.height, fov_deg)
+
+
+# ---------------------------------------------------------------------- labels in a view
+
+def keypoint_visibility(world, view, points, slack=0.0, *, tol=0.003, pixels=1.0):
+    """Project world points into a view and tell which are seen.
+
+    A point is visible when it projects inside the image in front of the
+    camera and the surface the view sees at its pixel is the point's: the
+    view's depth ``d`` there and the point's depth ``z`` satisfy
+    ``-(tol + slack + g) <= d - z <= tol + g``, where ``g`` is ``pixels``
+    times the local depth change per pixel (one-sided differences, so a
+    depth edge next to the pixel does not count) and ``slack`` lets a
+    point on the axis of a thin part (a handle, a stem) sit behind the
+    part's front surface.  Parts much thinner than a pixel can pass as
+    visible without being drawn; render at 160 x 120 or more for such labels.
+
+    Parameters
+    ----------
+    world : SimWorld
+    view : View
+    points : array_like of shape (N, 3)
+        World coordinates, metres.
+    slack : float or array_like of shape (N,)
+        How far (metres) the seen surface may lie in front of each point.
+    tol, pixels : float
+
+    Returns
+    -------
+    uv : ndarray of shape (N, 2)
+        ``(col, row)``; NaN behind the camera.
+    z : ndarray of shape (N,)
+    visible : ndarray of shape (N,), bool
+    """
+    P = np.atleast_2d(np.asarray(points, np.float64))
+    uv, z = world.project(P, view)
+    uv = np.where((z > 1e-9)[:, None], uv, np.nan)
+    H, W = view.depth.shape
+    with np.errstate(invalid="ignore"):
+        col, row = np.rint(uv[:, 0]), np.rint(uv[:, 1])
+        inside = (z > world.near) & (col >= 0) & (col <= W - 1) & (row >= 0) & (row <= H - 1)
+    c = np.where(inside, col, 0).astype(np.int64)
+    r = np.where(inside, row, 0).astype(np.int64)
+    D = view.depth.astype(np.float64)
+    d = D[r, c]
+
+    def step(dr, dc):
+        return np.abs(D[np.clip(r + dr, 0, H - 1), np.clip(c + dc, 0, W - 1)] - d)
+
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbours
+        g = (np.nan_to_num(np.nanmin(np.stack([step(0, 1), step(0, -1)]), 0))
+             + np.nan_to_num(np.nanmin(np.stack([step(1, 0), step(-1, 0)]), 0)))
+        diff = d - z
+        visible = (inside & np.isfinite(d) & (diff <= tol + pixels * g)
+                   & (diff >= -(tol + np.asarray(slack, np.float64) + pixels * g)))
+    return uv, z, visible
+
+
+def _uv_list(uv):
+    return [None if not np.isfinite(q).all() else [float(q[0]), float(q[1])] for q in uv]
+
+
+def _polygon(world, view, points):
+    uv, z = world.project(points, view)
+    if not (z > world.near).all():
+        return None
+    return shapes.convex_hull_2d(uv).round(2).tolist()
