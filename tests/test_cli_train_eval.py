@@ -190,3 +190,47 @@ def test_depth_jobs_2_same_as_jobs_1(runner, tmp_path):
         a = (tmp_path / "j1" / f"photo{i}.depth.npy").read_bytes()
         b = (tmp_path / "j2" / f"photo{i}.depth.npy").read_bytes()
         assert a == b
+
+
+def _scaled_dir(root, scale, copies=1):
+    """The planar scenes (``copies`` times, other noise) with every depth times ``scale``."""
+    root.mkdir(parents=True)
+    n = 0
+    for c in range(copies):
+        for scene, cam_h, wall_z in SCENES:
+            image, z, k = planar_sample(cam_h * scale, wall_z * scale, seed=100 * c + n)
+            write_synth_sample(root, n, image, z, k, meta={"scene": f"{scene}{scale}"})
+            n += 1
+    write_synth_index(root, world=f"planar x{scale}", count=n)
+    return root
+
+
+def _log10_error(model_path, spec):
+    from make3d.core.depth import estimate_depth
+    from make3d.core.metrics import compare_to_truth, summarise
+
+    model = load_model(model_path)
+    sums = [compare_to_truth(estimate_depth(s.image, s.intrinsics, model).depth, s.depth,
+                             s.depth_kind, s.intrinsics) for s in open_dataset(spec)]
+    return summarise(sums)["log10"]
+
+
+@pytest.mark.slow
+def test_balance_weighs_each_dataset_the_same(runner, tmp_path):
+    # issue 2/3: mixing real and synthetic data, a large set must not swamp a small one
+    near = _scaled_dir(tmp_path / "near", 1.0)              # 4 photos
+    far = _scaled_dir(tmp_path / "far", 4.0, copies=3)      # 12 photos, 4 times as deep
+    err = {}
+    with one_blas_thread():
+        for flag in ("", "--balance"):
+            out = tmp_path / f"m{flag}.npz"
+            r = runner.invoke(cli, ["train", f"synth:{near}", f"synth:{far}", "--out", str(out),
+                                    "--no-pointwise"] + ([flag] if flag else []))
+            assert r.exit_code == 0, r.output
+            meta = load_model(out).meta
+            assert ("--balance" in meta["command"]) == bool(flag)
+            if flag:
+                assert np.allclose(sorted(meta["balance"].values()), [2 / 3, 2.0], atol=1e-6)
+            err[flag] = _log10_error(out, f"synth:{near}")
+    # the near set holds 1/4 of the weight plain and 1/2 balanced: its error must drop
+    assert err["--balance"] < err[""]

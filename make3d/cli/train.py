@@ -1,5 +1,6 @@
 """``make3d train``: learn a depth model from photos with true depth."""
 
+import collections
 import contextlib
 import json
 import shlex
@@ -43,7 +44,7 @@ def _pointwise_rows(args):
 
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
-                  max_points=4000):
+                  max_points=4000, balance=False):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
     parts = ["make3d"] + (["--seed", str(seed)] if seed else []) + ["train", *datasets,
                                                                      "--out", out_path]
@@ -55,6 +56,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
         parts += ["--exclude-scene", scene]
     if max_points != 4000:
         parts += ["--max-points", str(max_points)]
+    if balance:
+        parts.append("--balance")
     if jobs != 1:
         parts += ["--jobs", str(jobs)]
     return " ".join(shlex.quote(str(a)) for a in parts)
@@ -72,11 +75,13 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out tests.")
 @click.option("--max-points", type=click.IntRange(min=100), default=4000, show_default=True,
               help="Training points drawn per image (memory: about 4 kB a point).")
+@click.option("--balance", is_flag=True,
+              help="Give each DATASET the same total weight, however many images it has.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing model file.")
 @jobs_opt
 @click.pass_context
-def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, overwrite,
-          jobs):
+def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, balance,
+          overwrite, jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
@@ -109,6 +114,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                 skipped.append(f"{name}: excluded (scene {scene})")
             else:
                 jobs_list.append((spec, i, settings))
+    if balance:
+        counts = collections.Counter(spec for spec, _, _ in jobs_list)
     t0 = time.perf_counter()
     rows, kept = [], []
     stack = contextlib.ExitStack()
@@ -129,10 +136,15 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
-                                     exclude_scene, jobs, max_points)}
+                                     exclude_scene, jobs, max_points, balance)}
+    weights = None
+    if balance:  # each dataset the same total weight, in units of images
+        weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]
+        meta["balance"] = {spec: round(len(kept) / (len(counts) * n), 6)
+                           for spec, n in counts.items()}
     try:
         model = train_depth_model(rows, settings=settings, rng=seed, meta=meta,
-                                  max_points=max_points)
+                                  max_points=max_points, image_weights=weights)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)

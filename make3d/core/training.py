@@ -138,7 +138,7 @@ def _subsample_points(rows, max_points, rng):
 
 
 def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalty=1e-3,
-                      band_penalty=1e-2, rng=0, meta=None, max_points=None):
+                      band_penalty=1e-2, rng=0, meta=None, max_points=None, image_weights=None):
     """Fit theta_r, phi and psi on pooled training rows.
 
     Parameters
@@ -158,19 +158,33 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         Use at most this many points of each image (drawn uniformly with
         ``rng``).  Memory grows as points x 524 features: about 4 kB a point,
         so a few hundred photos need a cap (``make3d train`` uses 4000).
+    image_weights : sequence of float, optional
+        Weight of each row's image in the fit (default: all 1; each image
+        weighs the same however many points it has).  ``make3d train
+        --balance`` gives each dataset the same total weight.
 
     Returns
     -------
     DepthModel
     """
-    rows = _subsample_points([r for r in rows if len(r.log_range)], max_points, rng)
+    if image_weights is None:
+        image_weights = np.ones(len(rows))
+    image_weights = np.asarray(image_weights, dtype=np.float64)
+    if image_weights.shape != (len(rows),) or not (np.isfinite(image_weights).all()
+                                                   and (image_weights >= 0).all()):
+        raise InvalidInputError(f"image_weights must be {len(rows)} finite weights >= 0, got "
+                                f"shape {image_weights.shape}")
+    keep = [i for i, r in enumerate(rows) if len(r.log_range)]
+    rows = _subsample_points([rows[i] for i in keep], max_points, rng)
+    image_weights = image_weights[keep]
     if not rows:
         raise InvalidInputError("no training point has true depth; check the dataset")
     X = np.vstack([r.X[r.pts_sp] for r in rows])
     row_frac = np.concatenate([r.row_frac for r in rows])
     target = np.concatenate([r.log_range for r in rows])
-    # every image weighs the same, however many points it has
-    w = np.concatenate([np.full(len(r.log_range), 1.0 / len(r.log_range)) for r in rows])
+    # every image weighs the same (or its image weight), however many points it has
+    w = np.concatenate([np.full(len(r.log_range), iw / len(r.log_range))
+                        for r, iw in zip(rows, image_weights)])
     w *= len(target) / w.sum()
     Z, mean, scale = standardise(X)
     theta = fit_l1_bands(Z, target, row_frac, n_bands=n_bands, shared_penalty=shared_penalty,
