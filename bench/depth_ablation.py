@@ -7,7 +7,8 @@ DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR).
 grouped into folds by scene (leave-scene-out: no scene is in both the training and the test
 part of a fold); each fold trains every model on the other folds and tests on its own.
 --extra-train adds samples (e.g. make3d synth worlds) to the training part of every fold;
-they are never tested on. --balance gives them, together, the weight of the real part.
+they are never tested on. --extra-weight W gives them, together, W times the weight of the
+real training part.
 
 Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, as Make3D's C2):
   row prior (no features)   theta with the bias only, per row band; no MRF terms
@@ -46,7 +47,7 @@ def scene_folds(scenes, n_folds):
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000,
-         balance=False):
+         extra_weight=None):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS
@@ -99,9 +100,10 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         test = [i for i in range(len(samples)) if fold[i] == f]
         pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty, max_points=max_points)
         train_rows = [rows[i] for i in train] + extra_rows
-        if balance and extra_rows:  # the extra data weighs as much as the real training part
-            pen["image_weights"] = [1.0] * len(train) + [len(train) / len(extra_rows)] * len(
-                extra_rows)
+        if extra_weight is not None and extra_rows:  # the extra set's weight, relative to real
+            pen["image_weights"] = ([1.0] * len(train)
+                                    + [extra_weight * len(train) / len(extra_rows)]
+                                    * len(extra_rows))
         full = train_depth_model(train_rows, settings=settings, rng=seed, **pen)
         prior_rows = [type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}) for r in train_rows]
         prior = train_depth_model(prior_rows, settings=settings, rng=seed, **pen)
@@ -165,8 +167,9 @@ if __name__ == "__main__":
     ap.add_argument("--extra-train", nargs="+", default=(),
                     help="more training data for every fold (never tested on), e.g. synth:DIR")
     ap.add_argument("--max-extra", type=int, default=None)
-    ap.add_argument("--balance", action="store_true",
-                    help="the extra training data weighs as much as the real training part")
+    ap.add_argument("--extra-weight", type=float, default=None,
+                    help="total weight of the extra training data relative to the real part "
+                         "(1: as much; default: every image weighs the same)")
     ap.add_argument("--max-points", type=int, default=4000,
                     help="training points per image (as make3d train)")
     ap.add_argument("--shared-penalty", type=float, default=1e-3,
@@ -177,4 +180,4 @@ if __name__ == "__main__":
     main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
-         balance=a.balance)
+         extra_weight=a.extra_weight)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import (expand_inputs, fail, focal_opts, jobs_opt, json_opt,
+from make3d.cli.options import (expand_inputs, focal_opts, jobs_opt, json_opt,
                                 load_model_or_exit, method_opt, model_opt, out_opt,
                                 overwrite_opt, solver_opt)
 from make3d.errors import Make3DError
@@ -150,19 +150,25 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
                                      initargs=(model_path,)) as ex:
                 yield from ex.map(_work, [(p, kw) for p in paths])
 
+    from make3d.cli.progress import Progress
+
+    bar = Progress(len(paths), "depth", enabled=len(paths) > 1 and verbosity >= 0)
+    lines = verbosity > 0 or not bar.tty  # on a terminal the bar replaces the per-photo lines
     failed = 0
     for k, r in enumerate(results(), 1):
-        prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 else ""
+        prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 and not bar.tty else ""
         if "error" in r:
             failed += 1
-            fail(r["error"])
+            bar.write(f"make3d: error: {r['error']}")
         elif r.get("skipped"):
-            if verbosity >= 0:
-                click.echo(f"{prefix}{r['input']}: skipped, {r['reason']}", err=True)
-        elif verbosity >= 0:
-            click.echo(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
-                       f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
-                       f"{r['focal_source']}, {r['seconds']:.2f} s", err=True)
+            if verbosity >= 0 and lines:
+                bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")
+        elif verbosity >= 0 and lines:
+            bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
+                      f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
+                      f"{r['focal_source']}, {r['seconds']:.2f} s")
+        if bar.tty:
+            bar.update(k)
         if as_json:
             click.echo(json.dumps(r))
             sys.stdout.flush()

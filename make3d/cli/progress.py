@@ -34,6 +34,7 @@ class Progress:
         self.t0 = time.perf_counter()
         self._last = -1e9
         self._start_done = None
+        self._done = 0
         try:
             self.tty = self.stream.isatty()
         except (AttributeError, ValueError):
@@ -52,8 +53,18 @@ class Progress:
         return (f"{self.label} [{'#' * fill}{'-' * (width - fill)}] {done}/{self.total} "
                 f"{rate:5.1f}/s {eta_txt}")
 
+    def write(self, message):
+        """Print a message line on the stream without breaking the bar."""
+        if self.tty and self.enabled and self._start_done is not None:
+            self.stream.write("\r\033[K" + message + "\n")
+            self.stream.write(self.text(self._done))
+        else:
+            self.stream.write(message + "\n")
+        self.stream.flush()
+
     def update(self, done):
         """Show that ``done`` items are finished."""
+        self._done = done
         if not self.enabled:
             return
         if self._start_done is None:
