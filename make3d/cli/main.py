@@ -20,6 +20,7 @@ COMMANDS = {
     "train": "make3d.cli.train:train",
     "eval": "make3d.cli.evaluate:evaluate",
     "synth": "make3d.cli.synth:synth",
+    "stereo": "make3d.cli.stereo:stereo",
     "mesh": "make3d.cli.mesh:mesh",
 }
 _HELP = {
@@ -27,6 +28,7 @@ _HELP = {
     "train": "Train a depth model on photos with true depth.",
     "eval": "Depth errors of a model on a dataset with true depth.",
     "synth": "Render simulated photos with exact depth (pybullet worlds).",
+    "stereo": "Depth of a rectified stereo pair, improved with monocular cues.",
     "mesh": "Textured 3D models (glb, gltf, obj, ply, wrl) from photos or plane files.",
 }
 

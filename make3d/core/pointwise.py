@@ -924,7 +924,8 @@ def _terms(model, features, method, smoothness):
     return d_hat, 1.0 / s1, st.Q, np.concatenate(c2)
 
 
-def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoothness=1.0):
+def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoothness=1.0,
+                      extra_data=None):
     """MAP log depth of the point-wise MRF (seed §2.6).
 
     Gaussian: the closed form ``d = (S1^-1 + Q' S2^-1 Q)^-1 S1^-1 X theta``, one
@@ -944,6 +945,12 @@ def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoo
     smoothness : float, optional
         Multiplies every pairwise weight (1 = the learned model, 0 = no MRF:
         the per-patch prediction ``X theta``).
+    extra_data : tuple of two ndarray of shape (R, C) or (M,), optional
+        ``(target, weight)``: one more data term per finest patch, on the same
+        log depth, ``weight * |d - target|`` (Laplacian) or
+        ``weight * (d - target)^2 / 2`` (Gaussian), e.g. the stereo term of
+        Eq. 3.1/3.2.  ``weight >= 0``; where it is 0 the target is ignored (may
+        be NaN).  None (default): the monocular MRF alone.
 
     Returns
     -------
@@ -961,24 +968,48 @@ def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoo
     """
     d_hat, c1, Q, c2 = _terms(model, features, method, smoothness)
     M = d_hat.size
+    e_t, e_w = _extra_term(extra_data, M)
     if method == "gaussian":
-        A = (sp.diags(c1) + Q.T @ sp.diags(c2) @ Q).tocsc()
+        A = (sp.diags(c1 + e_w) + Q.T @ sp.diags(c2) @ Q).tocsc()
         try:
             # symmetric positive definite: a fill-reducing symmetric ordering
-            d = scipy.sparse.linalg.splu(A, permc_spec="MMD_AT_PLUS_A").solve(c1 * d_hat)
+            d = scipy.sparse.linalg.splu(A, permc_spec="MMD_AT_PLUS_A").solve(
+                c1 * d_hat + e_w * e_t)
         except RuntimeError as exc:
             raise SolverError(f"the Gaussian MAP system could not be solved: {exc}") from None
     else:
         if solver not in ("fast", "highs"):
             raise InvalidInputError(f"solver must be 'fast' or 'highs', got {solver!r}")
         keep = c2 > 0
-        A = sp.vstack([sp.identity(M, format="csr"), Q[keep]]).tocsr()
-        b = np.concatenate([d_hat, np.zeros(int(keep.sum()))])
-        w = np.concatenate([c1, c2[keep]])
+        ek = np.flatnonzero(e_w > 0)
+        A = sp.vstack([sp.identity(M, format="csr"), Q[keep],
+                       sp.identity(M, format="csr")[ek]]).tocsr()
+        b = np.concatenate([d_hat, np.zeros(int(keep.sum())), e_t[ek]])
+        w = np.concatenate([c1, c2[keep], e_w[ek]])
         d = _l1(A, b, w, method=solver, x0=d_hat).x
     if not np.all(np.isfinite(d)):
         raise SolverError(f"the {method} MAP gave non-finite depths")
     return d.reshape(model.grid_shape).astype(np.float32)
+
+
+def _extra_term(extra_data, M):
+    """(target, weight) of an optional extra data term, as (M,) float64 (zeros if None)."""
+    if extra_data is None:
+        return np.zeros(M), np.zeros(M)
+    try:
+        t, w = extra_data
+    except (TypeError, ValueError):
+        raise InvalidInputError("extra_data must be a pair (target, weight)") from None
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    w = np.asarray(w, dtype=np.float64).reshape(-1)
+    if t.size != M or w.size != M:
+        raise InvalidInputError(f"extra_data target and weight need {M} values (one per "
+                                f"finest patch), got {t.size} and {w.size}")
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0)):
+        raise InvalidInputError("extra_data weights must be finite and >= 0")
+    if not np.all(np.isfinite(t[w > 0])):
+        raise InvalidInputError("extra_data targets must be finite where the weight is > 0")
+    return np.where(w > 0, t, 0.0), w
 
 
 def pointwise_energy(model, features, log_depth, *, method="gaussian", smoothness=1.0):

@@ -1,0 +1,516 @@
+"""make3d stereo against OpenCV on real pairs with true disparity (issue 5, seed Table 3.1).
+
+Usage: python bench/stereo.py DATA [--cache DIR] [--folds 4] [--train-data SPEC ...]
+                              [--max-scenes N] [--no-skimage] [--train-only] [--json]
+
+DATA is a folder of Middlebury scenes (e.g. ../shared/data/stereo with middlebury2014Q/ and
+middlebury2001_2003/); scikit-image's bundled Motorcycle pair is added unless --no-skimage.
+
+Leave-scene-out: the shipped model was trained on these scenes, so the monocular part of every
+"mono" and "fused" row comes from a model trained without the test scene. The scenes (of the
+training data, --train-data, default DATA and its sibling rgbd/ folder as for the shipped
+model, and of the test pairs) are dealt round robin into --folds folds; fold k's model is
+trained on every photo with true depth outside fold k and tested on fold k's pairs. Models are
+cached in --cache (default ~/.cache/make3d/bench_stereo): the first run trains them (13 minutes
+for the 4 folds on the shared 2-core machine, 2026-12-14, the point-wise L1 fits dominating),
+later runs load them; the evaluation itself takes about 6 minutes.
+
+Rows per scene (disparity errors on the non-occluded pixels with true disparity where the data
+set marks occlusion (2014Q, Tsukuba), on every pixel with true disparity elsewhere; bad-x = % of
+the pixels a method gave a value for with |error| > x px; invalid % = pixels it left out;
+b2+inv = bad-2 with the invalid pixels counted as bad, i.e. at 100 % density; dense methods
+have 0 % invalid):
+  opencv-bm             cv2.StereoBM (raw)
+  opencv-sgbm           cv2.StereoSGBM (raw)
+  opencv-sgbm-filled    cv2.StereoSGBM, holes filled row-wise with the farther neighbour
+  ours-sad              make3d SAD matcher (uniqueness, left-right check, sub-pixel), raw
+  ours-sgbm             make3d's SGBM backend (the fused model's stereo cue: OpenCV SGBM with
+                        the images padded on the left so the left border is matched), raw
+  ours-sgbm-filled      the same, holes filled as opencv-sgbm-filled (fusion without mono)
+  mono                  monocular plane MRF alone (leave-scene-out model), dense
+  fused                 make3d stereo: SGBM backend + mono in the plane MRF (the default)
+  fused-sad             the same with the SAD backend
+  fused-point           SGBM backend + mono in the point-wise Laplacian MRF (Eq. 3.2)
+Depth errors (log10, rel) are on the same pixels, in z-depth (scenes without calibration
+get a nominal one; log10/rel of stereo-based rows do not depend on it; mono rows are left
+out there). Seconds per megapixel: median of --repeats runs, one after another, same pair;
+the fused rows match in a second thread while the monocular analysis runs (parallel=True).
+Also printed: bad-2 by region (where OpenCV SGBM left holes at the left border, its other holes,
+the pixels it matched), the fused / SGBM time ratio from alternating runs on every pair, and
+the same ratio on the Motorcycle pair at quarter and half Middlebury size.
+
+Table 3.1 rows (seed order), point-wise models on the 54 x 72 patch grid, log10 of patch
+depths at 100 % density: Baseline (mean training log depth), Stereo (raw SAD stereo, holes
+set to the baseline), Stereo (smooth) (Laplacian MRF with the stereo term and constant
+smoothing, no mono term), Mono (Gaussian), Mono (Laplacian), Stereo+Mono (Laplacian, Eq. 3.2).
+"""
+
+import argparse
+import hashlib
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SEED_T31 = {"Baseline": ".341", "Stereo": ".138", "Stereo (smooth)": ".088",
+            "Mono (Gaussian)": ".093", "Mono (Laplacian)": ".090", "Stereo+Mono": ".074"}
+
+
+def log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- fold models
+
+def scene_folds(scenes, n_folds):
+    """Fold of each scene name: round robin over the sorted names (as bench/depth_ablation)."""
+    names = sorted(set(scenes))
+    return {s: k % n_folds for k, s in enumerate(names)}
+
+
+def default_train_specs(data):
+    data = Path(data)
+    specs = [str(data)]
+    if (data.parent / "rgbd").is_dir():
+        specs.append(str(data.parent / "rgbd"))
+    return specs
+
+
+def fold_models(train_specs, n_folds, cache, seed=0):
+    """One DepthModel (plane + point-wise) per fold, trained without that fold's scenes.
+
+    Returns
+    -------
+    models : list of DepthModel
+    fold_of : dict scene -> fold
+    """
+    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.io.datasets import open_dataset
+    from make3d.io.models import load_model, save_model
+
+    settings = dict(DEFAULT_SETTINGS)
+    entries = []  # (spec, index, name, scene)
+    for spec in train_specs:
+        ds = open_dataset(spec)
+        for i, (name, scene) in enumerate(zip(ds.sample_names, ds.scenes)):
+            entries.append((spec, i, name, scene))
+    fold_of = scene_folds([e[3] for e in entries], n_folds)
+    cache = Path(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    key = hashlib.sha1(json.dumps([sorted(e[2] for e in entries), n_folds, seed, settings],
+                                  sort_keys=True).encode()).hexdigest()[:10]
+    paths = [cache / f"fold{k}of{n_folds}_{key}.npz" for k in range(n_folds)]
+    if all(p.is_file() for p in paths):
+        return [load_model(p) for p in paths], fold_of
+
+    from make3d.core.depth import analyse_image
+    from make3d.core.pointwise import fit_pointwise
+    from make3d.core.training import (collect_scene_data, pointwise_training_data,
+                                      train_depth_model)
+
+    t0 = time.perf_counter()
+    rows, pw, scenes, names = [], [], [], []
+    for spec, i, name, scene in entries:
+        s = open_dataset(spec)[i]
+        if s.depth is None:
+            continue
+        sc = analyse_image(s.image, s.intrinsics, settings)
+        rows.append(collect_scene_data(s, settings, scene=sc))
+        pw.append(pointwise_training_data(s, settings))
+        scenes.append(scene)
+        names.append(name)
+    log(f"training features of {len(rows)} photos: {time.perf_counter() - t0:.0f} s")
+    models = []
+    for k, path in enumerate(paths):
+        if path.is_file():
+            models.append(load_model(path))
+            continue
+        t1 = time.perf_counter()
+        train = [j for j, sc in enumerate(scenes) if fold_of[sc] != k]
+        model = train_depth_model([rows[j] for j in train], settings=settings, rng=seed,
+                                  meta={"training_data": {"images": [names[j] for j in train]},
+                                        "command": f"bench/stereo.py fold {k} of {n_folds}"})
+        pm = fit_pointwise([pw[j][0] for j in train], [pw[j][1] for j in train], rng=seed)
+        model.pointwise = pm.to_arrays()
+        save_model(path, model)
+        models.append(model)
+        log(f"fold {k + 1}/{n_folds}: trained on {len(train)} photos in "
+            f"{time.perf_counter() - t1:.0f} s -> {path}")
+    return models, fold_of
+
+
+def main_train_only(a):
+    t0 = time.perf_counter()
+    specs = a.train_data or default_train_specs(a.data)
+    fold_models(specs, a.folds, a.cache, a.seed)
+    log(f"fold models ready in {time.perf_counter() - t0:.0f} s")
+
+
+def fold_baselines(train_specs, fold_of, n_folds):
+    """Mean natural-log training range of each fold (the seed's "Baseline")."""
+    from make3d.core.training import truth_range
+    from make3d.io.datasets import open_dataset
+
+    sums = np.zeros(n_folds)
+    counts = np.zeros(n_folds)
+    for spec in train_specs:
+        ds = open_dataset(spec)
+        for i, scene in enumerate(ds.scenes):
+            s = ds[i]
+            if s.depth is None:
+                continue
+            r = truth_range(s, 80.0)
+            v = float(np.nanmean(np.log(r)))
+            for k in range(n_folds):
+                if fold_of[scene] != k:
+                    sums[k] += v
+                    counts[k] += 1
+    return sums / np.maximum(counts, 1)
+
+
+# --------------------------------------------------------------------------- test pairs
+
+#: Calibration of scikit-image's Motorcycle pair (Middlebury 2014 Motorcycle, quarter size,
+#: from the scene's calib.txt; scikit-image crops it to 500 rows).
+SKIMAGE_MOTORCYCLE = dict(fx=999.421, fy=999.421, cx=294.182, cy=252.932, baseline_m=0.193001,
+                          doffs=32.778, ndisp=70)
+#: Nominal calibration of the uncalibrated 2001/2003 scenes: the default field of view and a
+#: 0.1 m baseline (disparity errors and the log10/rel of stereo-based rows do not depend on it).
+NOMINAL_BASELINE_M = 0.1
+
+
+def test_pairs(data, use_skimage=True, max_scenes=None):
+    """(name, scene, left, right, true disparity, eval mask, calib, calibrated)."""
+    from PIL import Image
+
+    from make3d.core.stereo import StereoCalib
+    from make3d.io.datasets import open_dataset
+
+    ds = open_dataset(data)
+    out = []
+    for i in range(len(ds)):
+        s = ds[i]
+        rp = s.meta.get("image_right_path")
+        if rp is None:
+            log(f"{s.name}: no right view in the folder, skipped")
+            continue
+        left = np.asarray(Image.open(s.meta["image_path"]).convert("RGB"))
+        right = np.asarray(Image.open(rp).convert("RGB"))
+        H, W = left.shape[:2]
+        gt = s.disparity
+        mask = np.isfinite(gt) & (gt > 0)
+        if "mask_nonocc" in s.meta:
+            mask &= s.meta["mask_nonocc"]
+        if "calib" in s.meta:
+            calib, calibrated = StereoCalib.from_middlebury(s.meta["calib"], W, H), True
+        else:
+            f = s.intrinsics.fx
+            calib, calibrated = StereoCalib.from_focal_baseline(f, NOMINAL_BASELINE_M, W, H), False
+        out.append((s.name, s.scene, left, right, gt, mask, calib, calibrated))
+    if use_skimage:
+        import skimage.data
+
+        left, right, gt = skimage.data.stereo_motorcycle()
+        gt = np.where(np.isfinite(gt), gt, np.nan).astype(np.float32)
+        H, W = gt.shape
+        calib = StereoCalib(width=W, height=H, **SKIMAGE_MOTORCYCLE)
+        out.append(("skimage/motorcycle", "middlebury/motorcycle", left, right, gt,
+                    np.isfinite(gt), calib, True))
+    if max_scenes:
+        out = out[:max_scenes]
+    return out
+
+
+# --------------------------------------------------------------------------- metrics
+
+def disparity_errors(pred, gt, mask, calib, calibrated):
+    """bad-1/bad-2 (% of valid masked pixels), invalid %, log10 and rel of z-depth."""
+    valid = mask & np.isfinite(pred)
+    n = int(mask.sum())
+    e = np.abs(pred - gt)[valid]
+    out = {"invalid": 100.0 * (1 - valid.sum() / max(n, 1)),
+           "bad1": 100.0 * float(np.mean(e > 1)) if e.size else float("nan"),
+           "bad2": 100.0 * float(np.mean(e > 2)) if e.size else float("nan"),
+           # invalid pixels counted as bad: the figure at 100 % density
+           "bad2_all": 100.0 * (float(np.sum(e > 2)) + n - valid.sum()) / max(n, 1)}
+    zp = calib.depth(pred)[valid]
+    zt = calib.depth(gt)[valid]
+    ok = np.isfinite(zp) & np.isfinite(zt) & (zp > 0) & (zt > 0)
+    out["log10"] = float(np.mean(np.abs(np.log10(zp[ok] / zt[ok])))) if ok.any() else float("nan")
+    out["rel"] = float(np.mean(np.abs(zp[ok] - zt[ok]) / zt[ok])) if ok.any() else float("nan")
+    return out
+
+
+def timed(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times)
+
+
+def opencv_bm(left, right, lo, num):
+    import cv2
+
+    from make3d.core.stereo import to_gray
+
+    L = np.clip(to_gray(left), 0, 255).astype(np.uint8)
+    R = np.clip(to_gray(right), 0, 255).astype(np.uint8)
+    bm = cv2.StereoBM_create(numDisparities=num, blockSize=15)
+    bm.setMinDisparity(lo)
+    raw = bm.compute(L, R)
+    d = raw.astype(np.float32) / 16.0
+    d[raw < lo * 16] = np.nan
+    return d
+
+
+def opencv_sgbm_raw(left, right, lo, num):
+    """Plain cv2.StereoSGBM (make3d's settings, no padding, no extra rejection)."""
+    from make3d.core.stereo import opencv_sgbm, to_gray
+
+    L = np.clip(to_gray(left), 0, 255).astype(np.uint8)
+    R = np.clip(to_gray(right), 0, 255).astype(np.uint8)
+    raw = opencv_sgbm(lo, num).compute(L, R)
+    d = raw.astype(np.float32) / 16.0
+    d[raw < lo * 16] = np.nan
+    return d
+
+
+ROWS = ("opencv-bm", "opencv-sgbm", "opencv-sgbm-filled", "ours-sad", "ours-sgbm",
+        "ours-sgbm-filled", "mono", "fused", "fused-sad", "fused-point")
+T31 = tuple(SEED_T31)
+
+
+def evaluate_pair(pair, model, baseline_log, repeats):
+    """Every row of the main table and of Table 3.1 on one pair."""
+    from make3d.core.camera import z_to_range
+    from make3d.core.depth import estimate_depth
+    from make3d.core.filters import filter_bank
+    from make3d.core.imageops import working_copy
+    from make3d.core.pointwise import (PointwiseModel, patch_log_depth, pointwise_features,
+                                       predict_pointwise)
+    from make3d.core.stereo import (check_pair, check_rectified, disparity_range,
+                                    estimate_stereo_depth, fill_holes, fuse_pointwise_grid,
+                                    smooth_stereo_grid, stereo_grid_terms)
+
+    name, scene, left, right, gt, mask, calib, calibrated = pair
+    H, W = gt.shape
+    mp = H * W / 1e6
+    L, R = check_pair(left, right)
+    dx = check_rectified(L, R)["dx"]
+    mx = calib.ndisp
+    lo, num = disparity_range(W, dx, min_disparity=0 if mx else None, max_disparity=mx)
+    rng_kw = dict(min_disparity=lo, max_disparity=lo + num)
+    leftf = left.astype(np.float32) / 255.0
+    rows, secs = {}, {}
+    d, secs["opencv-bm"] = timed(lambda: opencv_bm(left, right, lo, num), repeats)
+    rows["opencv-bm"] = d
+    d, secs["opencv-sgbm"] = timed(lambda: opencv_sgbm_raw(left, right, lo, num), repeats)
+    rows["opencv-sgbm"] = d
+    rows["opencv-sgbm-filled"], t = timed(lambda: fill_holes(d), repeats)
+    secs["opencv-sgbm-filled"] = secs["opencv-sgbm"] + t
+    res_sad, secs["ours-sad"] = timed(lambda: estimate_stereo_depth(
+        left, right, calib, backend="sad", fusion="none", **rng_kw), repeats)
+    rows["ours-sad"] = res_sad.disparity
+    r, secs["ours-sgbm"] = timed(lambda: estimate_stereo_depth(
+        left, right, calib, backend="sgbm", fusion="none", **rng_kw), repeats)
+    rows["ours-sgbm"] = r.disparity
+    rows["ours-sgbm-filled"], t = timed(lambda: fill_holes(r.disparity), repeats)
+    secs["ours-sgbm-filled"] = secs["ours-sgbm"] + t
+    mono, secs["mono"] = timed(lambda: estimate_depth(leftf, calib.intrinsics, model), repeats)
+    rows["mono"] = calib.disparity(mono.depth) if calibrated else None
+    for row, kw in (("fused", dict(backend="sgbm", fusion="plane")),
+                    ("fused-sad", dict(backend="sad", fusion="plane")),
+                    ("fused-point", dict(backend="sgbm", fusion="point-laplacian"))):
+        r, secs[row] = timed(lambda: estimate_stereo_depth(left, right, calib, model, **kw,
+                                                           **rng_kw), repeats)
+        rows[row] = r.disparity
+    # the SGBM / fused speed ratio, measured side by side (alternating runs)
+    ratio = []
+    for _ in range(repeats):
+        _, ts = timed(lambda: opencv_sgbm_raw(left, right, lo, num), 1)
+        _, tf = timed(lambda: estimate_stereo_depth(left, right, calib, model, **rng_kw), 1)
+        ratio.append(tf / ts)
+    result = {"name": name, "calibrated": calibrated, "size": [W, H],
+              "range": [lo, lo + num], "fused_over_sgbm_time": statistics.median(ratio),
+              "rows": {}}
+    for row in ROWS:
+        if rows[row] is None:
+            continue
+        m = disparity_errors(rows[row], gt, mask, calib, calibrated)
+        if not calibrated and row == "mono":
+            m["log10"] = m["rel"] = float("nan")
+        m["s_per_mp"] = secs[row] / mp
+        result["rows"][row] = m
+
+    # where the gain is: pixels OpenCV SGBM left empty (its left border and the rest), and
+    # the pixels it matched
+    holes = ~np.isfinite(rows["opencv-sgbm"])
+    border = np.zeros_like(holes)
+    border[:, :lo + num] = True
+    regions = {"sgbm-border": holes & border, "sgbm-holes": holes & ~border,
+               "sgbm-matched": ~holes}
+    result["regions"] = {}
+    for reg, rm in regions.items():
+        m = mask & rm
+        result["regions"][reg] = {"share": 100.0 * m.sum() / max(mask.sum(), 1)}
+        for row in ("opencv-sgbm-filled", "fused"):
+            e = np.abs(rows[row] - gt)[m]
+            result["regions"][reg][row] = 100.0 * float(np.mean(e > 2)) if e.size else None
+
+    # Table 3.1: point-wise models on the patch grid (calibrated pairs only)
+    if calibrated:
+        pm = PointwiseModel.from_arrays(model.pointwise)
+        intr = calib.intrinsics
+        truth = z_to_range(np.where(mask, calib.depth(gt), np.nan), intr)
+        t_grid = patch_log_depth(truth, pm.grid_shape, min_valid=0.5).astype(np.float64)
+        tm = np.isfinite(t_grid)
+        s = model.settings
+        work, _ = working_copy(leftf, intr, s["work_long"], s["work_short"])
+        feats = pointwise_features(filter_bank(work), pm.grid_shape)
+        target, weight = stereo_grid_terms(res_sad.stereo, calib, pm.grid_shape)
+        grids = {"Baseline": np.full(pm.grid_shape, baseline_log),
+                 "Stereo": np.where(weight > 0, target, baseline_log),
+                 "Stereo (smooth)": smooth_stereo_grid(target, weight),
+                 "Mono (Gaussian)": predict_pointwise(pm, feats, method="gaussian"),
+                 "Mono (Laplacian)": predict_pointwise(pm, feats, method="laplacian"),
+                 "Stereo+Mono": fuse_pointwise_grid(pm, feats, target, weight)[0]}
+        result["table31"] = {k: float(np.mean(np.abs(g[tm] - t_grid[tm])) / np.log(10))
+                             for k, g in grids.items()}
+    return result
+
+
+def mean_rows(results, row, keys=("bad1", "bad2", "invalid", "bad2_all", "log10", "rel",
+                                   "s_per_mp")):
+    out = {}
+    for k in keys:
+        v = [r["rows"][row][k] for r in results if row in r["rows"]
+             and np.isfinite(r["rows"][row][k])]
+        out[k] = float(np.mean(v)) if v else float("nan")
+        out[f"n_{k}"] = len(v)
+    return out
+
+
+def speed_by_size(model, repeats, factors=(1, 2)):
+    """OpenCV SGBM and fused times on the Motorcycle pair at quarter and half Middlebury size."""
+    import cv2
+    import skimage.data
+
+    from make3d.core.stereo import StereoCalib, estimate_stereo_depth
+
+    left, right, _ = skimage.data.stereo_motorcycle()
+    out = []
+    for f in factors:
+        L = cv2.resize(left, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC) if f != 1 else left
+        R = cv2.resize(right, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC) if f != 1 else right
+        H, W = L.shape[:2]
+        c = SKIMAGE_MOTORCYCLE
+        calib = StereoCalib(c["fx"] * f, c["fy"] * f, c["cx"] * f, c["cy"] * f, c["baseline_m"],
+                            W, H, c["doffs"] * f, c["ndisp"] * f)
+        num = int(16 * np.ceil(c["ndisp"] * f / 16))
+        estimate_stereo_depth(L, R, calib, model)       # warm-up
+        ts, tf = [], []
+        for _ in range(max(repeats, 3)):
+            ts.append(timed(lambda: opencv_sgbm_raw(L, R, 0, num), 1)[1])
+            tf.append(timed(lambda: estimate_stereo_depth(L, R, calib, model), 1)[1])
+        out.append({"size": f"{W}x{H}", "disparities": num, "sgbm_s": statistics.median(ts),
+                    "fused_s": statistics.median(tf),
+                    "ratio": statistics.median(tf) / statistics.median(ts)})
+    return out
+
+
+def print_report(results, folds, speed=None):
+    def f(x, w=6, p=1):
+        return f"{'n/a':>{w}}" if not np.isfinite(x) else f"{x:>{w}.{p}f}"
+
+    head = (f"{'method':<20} {'bad-1':>6} {'bad-2':>6} {'inval%':>6} {'b2+inv':>6} "
+            f"{'log10':>7} {'rel':>6} {'s/MP':>6}")
+    for r in results:
+        print(f"\n[{r['name']}] {r['size'][0]}x{r['size'][1]}, disparity {r['range'][0]}.."
+              f"{r['range'][1]}{'' if r['calibrated'] else ', nominal calibration'}; "
+              f"fused/SGBM time {r['fused_over_sgbm_time']:.1f}x")
+        print(head)
+        for row, m in r["rows"].items():
+            print(f"{row:<20} {f(m['bad1'])} {f(m['bad2'])} {f(m['invalid'])} "
+                  f"{f(m['bad2_all'])} {f(m['log10'], 7, 4)} {f(m['rel'], 6, 3)} "
+                  f"{f(m['s_per_mp'], 6, 2)}")
+    print(f"\n[average over {len(results)} pairs; log10/rel of mono over calibrated pairs "
+          f"only; leave-scene-out, {folds} folds]")
+    print(head)
+    for row in ROWS:
+        m = mean_rows(results, row)
+        print(f"{row:<20} {f(m['bad1'])} {f(m['bad2'])} {f(m['invalid'])} "
+              f"{f(m['bad2_all'])} {f(m['log10'], 7, 4)} {f(m['rel'], 6, 3)} "
+              f"{f(m['s_per_mp'], 6, 2)}")
+    cal = [r for r in results if "table31" in r]
+    print(f"\n[seed Table 3.1 on {len(cal)} calibrated pairs: log10 of patch depth, "
+          f"100% density]")
+    print(f"{'algorithm':<18} {'ours':>6}   seed (All)")
+    for k in T31:
+        v = np.mean([r["table31"][k] for r in cal]) if cal else float("nan")
+        print(f"{k:<18} {f(v, 6, 3)}   {SEED_T31[k]}")
+    print("\n[bad-2 by region (% of the region's pixels), average over pairs: where OpenCV "
+          "SGBM left holes at the left border, other holes, and the pixels it matched]")
+    print(f"{'region':<14} {'share%':>6} {'sgbm-filled':>11} {'fused':>6}")
+    for reg in ("sgbm-border", "sgbm-holes", "sgbm-matched"):
+        vals = [r["regions"][reg] for r in results if r["regions"][reg]["fused"] is not None]
+        print(f"{reg:<14} {f(np.mean([v['share'] for v in vals]))} "
+              f"{f(np.mean([v['opencv-sgbm-filled'] for v in vals]), 11)} "
+              f"{f(np.mean([v['fused'] for v in vals]))}")
+    ratios = [r["fused_over_sgbm_time"] for r in results]
+    print(f"\nfused / OpenCV SGBM time, same pair, alternating runs: median "
+          f"{statistics.median(ratios):.1f}x (range {min(ratios):.1f}-{max(ratios):.1f}x)")
+    if speed:
+        print("\n[speed by image size: scikit-image's Motorcycle, and the same pair resized "
+              "(medians, alternating runs)]")
+        print(f"{'size':<10} {'disp':>5} {'sgbm s':>7} {'fused s':>8} {'ratio':>6}")
+        for row in speed:
+            print(f"{row['size']:<10} {row['disparities']:>5} {row['sgbm_s']:>7.3f} "
+                  f"{row['fused_s']:>8.3f} {row['ratio']:>5.1f}x")
+
+
+def main(a):
+    t0 = time.perf_counter()
+    specs = a.train_data or default_train_specs(a.data)
+    models, fold_of = fold_models(specs, a.folds, a.cache, a.seed)
+    baselines = fold_baselines(specs, fold_of, a.folds)
+    pairs = test_pairs(a.data, not a.no_skimage, a.max_scenes)
+    log(f"{len(pairs)} test pairs; fold models ready ({time.perf_counter() - t0:.0f} s)")
+    results = []
+    for k, pair in enumerate(pairs):
+        fold = fold_of.get(pair[1], 0)
+        t1 = time.perf_counter()
+        results.append(evaluate_pair(pair, models[fold], baselines[fold], a.repeats))
+        log(f"  [{k + 1}/{len(pairs)}] {pair[0]} (fold {fold}): "
+            f"{time.perf_counter() - t1:.0f} s")
+    speed = speed_by_size(models[0], a.repeats) if not a.no_skimage else None
+    if a.json:
+        print(json.dumps({"data": a.data, "folds": a.folds, "pairs": results, "speed": speed,
+                          "average": {row: mean_rows(results, row) for row in ROWS}}))
+    else:
+        print_report(results, a.folds, speed)
+    log(f"total {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data")
+    ap.add_argument("--cache", default=str(Path.home() / ".cache" / "make3d" / "bench_stereo"))
+    ap.add_argument("--folds", type=int, default=4)
+    ap.add_argument("--train-data", action="append", default=None,
+                    help="training dataset (repeatable; default DATA and its sibling rgbd/)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3, help="timing runs per method (median)")
+    ap.add_argument("--max-scenes", type=int, default=None)
+    ap.add_argument("--no-skimage", action="store_true")
+    ap.add_argument("--train-only", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    if a.train_only:
+        main_train_only(a)
+    else:
+        main(a)

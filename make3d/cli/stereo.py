@@ -1,0 +1,222 @@
+"""``make3d stereo``: depth of a rectified stereo pair, improved with monocular cues."""
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from make3d.cli.options import (fail, json_opt, load_model_or_exit, model_opt, out_opt,
+                                overwrite_opt, positive_float, solver_opt)
+from make3d.errors import Make3DError
+
+#: Outputs per pair, named after the left image.
+SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz", ".disparity.pfm",
+            ".confidence.png")
+
+
+def output_paths(left, out_dir, *, preview=True, planes=True):
+    """The output paths of a pair whose left image is ``left`` (beside it or in ``out_dir``)."""
+    left = Path(left)
+    folder = Path(out_dir) if out_dir else left.parent
+    skip = {".preview.png"} if not preview else set()
+    if not planes:
+        skip.add(".planes.npz")
+    return {s: folder / (left.stem + s) for s in SUFFIXES if s not in skip}
+
+
+def read_calibration(path, width, height):
+    """A :class:`~make3d.core.stereo.StereoCalib` from a Middlebury or KITTI calibration file.
+
+    Middlebury ``calib.txt`` (``cam0=[...]``) and KITTI files (``P2:`` /
+    ``P_rect_02:``) are told apart by their content.
+
+    Raises
+    ------
+    FormatError
+        If the file is missing or in neither format.
+    InvalidInputError
+        If it is inconsistent or for another image size.
+    """
+    from make3d.core.stereo import StereoCalib
+    from make3d.errors import FormatError
+    from make3d.io.datasets import read_kitti_calib, read_middlebury_calib
+
+    try:
+        text = Path(path).read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise FormatError(f"calibration {path} does not exist; give the pair's calib.txt "
+                          f"or --focal-px and --baseline-m") from None
+    except OSError as exc:
+        raise FormatError(f"cannot read calibration {path}: {exc.strerror or exc}") from None
+    if "cam0" in text:
+        return StereoCalib.from_middlebury(read_middlebury_calib(path), width, height)
+    if "P2:" in text or "P_rect_02:" in text:
+        return StereoCalib.from_kitti(read_kitti_calib(path), width, height)
+    raise FormatError(f"{path} is neither a Middlebury calib.txt (cam0=..., cam1=..., "
+                      f"baseline=..., doffs=...) nor a KITTI calibration (P2:/P3: or "
+                      f"P_rect_02:/P_rect_03:)")
+
+
+def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, doffs, out_dir,
+             backend, fusion, min_disparity, max_disparity, sigma_g, solver, preview,
+             overwrite):
+    """Depth of one pair, written beside the left image or into ``out_dir``; a summary dict."""
+    import numpy as np
+
+    from make3d.cli.depth import _preview_size
+    from make3d.core.stereo import StereoCalib, estimate_stereo_depth
+    from make3d.errors import InvalidInputError
+    from make3d.io.depthmaps import write_depth_npy, write_depth_png, write_planes, write_preview
+    from make3d.io.images import read_image, write_image
+    from make3d.io.pfm import write_pfm
+
+    t0 = time.perf_counter()
+    paths = output_paths(left_path, out_dir, preview=preview, planes=fusion == "plane")
+    existing = [str(p) for p in paths.values() if p.exists()]
+    if existing and not overwrite:
+        return {"left": str(left_path), "right": str(right_path), "skipped": True,
+                "reason": f"{len(existing)} output(s) exist, e.g. {existing[0]} "
+                          f"(use --overwrite to replace them)"}
+    left = read_image(left_path)
+    right = read_image(right_path)
+    H, W = left.image.shape[:2]
+    if right.image.shape[:2] != (H, W):
+        raise InvalidInputError(
+            f"{left_path} is {W}x{H} but {right_path} is {right.image.shape[1]}x"
+            f"{right.image.shape[0]} px; give the two views of one rectified pair")
+    if calib_path is not None:
+        calib = read_calibration(calib_path, W, H)
+    else:
+        calib = StereoCalib.from_focal_baseline(focal_px, baseline_m, W, H, doffs=doffs)
+    res = estimate_stereo_depth(left.image, right.image, calib, model, backend=backend,
+                                fusion=fusion, min_disparity=min_disparity,
+                                max_disparity=max_disparity, sigma_g=sigma_g, solver=solver)
+    d = res.depth
+    # everything is computed: now write (each file atomically; on failure remove the new ones)
+    written = []
+    try:
+        for suffix, path in paths.items():
+            if suffix == ".depth.npy":
+                write_depth_npy(path, d)
+            elif suffix == ".depth.png":
+                write_depth_png(path, d)
+            elif suffix == ".preview.png":
+                write_preview(path, *_preview_size(left.image, d))
+            elif suffix == ".planes.npz":
+                write_planes(path, labels=res.labels, alpha=res.alpha,
+                             intrinsics=res.work_intrinsics, image_shape=d.shape,
+                             extra={"edges": res.edges, "y": res.y})
+            elif suffix == ".disparity.pfm":
+                write_pfm(path, res.disparity)
+            elif suffix == ".confidence.png":
+                write_image(path, np.round(res.confidence * 255).astype(np.uint8))
+            written.append(path)
+    except BaseException:
+        for p in written:
+            p.unlink(missing_ok=True)
+        raise
+    valid = np.isfinite(d)
+    return {"left": str(left_path), "right": str(right_path),
+            "outputs": {k.lstrip("."): str(p) for k, p in paths.items()},
+            "width": W, "height": H, "method": res.method, "calibration": calib.to_dict(),
+            "disparity_range": [res.stereo.min_disparity,
+                                res.stereo.min_disparity + res.stereo.num_disparities],
+            "stereo_valid_fraction": round(float(res.stereo.valid.mean()), 4),
+            "row_offset_px": res.rectification.get("row_offset_px"),
+            "mono_scale": round(res.mono_scale, 4),
+            "min_m": float(np.min(d[valid])) if valid.any() else None,
+            "median_m": float(np.median(d[valid])) if valid.any() else None,
+            "max_m": float(np.max(d[valid])) if valid.any() else None,
+            "seconds": round(time.perf_counter() - t0, 3),
+            "timings": {k: round(v, 4) for k, v in res.timings.items()}}
+
+
+@click.command(short_help="Depth of a rectified stereo pair, improved with monocular cues.")
+@click.argument("left", type=click.Path(dir_okay=False))
+@click.argument("right", type=click.Path(dir_okay=False))
+@click.option("--calib", "calib_path", type=click.Path(dir_okay=False), default=None,
+              help="Calibration file: Middlebury calib.txt or KITTI (P2/P3, P_rect_02/03).")
+@click.option("--focal-px", type=float, default=None, callback=positive_float,
+              help="Focal length in pixels (instead of --calib; with --baseline-m).")
+@click.option("--baseline-m", type=float, default=None, callback=positive_float,
+              help="Baseline in metres (instead of --calib; with --focal-px).")
+@click.option("--doffs", type=float, default=0.0, show_default=True,
+              help="Disparity offset cx_right - cx_left in pixels (with --focal-px).")
+@out_opt
+@model_opt
+@click.option("--backend", type=click.Choice(["sgbm", "sad"]), default="sgbm",
+              show_default=True,
+              help="Matcher: OpenCV's semi-global matcher or the seed's SAD matcher.")
+@click.option("--fusion", type=click.Choice(["plane", "point-laplacian", "none"]),
+              default="plane", show_default=True,
+              help="Stereo + mono in the plane MRF, in the point-wise Laplacian MRF, or "
+                   "stereo alone.")
+@click.option("--min-disparity", type=float, default=None,
+              help="Smallest disparity searched, pixels (default: from features).")
+@click.option("--max-disparity", type=float, default=None,
+              help="Largest disparity searched, pixels (default: calib ndisp, else from "
+                   "features).")
+@click.option("--sigma-g", type=float, default=0.2, show_default=True,
+              callback=positive_float, help="Disparity standard deviation, pixels.")
+@solver_opt
+@click.option("--no-preview", is_flag=True, help="Do not write NAME.preview.png.")
+@overwrite_opt
+@json_opt
+@click.pass_context
+def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, model_path,
+           backend, fusion, min_disparity, max_disparity, sigma_g, solver, no_preview,
+           overwrite, as_json):
+    """Metric depth of the rectified pair LEFT RIGHT (LEFT is the reference view).
+
+    Writes, named after LEFT: NAME.depth.npy (float32 metres, z along the
+    optical axis), NAME.depth.png (uint16 mm), NAME.preview.png,
+    NAME.planes.npz (with --fusion plane, for `make3d mesh`),
+    NAME.disparity.pfm (pixels) and NAME.confidence.png (0-255).
+
+    \b
+    Examples:
+      make3d stereo im0.png im1.png --calib calib.txt --out out/
+      make3d stereo left.png right.png --focal-px 721.5 --baseline-m 0.54 --json
+    """
+    if calib_path is not None and (focal_px is not None or baseline_m is not None):
+        raise click.UsageError("give either --calib or --focal-px with --baseline-m, not both")
+    if calib_path is None and (focal_px is None or baseline_m is None):
+        raise click.UsageError("calibration missing: give --calib calib.txt, or both "
+                               "--focal-px and --baseline-m")
+    for p in (left, right):
+        if not os.path.isfile(p):
+            fail(f"{p}: no such file; check the path")
+            sys.exit(1)
+    if out_dir:
+        try:
+            os.makedirs(out_dir, exist_ok=True)
+        except OSError as exc:
+            raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
+                                     param_hint="--out")
+    model = load_model_or_exit(model_path) if fusion != "none" else None
+    verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
+    try:
+        r = run_pair(left, right, model, calib_path=calib_path, focal_px=focal_px,
+                     baseline_m=baseline_m, doffs=doffs, out_dir=out_dir, backend=backend,
+                     fusion=fusion, min_disparity=min_disparity, max_disparity=max_disparity,
+                     sigma_g=sigma_g, solver=solver, preview=not no_preview,
+                     overwrite=overwrite)
+    except Make3DError as exc:
+        fail(str(exc))
+        sys.exit(1)
+    except MemoryError:
+        fail("out of memory; try smaller images or a smaller --max-disparity")
+        sys.exit(1)
+    if r.get("skipped"):
+        if verbosity >= 0:
+            click.echo(f"{left}: skipped, {r['reason']}", err=True)
+    elif verbosity >= 0:
+        click.echo(f"{left}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m (median "
+                   f"{r['median_m']:.2f}), {r['method']}, stereo matched "
+                   f"{100 * r['stereo_valid_fraction']:.0f}% of pixels, {r['seconds']:.2f} s",
+                   err=True)
+    if as_json:
+        click.echo(json.dumps(r))

@@ -1,0 +1,1521 @@
+"""Stereo depth improved with monocular cues (seed Chapter 3.2).
+
+A rectified pair (left image = reference) gives disparity ``g`` in pixels and
+z-depth ``z = f * B / (g + doffs)`` (``docs/conventions.md``).  This module has
+three parts, all on arrays:
+
+Matching (§3.2.1)
+    :func:`match_sad` is the seed's matcher: a sum-of-absolute-differences cost
+    over a square window for every disparity of the search range (a cost
+    volume built one disparity at a time with OpenCV box filters: no loop
+    over pixels), winner-take-all, rejection of pixels with little texture and
+    of matches that are not clearly better than every other disparity of the
+    search (the uniqueness ratio), a left-right consistency check, and
+    sub-pixel refinement.  :func:`match_sgbm` runs OpenCV's semi-global
+    matcher with the same interface.  :data:`BACKENDS` names both.
+Uncertainty (§3.2.2)
+    Disparity errors have a standard deviation ``sigma_g`` (0.2 px, the
+    seed's figure, :data:`SIGMA_G`), so the log depth has
+    ``sigma = sigma_g / (g + doffs)`` (delta rule on ``log z = log(fB) -
+    log(g + doffs)``): far points, with small disparities, are uncertain.
+Fusion (§3.2.3)
+    The stereo depth enters the monocular MRFs as one more L1 data term with
+    weight ``1 / lambda_stereo``.  In the plane-parameter MRF
+    (:func:`fuse_plane`) it is ``w |z_s R.alpha - 1|`` per stereo point, the
+    same fractional form as the monocular term; in the point-wise Laplacian
+    MRF (:func:`fuse_pointwise`, Eq. 3.2) it is ``|d_i - d_i,stereo| /
+    lambda_i,stereo`` per patch.  Monocular cues fill what stereo cannot
+    match (textureless areas, the left border, occlusions) and take over at
+    range where ``sigma`` grows.
+
+Choices where the seed is silent (digest, Chapter 3 open points 1-3)
+--------------------------------------------------------------------
+* ``lambda_stereo`` from ``sigma``: a Laplacian of standard deviation
+  ``sigma`` has scale ``sigma / sqrt(2)``; per plane-MRF point the weight is
+  ``MONO_LAMBDA / lambda_stereo`` divided by the number of stereo points of the
+  superpixel (one superpixel's stereo points are not independent
+  measurements), so a well-matched superpixel outweighs its monocular term by
+  ``MONO_LAMBDA / lambda_stereo`` (about 100 at 50 px disparity).
+* Missing stereo: no stereo term (weight 0), as the text implies.
+* Window 7 px, uniqueness ratio 0.1 (the best cost must be 10 % below every
+  disparity but its neighbours), texture threshold, left-right tolerance 1 px.
+* Scale: the monocular model's metric scale is that of its training data;
+  before fusion it is aligned to the stereo depth by the median log ratio
+  over the matched pixels, so mono fills holes at the stereo's scale (this
+  also makes fusion work with a nominal calibration).
+* Output at full resolution: a pixel keeps its stereo disparity where it has
+  one (optionally only within ``keep_px`` of the fused surface); an unmatched
+  pixel that geometry explains as occluded (just left of a nearer surface,
+  :func:`occlusion_holes`) takes the background's disparity; every other
+  pixel takes the fused MRF surface, so mono fills textureless areas, the
+  left border and what stereo rejected.
+* OpenCV's SGBM leaves the first ``num_disparities`` columns empty; the
+  ``sgbm`` backend pads both images on the left so the left border is
+  matched where its match lies inside the right image.
+* The monocular part runs on a 320 x 240 working copy
+  (:data:`FUSION_SETTINGS`): stereo carries the detail.
+"""
+
+from dataclasses import dataclass, field, replace
+import logging
+import math
+import time
+
+import cv2
+import numpy as np
+
+from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
+from make3d.errors import InvalidInputError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "StereoCalib",
+           "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
+           "feature_disparities", "disparity_range", "match_sad", "match_sgbm", "opencv_sgbm",
+           "match", "fill_holes", "occlusion_holes", "disparity_to_depth", "depth_to_disparity",
+           "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
+           "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth"]
+
+#: Standard deviation of the disparity, pixels (seed §3.2.2: "0.2 pixels").
+SIGMA_G = 0.2
+#: Laplacian scale assumed for the monocular log-depth term (about the
+#: leave-scene-out error of the shipped model, |log z| ~ 0.28): the unit in
+#: which the stereo weights are expressed relative to the monocular ones.
+MONO_LAMBDA = 0.3
+#: Matching backends.
+BACKENDS = ("sgbm", "sad")
+#: Fusion methods: the plane MRF (default), the point-wise Laplacian MRF, or none.
+FUSIONS = ("plane", "point-laplacian", "none")
+#: Pipeline settings of the monocular part of a fusion: a 320 x 240 working copy
+#: (stereo carries the detail; on Middlebury this is as accurate as 640 x 480
+#: and twice as fast).
+FUSION_SETTINGS = {"work_long": 320, "work_short": 240}
+#: Reference fractional error of the confidence map: confidence = 1 / (1 + sigma / this).
+CONFIDENCE_SIGMA = 0.05
+
+#: Rectification check: a pair is rejected when the median vertical offset of
+#: matched features is larger than this (pixels) ...
+MAX_ROW_OFFSET_PX = 2.0
+#: ... on at least this many matches (fewer: the check cannot tell and passes).
+MIN_FEATURE_MATCHES = 20
+
+
+# --------------------------------------------------------------------------- calibration
+
+@dataclass(frozen=True)
+class StereoCalib:
+    """Calibration of a rectified pair: left camera, baseline and disparity offset.
+
+    Parameters
+    ----------
+    fx, fy, cx, cy : float
+        Left (reference) camera, pixels; centre of pixel (0, 0) at (0, 0).
+    baseline_m : float
+        Distance between the camera centres, metres (> 0).
+    width, height : int
+        Image size the calibration is for.
+    doffs : float, optional
+        ``cx_right - cx_left`` in pixels (Middlebury's ``doffs``): ``z = f B /
+        (g + doffs)``.
+    ndisp : int, optional
+        Upper bound of the disparity the data set guarantees (Middlebury).
+
+    Raises
+    ------
+    InvalidInputError
+        If a focal length or the baseline is not positive and finite.
+
+    Examples
+    --------
+    >>> c = StereoCalib.from_focal_baseline(700.0, 0.12, 640, 480)
+    >>> round(float(c.depth(np.float32(42.0))), 3)
+    2.0
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_m: float
+    width: int
+    height: int
+    doffs: float = 0.0
+    ndisp: int = None
+
+    def __post_init__(self):
+        for name in ("fx", "fy", "baseline_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"calibration {name} must be positive and finite, "
+                                        f"got {v!r}")
+        if not (math.isfinite(self.doffs) and math.isfinite(self.cx) and math.isfinite(self.cy)):
+            raise InvalidInputError("calibration cx, cy and doffs must be finite")
+        if int(self.width) < 1 or int(self.height) < 1:
+            raise InvalidInputError(f"calibration size must be positive, got "
+                                    f"{self.width}x{self.height}")
+
+    @classmethod
+    def from_focal_baseline(cls, focal_px, baseline_m, width, height, *, doffs=0.0):
+        """Square pixels, principal point at the image centre."""
+        return cls(float(focal_px), float(focal_px), (width - 1) / 2.0, (height - 1) / 2.0,
+                   float(baseline_m), int(width), int(height), float(doffs))
+
+    @classmethod
+    def from_middlebury(cls, calib, width=None, height=None):
+        """From :func:`make3d.io.datasets.read_middlebury_calib` output.
+
+        ``cam0`` and ``cam1`` must agree on the focal lengths and ``cy`` (a
+        rectified pair) and ``cam1[0, 2] - cam0[0, 2]`` on ``doffs``.
+
+        Parameters
+        ----------
+        calib : dict
+            ``cam0``, ``cam1`` (3x3), ``doffs`` (pixels), ``baseline``
+            (millimetres), optionally ``width``, ``height``, ``ndisp``.
+        width, height : int, optional
+            The images' size; if the calibration names another size it is
+            an error (calibrations are per resolution).
+
+        Raises
+        ------
+        InvalidInputError
+            If the two cameras disagree, the baseline is not positive, or the
+            size differs from the images'.
+        """
+        K0 = np.asarray(calib["cam0"], float)
+        K1 = np.asarray(calib["cam1"], float)
+        W = int(calib.get("width", width if width is not None else round(2 * K0[0, 2] + 1)))
+        H = int(calib.get("height", height if height is not None else round(2 * K0[1, 2] + 1)))
+        if width is not None and (W, H) != (int(width), int(height)):
+            raise InvalidInputError(
+                f"the calibration is for {W}x{H} images but the pair is {width}x{height}; "
+                f"use the calib.txt of this resolution (Middlebury ships one per size)")
+        tol = 1e-3 * K0[0, 0]
+        if abs(K0[0, 0] - K1[0, 0]) > tol or abs(K0[1, 1] - K1[1, 1]) > tol \
+                or abs(K0[1, 2] - K1[1, 2]) > 0.5:
+            raise InvalidInputError(
+                f"inconsistent calibration: cam0 and cam1 must share the focal length and cy "
+                f"of a rectified pair, got f={K0[0, 0]:g}/{K1[0, 0]:g}, "
+                f"cy={K0[1, 2]:g}/{K1[1, 2]:g}; check the calib.txt")
+        doffs = float(calib["doffs"])
+        if abs((K1[0, 2] - K0[0, 2]) - doffs) > 0.5:
+            raise InvalidInputError(
+                f"inconsistent calibration: doffs={doffs:g} but cam1 cx - cam0 cx = "
+                f"{K1[0, 2] - K0[0, 2]:g}; check the calib.txt")
+        baseline = float(calib["baseline"]) / 1000.0
+        if not baseline > 0:
+            raise InvalidInputError(f"calibration baseline must be positive millimetres, got "
+                                    f"{calib['baseline']!r}")
+        nd = calib.get("ndisp")
+        return cls(K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2], baseline, W, H, doffs,
+                   int(nd) if isinstance(nd, (int, float)) and nd > 0 else None)
+
+    @classmethod
+    def from_kitti(cls, calib, width, height):
+        """From :func:`make3d.io.datasets.read_kitti_calib` output.
+
+        Uses the rectified projections of the colour cameras, ``P2``/``P3``
+        (object and odometry calibration files) or ``P_rect_02``/``P_rect_03``
+        (``calib_cam_to_cam.txt``): ``f = P2[0, 0]``, ``B = (P2[0, 3] -
+        P3[0, 3]) / f``.
+
+        Raises
+        ------
+        InvalidInputError
+            If neither pair of projections is present or they disagree.
+        """
+        for a, b in (("P2", "P3"), ("P_rect_02", "P_rect_03")):
+            if a in calib and b in calib:
+                break
+        else:
+            raise InvalidInputError(
+                f"KITTI calibration needs P2 and P3 (or P_rect_02 and P_rect_03), got keys "
+                f"{sorted(calib)}; pass calib_cam_to_cam.txt or an object/odometry calib file")
+        P2 = np.asarray(calib[a], float).reshape(-1)
+        P3 = np.asarray(calib[b], float).reshape(-1)
+        if P2.size != 12 or P3.size != 12:
+            raise InvalidInputError(f"KITTI {a}/{b} must have 12 numbers, got "
+                                    f"{P2.size}/{P3.size}")
+        P2, P3 = P2.reshape(3, 4), P3.reshape(3, 4)
+        f = P2[0, 0]
+        if abs(P3[0, 0] - f) > 1e-3 * f or abs(P3[1, 2] - P2[1, 2]) > 0.5:
+            raise InvalidInputError(
+                f"inconsistent calibration: {a} and {b} must share the focal length and cy of "
+                f"a rectified pair, got f={f:g}/{P3[0, 0]:g}")
+        baseline = (P2[0, 3] - P3[0, 3]) / f
+        if not baseline > 0:
+            raise InvalidInputError(
+                f"inconsistent calibration: {b} is not to the right of {a} (baseline "
+                f"{baseline:g} m); swap the images or the projections")
+        return cls(f, P2[1, 1], P2[0, 2], P2[1, 2], float(baseline), int(width), int(height),
+                   float(P3[0, 2] - P2[0, 2]))
+
+    @property
+    def intrinsics(self):
+        """:class:`CameraIntrinsics` of the left image."""
+        return CameraIntrinsics(float(self.fx), float(self.fy), float(self.cx),
+                                float(self.cy), int(self.width), int(self.height))
+
+    def depth(self, disparity):
+        """z-depth (metres, float32) of a disparity map; ``g + doffs <= 0`` or NaN -> NaN."""
+        return disparity_to_depth(disparity, self)
+
+    def disparity(self, depth):
+        """Disparity (pixels, float32) of a z-depth map; NaN stays NaN."""
+        return depth_to_disparity(depth, self)
+
+    def to_dict(self):
+        return {"fx": float(self.fx), "fy": float(self.fy), "cx": float(self.cx),
+                "cy": float(self.cy), "baseline_m": float(self.baseline_m),
+                "width": int(self.width), "height": int(self.height),
+                "doffs": float(self.doffs), "ndisp": self.ndisp}
+
+
+def disparity_to_depth(disparity, calib):
+    """``z = fx * B / (g + doffs)`` in metres, float32; invalid (NaN, ``g + doffs <= 0``) -> NaN.
+
+    Examples
+    --------
+    >>> c = StereoCalib.from_focal_baseline(100.0, 0.5, 8, 8)
+    >>> disparity_to_depth(np.array([[10.0, 0.0, np.nan]]), c)
+    array([[ 5., nan, nan]], dtype=float32)
+    """
+    g = np.asarray(disparity, dtype=np.float32) + np.float32(calib.doffs)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.float32(calib.fx * calib.baseline_m) / g
+    return np.where(g > 0, z, np.float32(np.nan)).astype(np.float32)
+
+
+def depth_to_disparity(depth, calib):
+    """Inverse of :func:`disparity_to_depth`: ``g = fx * B / z - doffs`` (float32)."""
+    z = np.asarray(depth, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.where(z > 0, calib.fx * calib.baseline_m / np.where(z > 0, z, 1.0), np.nan)
+    return (g - calib.doffs).astype(np.float32)
+
+
+def log_depth_sigma(disparity, calib, sigma_g=SIGMA_G):
+    """Standard deviation of ``log z`` from a disparity error ``sigma_g`` (seed §3.2.2).
+
+    ``sigma = sigma_g / (g + doffs)``: it grows linearly with depth.
+
+    Returns
+    -------
+    sigma : ndarray, float32
+        NaN where the disparity is invalid.
+
+    Examples
+    --------
+    >>> c = StereoCalib.from_focal_baseline(100.0, 0.5, 8, 8)
+    >>> log_depth_sigma(np.array([20.0, 2.0]), c).round(3)
+    array([0.01, 0.1 ], dtype=float32)
+    """
+    g = np.asarray(disparity, dtype=np.float32) + np.float32(calib.doffs)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.float32(sigma_g) / g
+    return np.where(g > 0, s, np.float32(np.nan)).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- input checks
+
+def to_gray(image, name="image"):
+    """(H, W) float32 grey levels in [0, 255] of an RGB or grey image (any dtype).
+
+    Raises
+    ------
+    InvalidInputError
+        If the array is not (H, W) or (H, W, 3), or is smaller than 16 px a side.
+    """
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (3, 4))):
+        raise InvalidInputError(f"{name} must be (H, W) grey or (H, W, 3) RGB, got {a.shape}")
+    if min(a.shape[:2]) < 16:
+        raise InvalidInputError(f"{name} is {a.shape[1]}x{a.shape[0]} px; stereo needs at "
+                                f"least 16 on a side")
+    if a.dtype.kind in "ui":
+        a = a.astype(np.float32) * np.float32(255.0 / np.iinfo(a.dtype).max)
+    elif a.dtype.kind == "f":
+        a = np.nan_to_num(a.astype(np.float32), nan=0.0) * np.float32(255.0)
+    elif a.dtype == bool:
+        a = a.astype(np.float32) * np.float32(255.0)
+    else:
+        raise InvalidInputError(f"{name} must be numeric, got dtype {a.dtype}")
+    if a.ndim == 3:
+        a = a[:, :, :3] @ np.array([0.299, 0.587, 0.114], np.float32)
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def check_pair(left, right):
+    """Grey copies of a stereo pair of one size.
+
+    Returns
+    -------
+    left_gray, right_gray : ndarray of shape (H, W), float32 in [0, 255]
+
+    Raises
+    ------
+    InvalidInputError
+        If the images differ in size or are not images.
+    """
+    L = np.asarray(left)
+    R = np.asarray(right)
+    if L.shape[:2] != R.shape[:2]:
+        raise InvalidInputError(
+            f"left is {L.shape[1] if L.ndim > 1 else '?'}x{L.shape[0]} but right is "
+            f"{R.shape[1] if R.ndim > 1 else '?'}x{R.shape[0]} px; a rectified pair has one "
+            f"size: give the two views of one rectified pair")
+    return to_gray(L, "left"), to_gray(R, "right")
+
+
+def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
+    """Horizontal and vertical offsets of ORB features matched between the views.
+
+    Matches are mutual nearest neighbours in Hamming distance that also pass
+    Lowe's ratio test (0.8).  Features are found on copies shrunk to at most
+    ``max_side`` pixels (offsets are given at full resolution).
+
+    Returns
+    -------
+    dx : ndarray of shape (n,), float64
+        ``x_left - x_right`` of each match: its disparity.
+    dy : ndarray of shape (n,), float64
+        ``y_right - y_left``: 0 on a rectified pair.
+    """
+    orb = cv2.ORB_create(nfeatures=n_features)
+    to8 = [np.clip(g, 0, 255).astype(np.uint8) for g in (left_gray, right_gray)]
+    H, W = to8[0].shape
+    f = min(1.0, max_side / max(H, W))
+    if f < 1.0:
+        size = (max(1, round(W * f)), max(1, round(H * f)))
+        to8 = [cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in to8]
+    k1, d1 = orb.detectAndCompute(to8[0], None)
+    k2, d2 = orb.detectAndCompute(to8[1], None)
+    if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:
+        return np.zeros(0), np.zeros(0)
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    fwd = bf.knnMatch(d1, d2, k=2)
+    back = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(d2, d1, k=1) if m}
+    p1, p2 = [], []
+    for m in fwd:
+        if len(m) < 2:
+            continue
+        a, b = m
+        if a.distance < 0.8 * b.distance and back.get(a.trainIdx) == a.queryIdx:
+            p1.append(k1[a.queryIdx].pt)
+            p2.append(k2[a.trainIdx].pt)
+    if not p1:
+        return np.zeros(0), np.zeros(0)
+    p1, p2 = np.array(p1) / f, np.array(p2) / f
+    return p1[:, 0] - p2[:, 0], p2[:, 1] - p1[:, 1]
+
+
+def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
+                    min_inliers=0.25):
+    """Detect an unrectified pair: matched features must lie on the same rows.
+
+    The vertical offsets ``dy`` of matched ORB features are searched for the
+    3 px window that holds most of them (wrong matches scatter; right ones
+    agree on one offset, 0 on a rectified pair).
+
+    Parameters
+    ----------
+    left_gray, right_gray : ndarray of shape (H, W)
+    max_row_offset : float
+        Largest vertical offset (pixels) of that window's matches.
+    min_inliers : float
+        Fraction of the matches the window must hold.
+
+    Returns
+    -------
+    dict
+        ``matches`` (int), ``row_offset_px`` (median ``|dy|`` of the window's
+        matches, or None with too few matches), ``dx`` (the disparities of
+        the matches on one row, for :func:`disparity_range`).
+
+    Raises
+    ------
+    InvalidInputError
+        With at least :data:`MIN_FEATURE_MATCHES` matches: if the window's
+        offset is above ``max_row_offset``, or no 3 px window holds
+        ``min_inliers`` of the matches (the views are rotated or not a pair).
+    """
+    dx, dy = feature_disparities(left_gray, right_gray)
+    n = dx.size
+    info = {"matches": int(n), "row_offset_px": None, "dx": dx[np.abs(dy) <= 1.5]}
+    if n < MIN_FEATURE_MATCHES:
+        log.info("only %d feature matches: cannot check the rectification", n)
+        return info
+    ys = np.sort(dy)
+    count = np.searchsorted(ys, ys + 1.5, "right") - np.searchsorted(ys, ys - 1.5, "left")
+    best = ys[np.argmax(count - 1e-6 * np.abs(ys))]     # ties: the smaller offset
+    inl = np.abs(dy - best) <= 1.5
+    frac = float(inl.mean())
+    if frac < min_inliers:
+        raise InvalidInputError(
+            f"the pair is not rectified: matched features do not lie on common rows (at most "
+            f"{100 * frac:.0f}% of {n} share a vertical offset); rectify it first "
+            f"(cv2.stereoRectify) or check that the images are one pair")
+    off = float(np.median(np.abs(dy[inl])))
+    info["row_offset_px"] = round(off, 3)
+    if off > max_row_offset:
+        raise InvalidInputError(
+            f"the pair is not rectified: matched features are {off:.1f} px apart "
+            f"vertically (median of {int(inl.sum())}), expected under {max_row_offset:g}; "
+            f"rectify it first (cv2.stereoRectify) or check that the images are one pair")
+    info["dx"] = dx[inl & (np.abs(dy) <= 1.5)]
+    return info
+
+
+def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
+    """The search range ``(min_disparity, num_disparities)`` of a pair.
+
+    Given limits are checked against the matched features' disparities
+    ``dx``: if more than 5 % of them fall outside the range by over 2 px the
+    range is wrong.  Without limits, the range covers the features'
+    disparities (1st-99th percentile) with a margin.  ``num_disparities`` is
+    a multiple of 16 (OpenCV's requirement).
+
+    Parameters
+    ----------
+    width : int
+        Image width.
+    dx : ndarray, optional
+        Feature disparities (:func:`check_rectified`'s ``dx``).
+    min_disparity, max_disparity : float, optional
+
+    Returns
+    -------
+    (int, int)
+
+    Raises
+    ------
+    InvalidInputError
+        If the limits are not ordered or leave no room in the image, or the
+        features show disparities out of range (the message says which way
+        and suggests swapped images for negative ones).
+
+    Examples
+    --------
+    >>> disparity_range(640, min_disparity=0, max_disparity=60)
+    (0, 64)
+    """
+    dx = np.zeros(0) if dx is None else np.asarray(dx, float)
+    enough = dx.size >= MIN_FEATURE_MATCHES
+    if enough and min_disparity is None and max_disparity is None \
+            and np.mean(dx < -2) > 0.5:
+        raise InvalidInputError(
+            f"disparity out of range: most matched features have negative disparity "
+            f"(median {np.median(dx):.1f} px); the left and right images look swapped")
+    lo = (0 if not enough else min(0, int(math.floor(np.percentile(dx, 1))) - 4)) \
+        if min_disparity is None else int(math.floor(min_disparity))
+    if max_disparity is None:
+        hi = 64 if not enough else int(math.ceil(1.15 * np.percentile(dx, 99))) + 8
+        hi = max(hi, lo + 16)
+    else:
+        hi = int(math.ceil(max_disparity))
+    if hi <= lo:
+        raise InvalidInputError(f"max disparity ({hi}) must be above min disparity ({lo})")
+    num = int(16 * math.ceil((hi - lo) / 16))
+    if lo + num >= width - 8:
+        raise InvalidInputError(
+            f"disparity out of range: searching {lo}..{lo + num} px leaves no room in a "
+            f"{width} px wide image; give a smaller maximum disparity (--max-disparity)")
+    if enough and (min_disparity is not None or max_disparity is not None):
+        out = (dx > hi + 2) | (dx < lo - 2)
+        if np.mean(out) > 0.05:
+            side = "above" if np.sum(dx > hi + 2) >= np.sum(dx < lo - 2) else "below"
+            fix = ("raise the maximum disparity (--max-disparity)" if side == "above"
+                   else "lower the minimum disparity (or check that left and right are not "
+                        "swapped)")
+            raise InvalidInputError(
+                f"disparity out of range: {100 * np.mean(out):.0f}% of matched features lie "
+                f"{side} the search range {lo}..{hi} px (features span "
+                f"{np.percentile(dx, 1):.0f}..{np.percentile(dx, 99):.0f} px); {fix}")
+    return lo, num
+
+
+# --------------------------------------------------------------------------- matching
+
+@dataclass
+class StereoMatch:
+    """Disparity of the left image from a matcher.
+
+    Attributes
+    ----------
+    disparity : ndarray of shape (H, W), float32
+        Pixels; NaN where no match was accepted.
+    confidence : ndarray of shape (H, W), float32
+        In [0, 1]: the uniqueness margin ``1 - c_best / c_second`` (SAD), 1 for
+        accepted SGBM matches; 0 where invalid.
+    backend : str
+    min_disparity, num_disparities : int
+        The search range.
+    seconds : float
+    """
+
+    disparity: np.ndarray
+    confidence: np.ndarray
+    backend: str
+    min_disparity: int
+    num_disparities: int
+    seconds: float = 0.0
+
+    @property
+    def valid(self):
+        """bool (H, W): pixels with a disparity."""
+        return np.isfinite(self.disparity)
+
+
+def _shift_right(img, d, fill):
+    """``out[:, x] = img[:, x - d]`` (fill where ``x - d`` is outside)."""
+    out = np.empty_like(img)
+    W = img.shape[1]
+    if d >= 0:
+        out[:, :d] = fill
+        out[:, d:] = img[:, :W - d]
+    else:
+        out[:, W + d:] = fill
+        out[:, :W + d] = img[:, -d:]
+    return out
+
+
+def _sad_channels(gray):
+    """Matching channels: local-mean-removed intensity and the horizontal gradient."""
+    mean = cv2.boxFilter(gray, cv2.CV_32F, (7, 7), borderType=cv2.BORDER_REFLECT)
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT) * 0.25
+    return [np.clip(gray - mean, -40, 40), np.clip(gx, -40, 40)]
+
+
+def match_sad(left, right, min_disparity=0, num_disparities=64, *, window=7,
+              uniqueness=0.1, texture=1.0, lr_tolerance=1.0, speckle_size=100,
+              speckle_range=2.0):
+    """The seed's SAD matcher: window SAD, uniqueness and texture rejection, sub-pixel.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W) or (H, W, 3)
+        A rectified pair (any dtype; see :func:`to_gray`).
+    min_disparity, num_disparities : int
+        Search ``g = min_disparity .. min_disparity + num_disparities - 1``.
+    window : int
+        Odd side of the SAD window, pixels.
+    uniqueness : float
+        A match is kept when its cost is below ``(1 - uniqueness)`` times the
+        lowest cost at any disparity more than 1 px away.
+    texture : float
+        Minimum mean absolute horizontal gradient over the window (grey
+        levels per pixel, 0-255 scale); flatter pixels are rejected.
+    lr_tolerance : float or None
+        Reject pixels whose right-to-left match is more than this many pixels
+        away (None: no check).
+    speckle_size, speckle_range : int, float
+        Remove connected blobs of under ``speckle_size`` pixels whose
+        disparity differs from their surroundings by more than
+        ``speckle_range`` (``cv2.filterSpeckles``; 0 turns it off).
+
+    Returns
+    -------
+    StereoMatch
+
+    Raises
+    ------
+    InvalidInputError
+        On images of different sizes or a bad option.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> tex = cv2.GaussianBlur(rng.uniform(0, 1, (40, 80)).astype(np.float32), (0, 0), 1)
+    >>> m = match_sad(tex[:, :64], tex[:, 5:69], 0, 16)   # right(x) = left(x + 5)
+    >>> round(float(np.nanmedian(m.disparity[:, 20:])), 2)
+    5.0
+    """
+    t0 = time.perf_counter()
+    L, R = check_pair(left, right)
+    if window < 3 or window % 2 == 0:
+        raise InvalidInputError(f"window must be odd and >= 3, got {window}")
+    if num_disparities < 2:
+        raise InvalidInputError(f"num_disparities must be >= 2, got {num_disparities}")
+    if not 0 <= uniqueness < 1:
+        raise InvalidInputError(f"uniqueness must be in [0, 1), got {uniqueness}")
+    H, W = L.shape
+    D = int(num_disparities)
+    d0 = int(min_disparity)
+    cl, cr = _sad_channels(L), _sad_channels(R)
+    big = np.float32(1e6)
+    half = window // 2
+    vol = np.empty((D, H, W), np.float32)
+    cost = np.empty((H, W), np.float32)
+    tmp = np.empty((H, W), np.float32)
+    # right view's winner from the same costs, C_R(x, d) = C_L(x + d, d), kept as a running min
+    min_r = np.full((H, W), big, np.float32)
+    arg_r = np.zeros((H, W), np.int32)
+    for k in range(D):  # one vectorised image operation per disparity, no pixel loop
+        d = d0 + k
+        a0, a1 = (d, W) if d >= 0 else (0, W + d)       # left columns with a right partner
+        cost[:] = 0
+        for a, b in zip(cl, cr):
+            cv2.absdiff(a[:, a0:a1], b[:, a0 - d:a1 - d], dst=tmp[:, a0:a1])
+            cost[:, a0:a1] += tmp[:, a0:a1]
+        cv2.boxFilter(cost, cv2.CV_32F, (window, window), dst=vol[k], normalize=True,
+                      borderType=cv2.BORDER_REFLECT)
+        # the window must lie inside both images
+        vol[k, :, :min(W, max(0, a0 + half))] = big
+        vol[k, :, max(0, a1 - half):] = big
+        if lr_tolerance is not None:
+            src = vol[k, :, a0:a1]
+            dst = min_r[:, a0 - d:a1 - d]
+            better = src < dst
+            dst[better] = src[better]
+            arg_r[:, a0 - d:a1 - d][better] = k
+    best = np.argmin(vol, axis=0)
+    bi = best[None]
+    c1 = np.take_along_axis(vol, bi, 0)[0]
+    # sub-pixel: equiangular (V-shaped) fit, suited to SAD costs
+    km = np.clip(best - 1, 0, D - 1)[None]
+    kp = np.clip(best + 1, 0, D - 1)[None]
+    cm = np.take_along_axis(vol, km, 0)[0]
+    cp = np.take_along_axis(vol, kp, 0)[0]
+    # second best: the lowest cost more than 1 px from the winner
+    for kk in (km, bi, kp):
+        np.put_along_axis(vol, kk, big, 0)
+    c2 = vol.min(axis=0)
+    del vol
+    valid = (c1 < big) & (c2 > c1 * (1.0 + 1e-6))
+    valid &= c1 <= (1.0 - uniqueness) * c2
+    # texture
+    tex = cv2.boxFilter(np.abs(cl[1]), cv2.CV_32F, (window, window),
+                        borderType=cv2.BORDER_REFLECT)
+    valid &= tex >= texture
+    inner = (best > 0) & (best < D - 1) & (cm < big) & (cp < big)
+    denom = 2.0 * np.maximum(cm - c1, cp - c1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        off = np.where(inner & (denom > 0), (cm - cp) / np.where(denom > 0, denom, 1.0), 0.0)
+    disp = (d0 + best + np.clip(off, -0.5, 0.5)).astype(np.float32)
+    valid &= inner
+    if lr_tolerance is not None:
+        best_r = (d0 + arg_r).astype(np.float32)
+        best_r[min_r >= big] = np.nan
+        cols = np.arange(W)[None, :] - np.rint(disp).astype(np.int64)
+        inside = (cols >= 0) & (cols < W)
+        back = np.take_along_axis(best_r, np.clip(cols, 0, W - 1), 1)
+        with np.errstate(invalid="ignore"):
+            valid &= inside & (np.abs(back - disp) <= lr_tolerance + 0.5)
+    disp[~valid] = np.nan
+    if speckle_size:
+        disp = _filter_speckles(disp, d0, speckle_size, speckle_range)
+    conf = np.zeros((H, W), np.float32)
+    ok = np.isfinite(disp)
+    conf[ok] = np.clip(1.0 - c1[ok] / np.maximum(c2[ok], 1e-6), 0.0, 1.0)
+    return StereoMatch(disp, conf, "sad", d0, D, time.perf_counter() - t0)
+
+
+def _filter_speckles(disp, d0, size, rng_px):
+    """cv2.filterSpeckles on a float map with NaN (in 1/16 px fixed point)."""
+    bad = np.int16((d0 - 1) * 16)
+    fixed = np.where(np.isfinite(disp), np.rint(disp * 16), bad).astype(np.int16)
+    cv2.filterSpeckles(fixed, bad, int(size), int(round(rng_px * 16)))
+    out = disp.copy()
+    out[fixed == bad] = np.nan
+    return out
+
+
+def match_sgbm(left, right, min_disparity=0, num_disparities=64, *, block=5,
+               uniqueness=10, mode="sgbm", pad_left=True):
+    """OpenCV's semi-global block matcher (``cv2.StereoSGBM``) with a NaN-marked output.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W) or (H, W, 3)
+    min_disparity, num_disparities : int
+        ``num_disparities`` must be a multiple of 16.
+    block : int
+        Odd block size.
+    uniqueness : int
+        OpenCV's uniqueness ratio (percent).
+    mode : {"sgbm", "hh", "3way"}
+        OpenCV's 5-direction, full 8-direction, or 3-way mode.
+    pad_left : bool
+        OpenCV gives no disparity to the first ``min_disparity +
+        num_disparities`` columns; with padding (default) both images get
+        that many extra columns on the left (edge replicated) so the left
+        border is matched too, at the disparities that stay inside the right
+        image.  False: plain OpenCV.
+
+    Returns
+    -------
+    StereoMatch
+        Confidence 1 where SGBM gave a disparity; a disparity within 1 px of
+        either end of the search range counts as no match.
+
+    Raises
+    ------
+    InvalidInputError
+        On images of different sizes or a bad option.
+    """
+    t0 = time.perf_counter()
+    L, R = check_pair(left, right)
+    if num_disparities % 16 or num_disparities < 16:
+        raise InvalidInputError(f"num_disparities must be a positive multiple of 16 for SGBM, "
+                                f"got {num_disparities}")
+    modes = {"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "hh": cv2.STEREO_SGBM_MODE_HH,
+             "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY}
+    if mode not in modes:
+        raise InvalidInputError(f"mode must be one of {sorted(modes)}, got {mode!r}")
+    sgbm = opencv_sgbm(int(min_disparity), int(num_disparities), block, uniqueness, modes[mode])
+    L8, R8 = (np.clip(a, 0, 255).astype(np.uint8) for a in (L, R))
+    pad = max(0, int(min_disparity) + int(num_disparities)) if pad_left else 0
+    if pad:
+        L8, R8 = (cv2.copyMakeBorder(a, 0, 0, pad, 0, cv2.BORDER_REPLICATE) for a in (L8, R8))
+    raw = sgbm.compute(L8, R8)[:, pad:]
+    disp = raw.astype(np.float32) / 16.0
+    if pad:  # a match in the replicated strip is no match
+        cols = np.arange(disp.shape[1], dtype=np.float32)[None, :]
+        raw = np.where(cols - disp < -0.5, np.int16(-32768), raw)
+    # no match, or a winner at the ends of the search range (as the SAD matcher rejects)
+    disp[(raw < (min_disparity + 1) * 16) | (raw > (min_disparity + num_disparities - 2) * 16)] \
+        = np.nan
+    conf = np.isfinite(disp).astype(np.float32)
+    return StereoMatch(disp, conf, "sgbm", int(min_disparity), int(num_disparities),
+                       time.perf_counter() - t0)
+
+
+def opencv_sgbm(min_disparity, num_disparities, block=5, uniqueness=10,
+                mode=cv2.STEREO_SGBM_MODE_SGBM):
+    """The ``cv2.StereoSGBM`` object make3d uses (OpenCV's documented settings for grey input).
+
+    ``P1 = 8 * block**2``, ``P2 = 32 * block**2``, ``disp12MaxDiff = 1``,
+    ``speckleWindowSize = 100``, ``speckleRange = 2``.
+    """
+    return cv2.StereoSGBM_create(minDisparity=min_disparity, numDisparities=num_disparities,
+                                 blockSize=block, P1=8 * block * block, P2=32 * block * block,
+                                 disp12MaxDiff=1, uniquenessRatio=uniqueness,
+                                 speckleWindowSize=100, speckleRange=2, preFilterCap=63,
+                                 mode=mode)
+
+
+_MATCHERS = {"sad": match_sad, "sgbm": match_sgbm}
+
+
+def match(left, right, backend="sgbm", min_disparity=0, num_disparities=64, **options):
+    """Disparity of the left image with ``backend`` (:data:`BACKENDS`).
+
+    Raises
+    ------
+    InvalidInputError
+        For an unknown backend, and as the backend's function.
+    """
+    if backend not in _MATCHERS:
+        raise InvalidInputError(f"unknown stereo backend {backend!r}; choose from {BACKENDS}")
+    return _MATCHERS[backend](left, right, min_disparity, num_disparities, **options)
+
+
+def fill_holes(disparity):
+    """Fill invalid disparities row by row with the farther of the nearest valid neighbours.
+
+    The usual background fill of a stereo benchmark's "hole-filled" entries:
+    each unknown pixel takes the smaller (farther) of the nearest valid
+    disparities to its left and right on its row; rows with no valid pixel
+    take the image's median.
+
+    Parameters
+    ----------
+    disparity : ndarray of shape (H, W)
+        NaN = unknown.
+
+    Returns
+    -------
+    ndarray of shape (H, W), float32
+        No NaN (unless the whole map is NaN).
+
+    Examples
+    --------
+    >>> fill_holes(np.array([[np.nan, 4.0, np.nan, np.nan, 2.0, np.nan]]))
+    array([[4., 4., 2., 2., 2., 2.]], dtype=float32)
+    """
+    d = np.asarray(disparity, dtype=np.float32)
+    H, W = d.shape
+    ok = np.isfinite(d)
+    if not ok.any():
+        return d.copy()
+    cols = np.broadcast_to(np.arange(W), (H, W))
+    left_idx = np.maximum.accumulate(np.where(ok, cols, -1), axis=1)
+    right_idx = np.minimum.accumulate(np.where(ok, cols, W)[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(H)[:, None]
+    lv = np.where(left_idx >= 0, d[rows, np.clip(left_idx, 0, W - 1)], np.inf)
+    rv = np.where(right_idx < W, d[rows, np.clip(right_idx, 0, W - 1)], np.inf)
+    fill = np.minimum(lv, rv)
+    fill[~np.isfinite(fill)] = np.median(d[ok])
+    return np.where(ok, d, fill).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- fusion
+
+@dataclass
+class StereoResult:
+    """Depth of a rectified pair.
+
+    Attributes
+    ----------
+    depth : ndarray of shape (H, W), float32
+        z-depth of the left image, metres; NaN = unknown (only with
+        ``fusion="none"``: the fused maps are dense).
+    disparity : ndarray of shape (H, W), float32
+        The disparity of ``depth`` (pixels, NaN = unknown).
+    confidence : ndarray of shape (H, W), float32
+        ``1 / (1 + sigma / CONFIDENCE_SIGMA)`` in [0, 1], 0 where unknown.
+    sigma : ndarray of shape (H, W), float32
+        Expected fractional depth error per pixel: ``sigma_g / (g + doffs)``
+        over the match confidence where stereo is kept, the fitted surface's
+        spread (or :data:`MONO_LAMBDA` where no stereo reached) elsewhere.
+    source : ndarray of shape (H, W), uint8
+        0 unknown, 1 stereo, 2 fused surface (mono and neighbouring stereo),
+        3 occlusion (the background next to it, :func:`occlusion_holes`).
+    stereo : StereoMatch
+        The matcher's raw output.
+    calib : StereoCalib
+    intrinsics : CameraIntrinsics
+        Of the left image.
+    labels, alpha, work_intrinsics, edges, y
+        The plane MRF's superpixels and planes (``fusion="plane"``), else None;
+        as :class:`make3d.core.depth.DepthResult`.
+    method : str
+        ``"BACKEND+FUSION"``, e.g. ``"sgbm+plane"``.
+    mono_scale : float
+        Factor applied to the monocular depths to match the stereo (1 if none).
+    rectification : dict
+        :func:`check_rectified`'s findings (without the feature list).
+    timings : dict
+        Seconds per stage.
+    """
+
+    depth: np.ndarray
+    disparity: np.ndarray
+    confidence: np.ndarray
+    sigma: np.ndarray
+    source: np.ndarray
+    stereo: StereoMatch
+    calib: StereoCalib
+    intrinsics: CameraIntrinsics
+    labels: np.ndarray = None
+    alpha: np.ndarray = None
+    work_intrinsics: CameraIntrinsics = None
+    edges: np.ndarray = None
+    y: np.ndarray = None
+    method: str = ""
+    mono_scale: float = 1.0
+    rectification: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+def _confidence(sigma):
+    with np.errstate(invalid="ignore"):
+        c = 1.0 / (1.0 + sigma / CONFIDENCE_SIGMA)
+    return np.where(np.isfinite(c), c, 0.0).astype(np.float32)
+
+
+def _resize_nearest(a, w, h):
+    if a.shape == (h, w):
+        return a
+    return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def _row_neighbours(disparity):
+    """Nearest valid disparity to the left and to the right of every pixel (NaN if none)."""
+    d = np.asarray(disparity, dtype=np.float32)
+    H, W = d.shape
+    ok = np.isfinite(d)
+    cols = np.broadcast_to(np.arange(W), (H, W))
+    li = np.maximum.accumulate(np.where(ok, cols, -1), axis=1)
+    ri = np.minimum.accumulate(np.where(ok, cols, W)[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(H)[:, None]
+    lv = np.where(li >= 0, d[rows, np.clip(li, 0, W - 1)], np.nan)
+    rv = np.where(ri < W, d[rows, np.clip(ri, 0, W - 1)], np.nan)
+    return lv, rv, ri - cols
+
+
+def occlusion_holes(disparity, jump=3.0):
+    """Unmatched pixels explained by occlusion, and the background disparity they take.
+
+    In the left view, the pixels hidden from the right camera lie just left of
+    a foreground edge: on a row, where the next match to the right is nearer
+    (larger disparity, by more than ``jump`` px) than the last match to the
+    left, the ``d_right - d_left`` pixels before the edge are occluded (the
+    width of the occluded band is the disparity jump).  They belong to the
+    background, i.e. the left neighbour.
+
+    Returns
+    -------
+    mask : ndarray of shape (H, W), bool
+    background : ndarray of shape (H, W), float32
+        The left neighbour's disparity (NaN outside ``mask``).
+
+    Examples
+    --------
+    >>> d = np.array([[2.0] + [np.nan] * 6 + [6.0]])
+    >>> m, bg = occlusion_holes(d)
+    >>> m.astype(int).tolist(), float(bg[0, 2])
+    ([[0, 0, 1, 1, 1, 1, 1, 0]], 2.0)
+    """
+    lv, rv, to_edge = _row_neighbours(disparity)
+    with np.errstate(invalid="ignore"):
+        mask = ~np.isfinite(disparity) & (rv > lv + jump) & (to_edge <= rv - lv + 1)
+    return mask, np.where(mask, lv, np.nan).astype(np.float32)
+
+
+def _merge(stereo_disp, stereo_sigma, fused_disp, fused_sigma, keep_px, occlusion=True):
+    """Per pixel: stereo where it has a match (within ``keep_px`` of the fused surface),
+    the background where the hole is an occlusion, the fused surface elsewhere."""
+    keep = np.isfinite(stereo_disp)
+    if keep_px is not None:
+        with np.errstate(invalid="ignore"):
+            keep &= np.abs(stereo_disp - fused_disp) <= keep_px
+    occ, bg = occlusion_holes(np.where(keep, stereo_disp, np.nan))
+    if not occlusion:
+        occ[:] = False
+    disp = np.where(keep, stereo_disp, np.where(occ, bg, fused_disp)).astype(np.float32)
+    sigma = np.where(keep, stereo_sigma, fused_sigma).astype(np.float32)
+    source = np.where(keep, 1, np.where(occ, 3, np.where(np.isfinite(fused_disp), 2, 0)))
+    return disp, sigma, source.astype(np.uint8)
+
+
+def _stereo_sigma(match_, calib, sigma_g):
+    """Fractional depth error of each stereo pixel (NaN where no match)."""
+    s = log_depth_sigma(match_.disparity, calib, sigma_g)
+    return (s / np.maximum(match_.confidence, 0.1)).astype(np.float32)
+
+
+def _robust_planes(sp_, rays, z, w, K, iters=5, min_points=6):
+    """Per superpixel, ``argmin sum w |z R.alpha - 1|`` by IRLS (batched 3 x 3 solves).
+
+    Returns the planes (K, 3) and which superpixels had ``min_points`` points
+    and a well-conditioned fit.
+    """
+    A = z[:, None] * rays                              # rows of z R
+    n = np.bincount(sp_, minlength=K)
+    alpha = np.zeros((K, 3))
+    ww = w.copy()
+    ok = n >= min_points
+    for _ in range(iters):
+        outer = (ww[:, None, None] * A[:, :, None] * A[:, None, :]).reshape(-1, 9)
+        M = np.stack([np.bincount(sp_, outer[:, k], minlength=K) for k in range(9)],
+                     axis=1).reshape(K, 3, 3)
+        b = np.stack([np.bincount(sp_, ww * A[:, k], minlength=K) for k in range(3)], axis=1)
+        tr = np.trace(M, axis1=1, axis2=2)
+        M = M + (1e-9 * tr + 1e-300)[:, None, None] * np.eye(3)
+        cond_ok = np.linalg.cond(M) < 1e10
+        sol = np.zeros((K, 3))
+        good = ok & cond_ok
+        if good.any():
+            sol[good] = np.linalg.solve(M[good], b[good][:, :, None])[:, :, 0]
+        alpha = sol
+        r = np.abs(np.einsum("ij,ij->i", A, alpha[sp_]) - 1.0)
+        ww = w / np.maximum(r, 1e-3)
+    return alpha, good
+
+
+def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, stride=2,
+               max_points=None, aggregate=False, mono_weight=1.0, occlusion_fill=True,
+               solver="fast", tol=1e-3, settings=None, scene=None, callback=None):
+    """Stereo + mono in the plane-parameter MRF: stereo as extra fractional data terms.
+
+    Every ``stride``-th working-copy pixel with a stereo match adds
+    ``w |z_s R.alpha - 1|`` to the superpixel's data term (``z_s`` its stereo
+    range, ``w = MONO_LAMBDA / lambda`` shared among the superpixel's stereo
+    points, ``lambda = sigma / sqrt(2)``, ``sigma`` as
+    :func:`log_depth_sigma` over the match confidence).  With ``aggregate``
+    the points of a superpixel with at least 6 of them are first summarised
+    by their robust plane (IRLS for the same weighted L1 cost) and enter at
+    the superpixel's own sample points with the same total weight: a problem
+    about 10 times smaller (MAP ~40 % faster), slightly less accurate in the
+    holes (bench/stereo.py: bad-2 there 41.3 % against 40.3 %).  The
+    monocular depths are first scaled to the stereo (median ratio over the
+    matched points).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+        Left image, RGB.
+    calib : StereoCalib
+        Of ``image``.
+    match_ : StereoMatch
+        Disparity of ``image`` (:func:`match`).
+    model : DepthModel
+    sigma_g : float
+        Disparity standard deviation, pixels.
+    keep_px : float or None
+        Per pixel, a stereo disparity is kept if it is within this of the
+        fused planes; None (default) keeps every stereo match.
+    stride : int
+        Sampling step of the stereo points on the working copy.
+    max_points : int or None
+        At most this many stereo points per superpixel (None: all).
+    aggregate : bool
+        Summarise well-matched superpixels' stereo points by a robust plane.
+    mono_weight : float
+        Factor on the monocular data term.
+    occlusion_fill : bool
+        Give unmatched pixels explained by occlusion the background's
+        disparity (:func:`occlusion_holes`) instead of the fused surface.
+    tol : float
+        Relative duality-gap tolerance of the MAP solve.
+    solver : {"fast", "highs"}
+    settings : dict, optional
+        Overrides of ``model.settings``; default :data:`FUSION_SETTINGS`.
+    scene : make3d.core.depth.SceneData, optional
+        ``analyse_image(image, calib.intrinsics, settings)`` if already
+        computed (e.g. in parallel with the matching).
+    callback : callable, optional
+        ``callback(stage_name)``.
+
+    Returns
+    -------
+    StereoResult
+    """
+    from make3d.core.depth import (analyse_image, build_plane_mrf, planes_to_depth,
+                                   upsample_labels)
+    from make3d.core.mrf_plane import add_data_terms, solve_plane_mrf
+
+    intr = calib.intrinsics
+    s = dict(model.settings)
+    s.update(FUSION_SETTINGS if settings is None else settings)
+    if scene is None:
+        scene = analyse_image(image, intr, s, callback=callback)
+    timings = dict(scene.timings)
+    t0 = time.perf_counter()
+    wk = scene.intrinsics
+    h, w = scene.image.shape[:2]
+    labels = scene.labels
+    disp_w = _resize_nearest(match_.disparity, w, h)
+    stereo_sigma = _stereo_sigma(match_, calib, sigma_g)
+    sig_w = _resize_nearest(stereo_sigma, w, h)
+    rng_w = z_to_range(disparity_to_depth(disp_w, calib), wk)
+    rr, cc = np.mgrid[0:h:stride, 0:w:stride]
+    rr, cc = rr.ravel(), cc.ravel()
+    ok = np.isfinite(rng_w[rr, cc]) & (rng_w[rr, cc] >= s["min_depth"]) \
+        & (rng_w[rr, cc] <= s["max_depth"])
+    rr, cc = rr[ok], cc[ok]
+    sp_ = labels[rr, cc].astype(np.int64)
+    if max_points and len(sp_):
+        # at most max_points per superpixel, spread over it (a fixed pseudo-random pick)
+        order = np.lexsort((np.random.default_rng(0).permutation(len(sp_)), sp_))
+        first = np.searchsorted(sp_[order], sp_[order], side="left")
+        keep = np.sort(order[np.arange(len(order)) - first < max_points])
+        rr, cc, sp_ = rr[keep], cc[keep], sp_[keep]
+    z_s = rng_w[rr, cc].astype(np.float64)
+    lam = sig_w[rr, cc].astype(np.float64) / math.sqrt(2.0)
+    K = scene.n_superpixels
+    n_sp = np.bincount(sp_, minlength=K)
+    weight = MONO_LAMBDA / np.maximum(lam, 1e-4) / np.maximum(n_sp[sp_], 1)
+
+    if aggregate and len(sp_):
+        # one robust plane per well-matched superpixel from all its stereo points, entered
+        # at the superpixel's own sample points (a 10x smaller MAP problem)
+        rays = pixel_rays(wk, rr, cc)
+        alpha_s, good = _robust_planes(sp_, rays, z_s, weight, K)
+        ps = np.asarray(scene.pts_sp, np.int64)
+        pr = pixel_rays(wk, scene.pts_rows, scene.pts_cols)
+        with np.errstate(divide="ignore"):
+            z_fit = 1.0 / np.einsum("ij,ij->i", pr, alpha_s[ps])
+        use = good[ps] & np.isfinite(z_fit) & (z_fit >= s["min_depth"]) \
+            & (z_fit <= s["max_depth"])
+        tot = np.bincount(sp_, weight, minlength=K)
+        n_use = np.bincount(ps[use], minlength=K)
+        raw = ~good[sp_]
+        agg = (ps[use], pr[use], z_fit[use], tot[ps[use]] / np.maximum(n_use[ps[use]], 1))
+        pts = (np.concatenate([agg[0], sp_[raw]]), np.vstack([agg[1], rays[raw]]),
+               np.concatenate([agg[2], z_s[raw]]), np.concatenate([agg[3], weight[raw]]))
+    else:
+        pts = (sp_, pixel_rays(wk, rr, cc), z_s, weight)
+
+    mrf, y = build_plane_mrf(scene, model)
+    # the monocular scale, aligned to the stereo's on the matched sample points
+    at = rng_w[np.asarray(scene.pts_rows, np.int64), np.asarray(scene.pts_cols, np.int64)]
+    m = np.isfinite(at) & (at > 0)
+    scale = 1.0
+    if m.sum() >= 20:
+        scale = float(np.exp(np.median(np.log(at[m] / mrf.data_dhat[m]))))
+        mrf = replace(mrf, data_dhat=mrf.data_dhat * scale, pair_dhat=mrf.pair_dhat * scale)
+    if mono_weight != 1.0:
+        mrf = replace(mrf, data_weight=mrf.data_weight * mono_weight)
+    if len(pts[0]):
+        mrf = add_data_terms(mrf, *pts)
+    timings["mrf_build"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = solve_plane_mrf(mrf, solver=solver, tol=tol)
+    timings["map"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("map")
+    t0 = time.perf_counter()
+    z_plane = planes_to_depth(labels, res.alpha, wk, intr, s)
+    g_plane = depth_to_disparity(z_plane, calib)
+    # spread of each superpixel's stereo about its plane: the fused surface's error there
+    plane_rng = 1.0 / np.maximum(np.einsum("ij,ij->i", pixel_rays(wk, rr, cc),
+                                           res.alpha[sp_]), 1e-9)
+    n1 = np.maximum(n_sp, 1)
+    resid = np.bincount(sp_, np.abs(np.log(z_s / plane_rng)), minlength=K) / n1
+    mean_sig = np.bincount(sp_, lam * math.sqrt(2.0), minlength=K) / n1
+    sp_sigma = np.where(n_sp >= 3, np.maximum(resid, mean_sig), MONO_LAMBDA)
+    full_labels = upsample_labels(labels, intr.width, intr.height)
+    fused_sigma = sp_sigma[full_labels].astype(np.float32)
+    disp, sigma, source = _merge(match_.disparity, stereo_sigma, g_plane, fused_sigma,
+                                 keep_px, occlusion_fill)
+    depth = disparity_to_depth(disp, calib)
+    bad = ~np.isfinite(depth)
+    if bad.any():  # planes past infinity in disparity: keep the plane depth
+        depth[bad] = z_plane[bad]
+    timings["merge"] = time.perf_counter() - t0
+    return StereoResult(depth=depth, disparity=disp, confidence=_confidence(sigma),
+                        sigma=sigma, source=source, stereo=match_, calib=calib,
+                        intrinsics=intr, labels=labels, alpha=res.alpha, work_intrinsics=wk,
+                        edges=scene.graph.edges, y=y, method=f"{match_.backend}+plane",
+                        mono_scale=scale, timings=timings)
+
+
+def stereo_grid_terms(match_, calib, grid_shape, *, sigma_g=SIGMA_G, min_valid=0.25):
+    """The stereo data term of the point-wise MRF (Eq. 3.2) on a patch grid.
+
+    Parameters
+    ----------
+    match_ : StereoMatch
+    calib : StereoCalib
+    grid_shape : tuple of int
+        (R, C) patches covering the image.
+    sigma_g : float
+    min_valid : float
+        Patches with a smaller fraction of matched pixels get no stereo term.
+
+    Returns
+    -------
+    target : ndarray of shape (R, C), float64
+        Natural log of the stereo range per patch (NaN where no term).
+    weight : ndarray of shape (R, C), float64
+        ``1 / lambda_stereo = sqrt(2) / sigma`` times the matched fraction; 0
+        where no term.
+    """
+    from make3d.core.pointwise import patch_log_depth
+
+    R, C = (int(v) for v in grid_shape)
+    intr = calib.intrinsics
+    rng_m = z_to_range(disparity_to_depth(match_.disparity, calib), intr)
+    target = patch_log_depth(rng_m, (R, C), min_valid=min_valid).astype(np.float64)
+    sig = _stereo_sigma(match_, calib, sigma_g)
+    ok = np.isfinite(sig)
+    frac = cv2.resize(ok.astype(np.float32), (C, R), interpolation=cv2.INTER_AREA)
+    ssum = cv2.resize(np.where(ok, sig, 0).astype(np.float32), (C, R),
+                      interpolation=cv2.INTER_AREA)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sig_p = ssum / frac
+        weight = np.where(np.isfinite(target) & (frac > 0),
+                          frac * math.sqrt(2.0) / np.maximum(sig_p, 1e-4), 0.0)
+    return target, weight.astype(np.float64)
+
+
+def _grid_differences(R, C):
+    """(E, R*C) sparse 4-neighbour differences of a grid."""
+    import scipy.sparse as sparse
+
+    idx = np.arange(R * C).reshape(R, C)
+    a = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
+    b = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+    E = a.size
+    return sparse.csr_matrix((np.r_[np.ones(E), -np.ones(E)],
+                              (np.r_[np.arange(E), np.arange(E)], np.r_[a, b])),
+                             shape=(E, R * C))
+
+
+def smooth_stereo_grid(target, weight, *, smoothness=10.0, solver="fast"):
+    """"Stereo (smooth)" of Table 3.1: the Laplacian MRF with the stereo term and no mono term.
+
+    ``min sum_i w_i |d_i - t_i| + smoothness * sum_(i,j) |d_i - d_j|`` over the
+    4-neighbour grid: interpolation and region filling of the stereo log depth
+    with a constant (image-independent) smoothing weight.
+
+    Parameters
+    ----------
+    target, weight : ndarray of shape (R, C)
+        From :func:`stereo_grid_terms`.
+    smoothness : float
+        The constant ``1 / lambda_2``.
+    solver : {"fast", "highs"}
+
+    Returns
+    -------
+    ndarray of shape (R, C), float32
+        Natural log depth; NaN everywhere if no patch has stereo.
+    """
+    import scipy.sparse as sparse
+
+    from make3d.core.l1 import solve_weighted_l1
+
+    t = np.asarray(target, float)
+    w = np.asarray(weight, float)
+    R, C = t.shape
+    has = w > 0
+    if not has.any():
+        return np.full((R, C), np.nan, np.float32)
+    ek = np.flatnonzero(has.ravel())
+    Q = _grid_differences(R, C)
+    A = sparse.vstack([sparse.identity(R * C, format="csr")[ek], Q]).tocsr()
+    b = np.r_[t.ravel()[ek], np.zeros(Q.shape[0])]
+    ww = np.r_[w.ravel()[ek], np.full(Q.shape[0], float(smoothness))]
+    x0 = np.full(R * C, float(np.median(t[has])))
+    res = solve_weighted_l1(A, b, ww, method=solver, x0=x0)
+    return res.x.reshape(R, C).astype(np.float32)
+
+
+def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fast"):
+    """MAP log depth of Eq. 3.2: the point-wise Laplacian MRF plus the stereo term.
+
+    The monocular prediction is first shifted (in log depth) by the median
+    difference to the stereo target over the patches that have one.
+
+    Parameters
+    ----------
+    pointwise_model : make3d.core.pointwise.PointwiseModel
+    features : make3d.core.pointwise.PointFeatures
+    target, weight : ndarray of shape (R, C)
+        From :func:`stereo_grid_terms` (log range and ``1 / lambda``).
+    solver : {"fast", "highs"}
+
+    Returns
+    -------
+    log_depth : ndarray of shape (R, C), float32
+    offset : float
+        The log-depth shift applied to the monocular term.
+    """
+    from make3d.core.pointwise import predict_pointwise
+
+    has = np.asarray(weight) > 0
+    offset = 0.0
+    if has.sum() >= 5:
+        d_hat = predict_pointwise(pointwise_model, features, method="laplacian", solver=solver,
+                                  smoothness=0.0)
+        offset = float(np.median(target[has] - d_hat[has]))
+    lr = predict_pointwise(pointwise_model, features, method="laplacian", solver=solver,
+                           extra_data=(np.where(has, target - offset, 0.0), weight))
+    return (lr + offset).astype(np.float32), offset
+
+
+def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None,
+                   solver="fast", settings=None, callback=None):
+    """Stereo + mono in the point-wise Laplacian MRF (Eq. 3.2), then per-pixel stereo.
+
+    Parameters
+    ----------
+    image, calib, match_, model, sigma_g, keep_px, solver, settings, callback
+        As :func:`fuse_plane`; the model needs its point-wise part.
+
+    Returns
+    -------
+    StereoResult
+
+    Raises
+    ------
+    InvalidInputError
+        If the model has no point-wise MRF.
+    """
+    from make3d.core.filters import filter_bank
+    from make3d.core.imageops import working_copy
+    from make3d.core.pointwise import PointwiseModel, pointwise_depth_map, pointwise_features
+
+    if model.pointwise is None:
+        raise InvalidInputError("this model has no point-wise MRF; train one with "
+                                "`make3d train` or use --fusion plane")
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    intr = calib.intrinsics
+    s = dict(model.settings)
+    s.update(FUSION_SETTINGS if settings is None else settings)
+    timings = {}
+    t0 = time.perf_counter()
+    work, _ = working_copy(np.asarray(image, np.float32), intr, s["work_long"], s["work_short"])
+    feats = pointwise_features(filter_bank(work), pm.grid_shape)
+    timings["features"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("features")
+    t0 = time.perf_counter()
+    target, weight = stereo_grid_terms(match_, calib, pm.grid_shape, sigma_g=sigma_g)
+    has = weight > 0
+    lr, offset = fuse_pointwise_grid(pm, feats, target, weight, solver=solver)
+    timings["map"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("map")
+    t0 = time.perf_counter()
+    z_f = np.clip(range_to_z(pointwise_depth_map(lr, (intr.height, intr.width)), intr),
+                  s["min_depth"], s["max_depth"])
+    g_f = depth_to_disparity(z_f, calib)
+    # a patch held by stereo is as good as its stereo term (sigma = sqrt(2) / weight)
+    with np.errstate(divide="ignore"):
+        sig_grid = np.where(has, math.sqrt(2.0) / np.where(has, weight, 1.0), MONO_LAMBDA)
+    fused_sigma = cv2.resize(sig_grid.astype(np.float32), (intr.width, intr.height),
+                             interpolation=cv2.INTER_LINEAR)
+    disp, sigma, source = _merge(match_.disparity, _stereo_sigma(match_, calib, sigma_g),
+                                 g_f, fused_sigma, keep_px)
+    depth = disparity_to_depth(disp, calib)
+    bad = ~np.isfinite(depth)
+    depth[bad] = z_f[bad]
+    timings["merge"] = time.perf_counter() - t0
+    return StereoResult(depth=depth, disparity=disp, confidence=_confidence(sigma),
+                        sigma=sigma, source=source, stereo=match_, calib=calib,
+                        intrinsics=intr, method=f"{match_.backend}+point-laplacian",
+                        mono_scale=float(np.exp(offset)), timings=timings)
+
+
+def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fusion="plane",
+                          min_disparity=None, max_disparity=None, sigma_g=SIGMA_G,
+                          keep_px=None, check_rectification=True, solver="fast",
+                          settings=None, matcher_options=None, fusion_options=None,
+                          parallel=True, callback=None):
+    """Depth of a rectified stereo pair, improved with monocular cues (seed §3.2).
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W, 3)
+        The rectified pair, RGB (float in [0, 1] or integer); ``left`` is the
+        reference view.
+    calib : StereoCalib
+        Of the pair (:meth:`StereoCalib.from_middlebury`,
+        :meth:`StereoCalib.from_kitti`, :meth:`StereoCalib.from_focal_baseline`).
+    model : DepthModel, optional
+        The monocular model (``make3d.io.models.load_model()``); needed
+        unless ``fusion="none"``.
+    backend : {"sgbm", "sad"}
+        OpenCV's semi-global matcher, or the seed's SAD matcher.
+    fusion : {"plane", "point-laplacian", "none"}
+        Stereo + mono in the plane-parameter MRF (default), in the point-wise
+        Laplacian MRF (Eq. 3.2), or stereo alone (NaN where unmatched).
+    min_disparity, max_disparity : float, optional
+        Search range in pixels; default: from ``calib.ndisp`` if set, else
+        from matched image features.
+    sigma_g : float
+        Disparity standard deviation in pixels (seed: 0.2).
+    keep_px : float or None
+        A pixel keeps its stereo disparity if within this of the fused
+        surface; None (default): every stereo match is kept.
+    check_rectification : bool
+        Match ORB features first and refuse an unrectified pair (and check
+        the disparity range against them).
+    solver : {"fast", "highs"}
+    settings : dict, optional
+        Overrides of the model's pipeline settings; default
+        :data:`FUSION_SETTINGS` (the monocular part on a 320 x 240 working
+        copy: stereo carries the detail).
+    matcher_options : dict, optional
+        Extra keywords of :func:`match_sad` / :func:`match_sgbm`.
+    fusion_options : dict, optional
+        Extra keywords of :func:`fuse_plane` (``stride``, ``max_points``,
+        ``aggregate``, ``mono_weight``, ``occlusion_fill``, ``tol``).
+    parallel : bool
+        With the plane fusion, match in a second thread while the monocular
+        analysis runs (both release the GIL; the result is the same).
+    callback : callable, optional
+        ``callback(stage_name)`` after each stage.
+
+    Returns
+    -------
+    StereoResult
+
+    Raises
+    ------
+    InvalidInputError
+        If the images differ in size, the calibration is for another size,
+        the pair is not rectified, the disparity range is wrong, an option
+        is unknown, or a fusion needs a model and none is given.
+    SolverError
+        If the MRF solve fails.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(1)
+    >>> tex = cv2.GaussianBlur(rng.uniform(0, 1, (64, 112, 3)).astype(np.float32), (0, 0), 1)
+    >>> calib = StereoCalib.from_focal_baseline(100.0, 0.1, 96, 64)
+    >>> res = estimate_stereo_depth(tex[:, :96], tex[:, 8:104], calib, fusion="none",
+    ...                             max_disparity=16, check_rectification=False)
+    >>> round(float(np.nanmedian(res.depth)), 3)   # 100 * 0.1 / 8
+    1.25
+    """
+    if backend not in BACKENDS:
+        raise InvalidInputError(f"unknown stereo backend {backend!r}; choose from {BACKENDS}")
+    if fusion not in FUSIONS:
+        raise InvalidInputError(f"unknown fusion {fusion!r}; choose from {FUSIONS}")
+    if fusion != "none" and model is None:
+        raise InvalidInputError(f"fusion {fusion!r} needs a monocular model; pass "
+                                f"make3d.io.models.load_model() or use fusion='none'")
+    timings = {}
+    t0 = time.perf_counter()
+    L, R = check_pair(left, right)
+    H, W = L.shape
+    if (calib.width, calib.height) != (W, H):
+        raise InvalidInputError(
+            f"the calibration is for {calib.width}x{calib.height} images but the pair is "
+            f"{W}x{H}; use the calibration of this resolution")
+    info = {"matches": 0, "row_offset_px": None}
+    dx = None
+    if check_rectification:
+        found = check_rectified(L, R)
+        dx = found.pop("dx")
+        info = found
+    if max_disparity is None and calib.ndisp:
+        max_disparity = float(calib.ndisp)
+        if min_disparity is None:
+            min_disparity = 0
+    lo, num = disparity_range(W, dx, min_disparity=min_disparity, max_disparity=max_disparity)
+    timings["checks"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("checks")
+    t0 = time.perf_counter()
+    image = _as_rgb(left)
+    scene = None
+    if fusion == "plane" and parallel:
+        # the matcher (OpenCV, or numpy) and the superpixels (numba, nogil) release the
+        # GIL: match in a second thread while the monocular analysis runs
+        from concurrent.futures import ThreadPoolExecutor
+
+        from make3d.core.depth import analyse_image
+
+        s = dict(model.settings)
+        s.update(FUSION_SETTINGS if settings is None else settings)
+        with ThreadPoolExecutor(1) as pool:
+            job = pool.submit(match, left, right, backend, lo, num, **(matcher_options or {}))
+            scene = analyse_image(image, calib.intrinsics, s, callback=callback)
+            m = job.result()
+        timings["matching"] = m.seconds
+        timings["matching+analysis"] = time.perf_counter() - t0
+    else:
+        m = match(left, right, backend, lo, num, **(matcher_options or {}))
+        timings["matching"] = time.perf_counter() - t0
+    if callback is not None:
+        callback("matching")
+    if fusion == "none":
+        sigma = _stereo_sigma(m, calib, sigma_g)
+        res = StereoResult(depth=disparity_to_depth(m.disparity, calib),
+                           disparity=m.disparity.copy(), confidence=_confidence(sigma),
+                           sigma=sigma, source=np.isfinite(m.disparity).astype(np.uint8),
+                           stereo=m, calib=calib, intrinsics=calib.intrinsics,
+                           method=f"{backend}+none")
+    elif fusion == "plane":
+        res = fuse_plane(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
+                         solver=solver, settings=settings, scene=scene, callback=callback,
+                         **(fusion_options or {}))
+        if scene is not None:  # its stages ran alongside the matching
+            for k in scene.timings:
+                res.timings.pop(k, None)
+    else:
+        res = fuse_pointwise(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
+                             solver=solver, settings=settings, callback=callback)
+    res.rectification = info
+    res.timings = {**timings, **res.timings}
+    return res
+
+
+def _as_rgb(image):
+    """(H, W, 3) float32 RGB in [0, 1] (grey images replicated)."""
+    a = np.asarray(image)
+    if a.ndim == 2:
+        a = np.repeat(a[:, :, None], 3, axis=2)
+    a = a[:, :, :3]
+    if a.dtype.kind in "ui":
+        return a.astype(np.float32) / np.float32(np.iinfo(a.dtype).max)
+    return np.ascontiguousarray(a, dtype=np.float32)

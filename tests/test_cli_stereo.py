@@ -1,0 +1,204 @@
+"""`make3d stereo` end to end on synthetic rectified pairs, and every kind of bad input."""
+
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+from PIL import Image
+
+from make3d.cli.main import cli
+
+OUTS = ("left.depth.npy", "left.depth.png", "left.preview.png", "left.planes.npz",
+        "left.disparity.pfm", "left.confidence.png")
+FOCAL, BASELINE, DISP = 200.0, 0.1, 12.0
+
+
+def _texture(h, w, seed):
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur(rng.uniform(0, 1, (h, w, 3)).astype(np.float32), (0, 0), 1.5)
+    t = (t - t.min()) / (t.max() - t.min())
+    return (t * 255).astype(np.uint8)
+
+
+def write_pair(folder, *, disparity=DISP, h=120, w=176, right_size=None, dy=0, seed=2376609660):
+    """Left/right PNGs of a textured fronto-parallel plane at a known disparity."""
+    big = _texture(h + 20, w + 40, seed)
+    d = int(disparity)
+    left = big[10:10 + h, 20:20 + w]
+    right = big[10 + dy:10 + dy + h, 20 + d:20 + d + w]   # right(x) = left(x + d)
+    if right_size is not None:
+        right = cv2.resize(right, right_size)
+    folder.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(left).save(folder / "left.png")
+    Image.fromarray(right).save(folder / "right.png")
+    return folder / "left.png", folder / "right.png"
+
+
+def write_calib(path, *, w=176, h=120, focal=FOCAL, focal1=None, doffs=0.0, baseline_mm=100.0):
+    focal1 = focal if focal1 is None else focal1
+    cx = (w - 1) / 2
+    path.write_text(f"cam0=[{focal} 0 {cx}; 0 {focal} {(h - 1) / 2}; 0 0 1]\n"
+                    f"cam1=[{focal1} 0 {cx + doffs}; 0 {focal1} {(h - 1) / 2}; 0 0 1]\n"
+                    f"doffs={doffs}\nbaseline={baseline_mm}\nwidth={w}\nheight={h}\nndisp=32\n")
+    return path
+
+
+@pytest.fixture
+def pair(tmp_path):
+    left, right = write_pair(tmp_path / "in")
+    return left, right, write_calib(tmp_path / "in" / "calib.txt")
+
+
+def test_stereo_writes_all_outputs(runner, pair, tmp_path):
+    from make3d.io.depthmaps import read_planes
+    from make3d.io.pfm import read_pfm
+
+    left, right, calib = pair
+    out = tmp_path / "out"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    for name in OUTS:
+        assert (out / name).is_file(), name
+    d = np.load(out / "left.depth.npy")
+    assert d.dtype == np.float32 and d.shape == (120, 176) and np.isfinite(d).all()
+    true_z = FOCAL * BASELINE / DISP
+    assert abs(np.median(d[:, 40:]) - true_z) < 0.02 * true_z
+    disp = read_pfm(out / "left.disparity.pfm")
+    assert np.median(np.abs(disp[:, 40:] - DISP)) < 0.25
+    conf = np.asarray(Image.open(out / "left.confidence.png"))
+    assert conf.dtype == np.uint8 and conf.shape == (120, 176) and conf.max() > 100
+    planes = read_planes(out / "left.planes.npz")
+    assert planes.alpha.shape[0] == planes.labels.max() + 1
+    png = np.asarray(Image.open(out / "left.depth.png"))
+    np.testing.assert_allclose(png / 1000.0, d, atol=1e-3)
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1
+    info = json.loads(lines[0])
+    assert info["method"] == "sgbm+plane" and info["calibration"]["baseline_m"] == BASELINE
+    assert info["row_offset_px"] < 1
+
+
+@pytest.mark.parametrize("backend, fusion", [("sad", "none"), ("sgbm", "point-laplacian")])
+def test_focal_and_baseline_instead_of_calib(runner, pair, tmp_path, backend, fusion):
+    left, right, _ = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--focal-px", str(FOCAL),
+                            "--baseline-m", str(BASELINE), "--out", str(out),
+                            "--backend", backend, "--fusion", fusion, "--no-preview"])
+    assert r.exit_code == 0, r.output
+    assert not (out / "left.planes.npz").exists() and not (out / "left.preview.png").exists()
+    d = np.load(out / "left.depth.npy")
+    assert abs(np.nanmedian(d) - FOCAL * BASELINE / DISP) < 0.05
+
+
+def test_kitti_calibration_file(runner, pair, tmp_path):
+    left, right, _ = pair
+    c = tmp_path / "calib_kitti.txt"
+    p2 = f"{FOCAL} 0 87.5 0 0 {FOCAL} 59.5 0 0 0 1 0"
+    p3 = f"{FOCAL} 0 87.5 {-FOCAL * BASELINE} 0 {FOCAL} 59.5 0 0 0 1 0"
+    c.write_text(f"P0: {p2}\nP1: {p2}\nP2: {p2}\nP3: {p3}\n")
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(c), "--out",
+                            str(tmp_path / "k"), "--fusion", "none", "--json"])
+    assert r.exit_code == 0, r.output
+    assert abs(json.loads(r.stdout)["calibration"]["baseline_m"] - BASELINE) < 1e-9
+
+
+def test_existing_outputs_kept_unless_overwrite(runner, pair, tmp_path):
+    left, right, calib = pair
+    out = tmp_path / "o"
+    args = ["stereo", str(left), str(right), "--calib", str(calib), "--out", str(out),
+            "--fusion", "none"]
+    assert runner.invoke(cli, args).exit_code == 0
+    stamp = os.stat(out / "left.depth.npy").st_mtime_ns
+    r = runner.invoke(cli, args)
+    assert r.exit_code == 0 and "skipped" in r.stderr
+    assert os.stat(out / "left.depth.npy").st_mtime_ns == stamp
+    assert runner.invoke(cli, args + ["--overwrite"]).exit_code == 0
+    assert os.stat(out / "left.depth.npy").st_mtime_ns != stamp
+
+
+def _assert_failed_cleanly(r, out, match, code=1):
+    assert r.exit_code == code, r.output
+    assert "Traceback" not in r.output
+    err = [ln for ln in r.stderr.strip().splitlines() if ln]
+    assert len(err) == 1 and match in err[0], r.stderr
+    assert r.stdout == ""
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_pair_of_different_sizes(runner, tmp_path):
+    left, right = write_pair(tmp_path / "in", right_size=(160, 120))
+    calib = write_calib(tmp_path / "in" / "calib.txt")
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "one rectified pair")
+
+
+def test_unrectified_pair(runner, tmp_path):
+    left, right = write_pair(tmp_path / "in", dy=7)
+    calib = write_calib(tmp_path / "in" / "calib.txt")
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "not rectified")
+
+
+def test_calibration_missing(runner, pair, tmp_path):
+    left, right, _ = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--out", str(out)])
+    assert r.exit_code == 2 and "calibration missing" in r.stderr
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--focal-px", "200",
+                            "--out", str(out)])
+    assert r.exit_code == 2 and "calibration missing" in r.stderr
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
+                            str(tmp_path / "nope.txt"), "--out", str(out)])
+    _assert_failed_cleanly(r, out, "does not exist")
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(focal1=150.0), "inconsistent calibration"),
+    (dict(doffs=0.0, w=640, h=480), "calibration is for 640x480"),
+])
+def test_calibration_inconsistent(runner, pair, tmp_path, kw, match):
+    left, right, _ = pair
+    calib = write_calib(tmp_path / "bad_calib.txt", **kw)
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, match)
+
+
+def test_calibration_in_no_known_format(runner, pair, tmp_path):
+    left, right, _ = pair
+    c = tmp_path / "c.txt"
+    c.write_text("focal 200\n")
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(c),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "neither a Middlebury")
+
+
+def test_disparity_out_of_range(runner, pair, tmp_path):
+    left, right, _ = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--focal-px", "200",
+                            "--baseline-m", "0.1", "--max-disparity", "6", "--out", str(out)])
+    _assert_failed_cleanly(r, out, "disparity out of range")
+
+
+def test_missing_input_file(runner, pair, tmp_path):
+    left, _, calib = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(tmp_path / "no.png"), "--calib",
+                            str(calib), "--out", str(out)])
+    _assert_failed_cleanly(r, out, "no such file")
+
+
+def test_stereo_is_listed_in_help(runner):
+    r = runner.invoke(cli, ["--help"])
+    assert r.exit_code == 0 and "stereo" in r.output

@@ -1,0 +1,354 @@
+"""Stereo matching, uncertainty and stereo + mono fusion (make3d.core.stereo, issue 5)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from make3d.core import stereo as st
+from make3d.errors import InvalidInputError
+
+
+def texture(h, w, seed=2376609660, sigma=1.2):
+    """A random RGB texture in [0, 1] with some smoothness (so it matches well)."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
+    return np.clip(cv2.GaussianBlur(t, (0, 0), sigma), 0, 1)
+
+
+def shifted_pair(disparity, h=96, w=160, seed=2376609660):
+    """Left view and a right view shifted by a known (possibly fractional) disparity."""
+    big = texture(h, w + 32, seed)
+    cols = np.arange(w, dtype=np.float32)[None, :].repeat(h, 0) + 16
+    rows = np.arange(h, dtype=np.float32)[:, None].repeat(w, 1)
+    left = big[:, 16:16 + w]
+    right = cv2.remap(big, cols + np.float32(disparity), rows, cv2.INTER_LINEAR)
+    # right[x] = left[x + d]: a point at left column x is at x - d in the right view
+    return left, right
+
+
+@pytest.fixture(scope="module")
+def motorcycle():
+    skdata = pytest.importorskip("skimage.data")
+    left, right, gt = skdata.stereo_motorcycle()
+    gt = np.where(np.isfinite(gt), gt, np.nan).astype(np.float32)
+    H, W = gt.shape
+    # Middlebury 2014 Motorcycle, quarter size (its calib.txt)
+    calib = st.StereoCalib(999.421, 999.421, 294.182, 252.932, 0.193001, W, H, 32.778, 70)
+    return left, right, gt, calib
+
+
+@pytest.mark.parametrize("backend", st.BACKENDS)
+@pytest.mark.parametrize("d", [7, 12])
+def test_known_integer_disparity(backend, d):
+    left, right = shifted_pair(d)
+    m = st.match(left, right, backend, 0, 32)
+    inner = m.disparity[8:-8, 40:-8]
+    assert np.isfinite(inner).mean() > 0.9
+    assert np.nanmedian(np.abs(inner - d)) < 0.25
+    assert np.nanmean(np.abs(inner - d) > 1) < 0.02
+
+
+def test_sad_subpixel_refinement():
+    left, right = shifted_pair(6.5)
+    m = st.match_sad(left, right, 0, 16)
+    inner = m.disparity[8:-8, 30:-8]
+    err = np.abs(inner - 6.5)
+    # integer winner-take-all would be 0.5 px off everywhere
+    assert np.nanmedian(err) < 0.2
+
+
+def test_sad_rejects_textureless_and_ambiguous_pixels():
+    left, right = shifted_pair(5, w=200)
+    left = left.copy()
+    right = right.copy()
+    left[:, 100:160] = 0.5   # a flat wall in both views
+    right[:, 95:155] = 0.5
+    m = st.match_sad(left, right, 0, 16)
+    assert np.isnan(m.disparity[10:-10, 115:145]).all()
+    assert np.isfinite(m.disparity[10:-10, 30:80]).mean() > 0.9
+    assert (m.confidence[~m.valid] == 0).all()
+    assert (m.confidence[m.valid] > 0).all() and (m.confidence <= 1).all()
+
+
+def test_sgbm_padding_matches_the_left_border():
+    left, right = shifted_pair(10)
+    plain = st.match_sgbm(left, right, 0, 32, pad_left=False)
+    padded = st.match_sgbm(left, right, 0, 32)
+    assert np.isnan(plain.disparity[:, :32]).all()
+    border = padded.disparity[8:-8, 12:32]
+    assert np.isfinite(border).mean() > 0.8
+    assert np.nanmedian(np.abs(border - 10)) < 0.5
+
+
+def test_motorcycle_matchers_against_truth(motorcycle):
+    left, right, gt, calib = motorcycle
+    ok = np.isfinite(gt)
+    sgbm = st.match_sgbm(left, right, 0, 80, pad_left=False).disparity
+    filled = st.fill_holes(sgbm)
+    ours = st.match_sad(left, right, 0, 80).disparity
+
+    def bad2(d):
+        v = ok & np.isfinite(d)
+        return np.mean(np.abs(d - gt)[v] > 2), 1 - v.sum() / ok.sum()
+
+    b_ours, inv_ours = bad2(ours)
+    b_sgbm, inv_sgbm = bad2(sgbm)
+    assert b_ours < 0.08 and inv_ours < 0.3           # measured 0.047 / 0.22
+    assert b_ours <= 1.2 * b_sgbm                     # within 20 % of SGBM (0.062)
+    assert np.isfinite(filled).all()
+    assert bad2(filled)[0] < 0.15
+
+
+def test_fused_beats_filled_sgbm_on_motorcycle(motorcycle):
+    from make3d.io.models import load_model
+
+    left, right, gt, calib = motorcycle
+    ok = np.isfinite(gt)
+    res = st.estimate_stereo_depth(left, right, calib, load_model())
+    assert res.depth.dtype == np.float32 and res.depth.shape == gt.shape
+    assert np.isfinite(res.depth).all() and (res.depth > 0).all()
+    np.testing.assert_allclose(res.depth, calib.depth(res.disparity), rtol=1e-4)
+    filled = st.fill_holes(st.match_sgbm(left, right, 0, 80, pad_left=False).disparity)
+    fused_bad = np.mean(np.abs(res.disparity - gt)[ok] > 2)
+    filled_bad = np.mean(np.abs(filled - gt)[ok] > 2)
+    assert fused_bad < filled_bad                     # measured 0.084 vs 0.097
+    # stereo is kept where it matched, the MRF fills the rest
+    assert (res.source[res.stereo.valid] == 1).all()
+    assert np.isin(res.source[~res.stereo.valid], (2, 3)).all()   # fused surface, occlusion
+    assert res.labels is not None and res.alpha.shape[0] == res.labels.max() + 1
+    assert 0.5 < res.mono_scale < 2.0
+    assert ((res.confidence >= 0) & (res.confidence <= 1)).all()
+    assert res.rectification["row_offset_px"] < 1
+
+
+def test_pointwise_fusion_is_dense(motorcycle):
+    from make3d.io.models import load_model
+
+    left, right, gt, calib = motorcycle
+    res = st.estimate_stereo_depth(left, right, calib, load_model(), fusion="point-laplacian")
+    assert np.isfinite(res.depth).all()
+    ok = np.isfinite(gt)
+    assert np.mean(np.abs(res.disparity - gt)[ok] > 2) < 0.2
+    assert res.labels is None and res.method == "sgbm+point-laplacian"
+
+
+def test_uncertainty_grows_with_distance():
+    calib = st.StereoCalib.from_focal_baseline(500.0, 0.2, 64, 64)
+    g = np.array([50.0, 10.0, 2.0])
+    sigma = st.log_depth_sigma(g, calib)
+    z = calib.depth(g)
+    assert np.all(np.diff(z) > 0) and np.all(np.diff(sigma) > 0)
+    np.testing.assert_allclose(sigma, st.SIGMA_G / g, rtol=1e-6)
+    # sigma_log z is linear in depth: sigma = sigma_g z / (f B)
+    np.testing.assert_allclose(sigma, st.SIGMA_G * z / (500.0 * 0.2), rtol=1e-5)
+
+
+def test_confidence_lower_far_away():
+    near_l, near_r = shifted_pair(20, w=200)
+    far_l, far_r = shifted_pair(3, w=200)
+    left = np.concatenate([near_l, far_l], axis=0)
+    right = np.concatenate([near_r, far_r], axis=0)
+    calib = st.StereoCalib.from_focal_baseline(300.0, 0.1, 200, 192)
+    res = st.estimate_stereo_depth(left, right, calib, fusion="none", min_disparity=0,
+                                   max_disparity=32, check_rectification=False)
+    near = res.confidence[10:80, 60:190]
+    far = res.confidence[106:180, 60:190]
+    assert np.nanmedian(near) > np.nanmedian(far) > 0
+    assert np.nanmedian(res.sigma[106:180, 60:190]) > 3 * np.nanmedian(res.sigma[10:80, 60:190])
+
+
+def test_disparity_depth_round_trip():
+    calib = st.StereoCalib.from_focal_baseline(700.0, 0.12, 640, 480, doffs=4.0)
+    g = np.array([[0.0, 10.0, -5.0, np.nan, 84.0]], np.float32)
+    z = st.disparity_to_depth(g, calib)
+    assert np.isnan(z[0, 2]) and np.isnan(z[0, 3]) and np.isfinite(z[0, 0])
+    np.testing.assert_allclose(z[0, 1], 700 * 0.12 / 14.0, rtol=1e-6)
+    np.testing.assert_allclose(st.depth_to_disparity(z, calib)[0, [0, 1, 4]], g[0, [0, 1, 4]],
+                               rtol=1e-5, atol=1e-4)
+
+
+def test_fill_holes_takes_the_farther_neighbour():
+    d = np.array([[5.0, np.nan, np.nan, 2.0], [np.nan, 3.0, np.nan, np.nan],
+                  [np.nan] * 4])
+    f = st.fill_holes(d)
+    np.testing.assert_array_equal(f[0], [5, 2, 2, 2])
+    np.testing.assert_array_equal(f[1], [3, 3, 3, 3])
+    assert np.isfinite(f).all()
+
+
+# --------------------------------------------------------------------------- calibration
+
+def _mb_calib(**over):
+    c = {"cam0": np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]]),
+         "cam1": np.array([[100.0, 0, 60], [0, 100, 40], [0, 0, 1]]),
+         "doffs": 10.0, "baseline": 200.0, "width": 101, "height": 81, "ndisp": 40}
+    c.update(over)
+    return c
+
+
+def test_middlebury_calibration():
+    c = st.StereoCalib.from_middlebury(_mb_calib(), 101, 81)
+    assert (c.fx, c.baseline_m, c.doffs, c.ndisp) == (100.0, 0.2, 10.0, 40)
+    assert c.intrinsics.width == 101
+    np.testing.assert_allclose(c.depth(np.float32(10.0)), 100 * 0.2 / 20.0)
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"cam1": np.array([[90.0, 0, 60], [0, 90, 40], [0, 0, 1]])}, "inconsistent"),
+    ({"cam1": np.array([[100.0, 0, 60], [0, 100, 47], [0, 0, 1]])}, "inconsistent"),
+    ({"doffs": 3.0}, "doffs"),
+    ({"baseline": -5.0}, "baseline"),
+])
+def test_inconsistent_middlebury_calibration(over, match):
+    with pytest.raises(InvalidInputError, match=match):
+        st.StereoCalib.from_middlebury(_mb_calib(**over), 101, 81)
+
+
+def test_calibration_for_another_size():
+    with pytest.raises(InvalidInputError, match="for 101x81 images but the pair is 200x160"):
+        st.StereoCalib.from_middlebury(_mb_calib(), 200, 160)
+
+
+def test_kitti_calibration():
+    P2 = np.array([721.5, 0, 609.6, 44.86, 0, 721.5, 172.9, 0.2164, 0, 0, 1, 0.00274])
+    P3 = np.array([721.5, 0, 609.6, -339.5, 0, 721.5, 172.9, 2.2, 0, 0, 1, 0.0027])
+    c = st.StereoCalib.from_kitti({"P2": P2, "P3": P3}, 1242, 375)
+    np.testing.assert_allclose(c.baseline_m, (44.86 + 339.5) / 721.5)
+    assert c.doffs == 0.0
+    with pytest.raises(InvalidInputError, match="P2 and P3"):
+        st.StereoCalib.from_kitti({"P0": P2}, 1242, 375)
+    with pytest.raises(InvalidInputError, match="not to the right"):
+        st.StereoCalib.from_kitti({"P2": P3, "P3": P2}, 1242, 375)
+
+
+def test_bad_calibration_values():
+    with pytest.raises(InvalidInputError, match="baseline_m must be positive"):
+        st.StereoCalib.from_focal_baseline(100.0, 0.0, 64, 64)
+    with pytest.raises(InvalidInputError, match="fx must be positive"):
+        st.StereoCalib.from_focal_baseline(float("nan"), 0.1, 64, 64)
+
+
+# --------------------------------------------------------------------------- bad input
+
+def test_pairs_of_different_sizes():
+    left, right = shifted_pair(5)
+    with pytest.raises(InvalidInputError, match="a rectified pair has one size"):
+        st.check_pair(left, right[:, :-4])
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 160, 96)
+    with pytest.raises(InvalidInputError, match="one size"):
+        st.estimate_stereo_depth(left, right[:-2], calib, fusion="none")
+
+
+def test_calibration_size_must_match_the_pair():
+    left, right = shifted_pair(5)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 320, 96)
+    with pytest.raises(InvalidInputError, match="calibration is for 320x96"):
+        st.estimate_stereo_depth(left, right, calib, fusion="none")
+
+
+def test_unrectified_pair_is_detected(motorcycle):
+    left, right, _, calib = motorcycle
+    L, R = st.check_pair(left, right)
+    info = st.check_rectified(L, R)
+    assert info["matches"] >= st.MIN_FEATURE_MATCHES and info["row_offset_px"] < 1
+    M = np.float32([[1, 0, 0], [0, 1, 9]])
+    moved = cv2.warpAffine(right, M, (right.shape[1], right.shape[0]))
+    with pytest.raises(InvalidInputError, match=r"not rectified.*(8\.\d|9\.\d) px apart vert"):
+        st.estimate_stereo_depth(left, moved, calib, fusion="none")
+    M = cv2.getRotationMatrix2D((370.0, 250.0), 6.0, 1.0)
+    turned = cv2.warpAffine(right, M, (right.shape[1], right.shape[0]))
+    with pytest.raises(InvalidInputError, match="not rectified"):
+        st.estimate_stereo_depth(left, turned, calib, fusion="none")
+
+
+def test_disparity_out_of_range(motorcycle):
+    left, right, _, calib = motorcycle
+    with pytest.raises(InvalidInputError, match="disparity out of range.*raise the maximum disparity"):
+        st.estimate_stereo_depth(left, right, calib, fusion="none", max_disparity=20)
+    with pytest.raises(InvalidInputError, match="swapped"):
+        st.estimate_stereo_depth(right, left, replace_ndisp(calib), fusion="none")
+    with pytest.raises(InvalidInputError, match="leaves no room"):
+        st.disparity_range(100, min_disparity=0, max_disparity=120)
+    with pytest.raises(InvalidInputError, match="must be above"):
+        st.disparity_range(100, min_disparity=30, max_disparity=10)
+
+
+def replace_ndisp(calib):
+    from dataclasses import replace
+    return replace(calib, ndisp=None)
+
+
+def test_options_are_checked():
+    left, right = shifted_pair(5)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 160, 96)
+    with pytest.raises(InvalidInputError, match="backend"):
+        st.estimate_stereo_depth(left, right, calib, backend="census", fusion="none")
+    with pytest.raises(InvalidInputError, match="needs a monocular model"):
+        st.estimate_stereo_depth(left, right, calib)
+    with pytest.raises(InvalidInputError, match="odd"):
+        st.match_sad(left, right, 0, 16, window=4)
+    with pytest.raises(InvalidInputError, match="multiple of 16"):
+        st.match_sgbm(left, right, 0, 20)
+
+
+# --------------------------------------------------------------------------- fusion terms
+
+def test_smooth_stereo_grid_fills_holes():
+    R, C = 9, 18
+    true = np.log(np.linspace(2.0, 4.0, C))[None, :].repeat(R, 0)
+    weight = np.full((R, C), 50.0)
+    weight[:, 6:12] = 0.0
+    target = np.where(weight > 0, true, np.nan)
+    out = st.smooth_stereo_grid(target, weight)
+    assert np.isfinite(out).all()
+    # kept where measured, between the two sides in the hole
+    np.testing.assert_allclose(out[:, :6], true[:, :6], atol=1e-3)
+    hole = out[:, 6:12]
+    assert (hole >= true[0, 5] - 1e-3).all() and (hole <= true[0, 12] + 1e-3).all()
+
+
+def test_pointwise_extra_data_term():
+    from make3d.core.pointwise import PointwiseModel, predict_pointwise, pointwise_features
+
+    rng = np.random.default_rng(7)
+    feats = pointwise_features(rng.uniform(0, 1, (90, 90, 17)).astype(np.float32), (9, 9))
+    M = 81
+    pm = PointwiseModel(grid_shape=(9, 9), n_rows=1,
+                        theta_laplacian=np.r_[np.zeros(646), 1.0][None],
+                        v_laplacian=np.r_[np.zeros(646), 0.3][None],
+                        u_laplacian=np.tile(np.r_[np.zeros(170), 0.5], (1, 3, 1)),
+                        floor_laplacian=np.full(4, 1e-3),
+                        theta_gaussian=np.r_[np.zeros(646), 1.0][None],
+                        v_gaussian=np.r_[np.zeros(646), 0.09][None],
+                        u_gaussian=np.tile(np.r_[np.zeros(170), 0.25], (1, 3, 1)),
+                        floor_gaussian=np.full(4, 1e-3))
+    target = np.full(M, 2.0)
+    weight = np.zeros(M)
+    weight[:40] = 1e3
+    for method in ("laplacian", "gaussian"):
+        mono = predict_pointwise(pm, feats, method=method)
+        np.testing.assert_allclose(mono, 1.0, atol=1e-3)
+        fused = predict_pointwise(pm, feats, method=method, extra_data=(target, weight))
+        np.testing.assert_allclose(fused.ravel()[:40], 2.0, atol=2e-2)
+        assert fused.ravel()[-9:].mean() < 1.9      # far from the stereo: mono still counts
+        same = predict_pointwise(pm, feats, method=method,
+                                 extra_data=(np.full(M, np.nan), np.zeros(M)))
+        np.testing.assert_allclose(same, mono, atol=1e-5)
+    with pytest.raises(InvalidInputError, match="81 values"):
+        predict_pointwise(pm, feats, method="laplacian", extra_data=(target[:5], weight[:5]))
+    with pytest.raises(InvalidInputError, match="finite where the weight"):
+        predict_pointwise(pm, feats, method="laplacian",
+                          extra_data=(np.full(M, np.nan), weight))
+
+
+def test_parallel_and_serial_fusion_agree():
+    from make3d.io.models import load_model
+
+    left, right = shifted_pair(9, h=120, w=176)
+    calib = st.StereoCalib.from_focal_baseline(200.0, 0.1, 176, 120)
+    model = load_model()
+    a = st.estimate_stereo_depth(left, right, calib, model, max_disparity=32, parallel=True)
+    b = st.estimate_stereo_depth(left, right, calib, model, max_disparity=32, parallel=False)
+    np.testing.assert_array_equal(a.depth, b.depth)
+    np.testing.assert_array_equal(a.confidence, b.confidence)
+    assert np.median(np.abs(a.disparity[:, 40:] - 9)) < 0.25
