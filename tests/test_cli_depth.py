@@ -25,7 +25,9 @@ def test_depth_writes_all_outputs(runner, photo_path, tmp_path):
     assert np.isfinite(d).mean() > 0.9 and np.nanmin(d) > 0
     png = np.asarray(Image.open(out / "scene.depth.png"))
     assert png.dtype == np.uint16
-    np.testing.assert_allclose(png[np.isfinite(d)] / 1000.0, d[np.isfinite(d)], atol=1e-3)
+    below = np.isfinite(d) & (d < 65.5)  # the 16-bit PNG saturates at 65.535 m
+    np.testing.assert_allclose(png[below] / 1000.0, d[below], atol=1e-3)
+    assert (png[np.isfinite(d) & (d >= 65.535)] == 65535).all()
     line = json.loads(r.stdout.strip().splitlines()[-1])
     assert line["focal_source"] == "default-fov"
     assert line["min_m"] <= line["median_m"] <= line["max_m"]
