@@ -1,6 +1,6 @@
 """Throughput of make3d synth on one core (issue 3: >= 10 renders/s at 320x240, >= 3/s at 640x480).
 
-Usage: python bench/synth_speed.py [--world outdoor] [--n 30] [--repeats 3] [--json]
+Usage: python bench/synth_speed.py [--world outdoor] [--detail 8] [--n 30] [--repeats 3] [--json]
 
 For each size, three figures (median over repeats of the per-sample time):
   render     one more render of a scene already built (camera moved)
@@ -17,7 +17,8 @@ import time
 import numpy as np
 
 
-def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_json=False):
+def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_json=False,
+         detail=8):
     from threadpoolctl import threadpool_limits
 
     from make3d.sim import make_world
@@ -27,7 +28,7 @@ def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_js
     with threadpool_limits(1):
         for W, H in sizes:
             per = {"render": [], "sample": [], "written": []}
-            with make_world(world, width=W, height=H) as w:
+            with make_world(world, width=W, height=H, detail=detail) as w:
                 w.reset(seed=0)  # warm caches (texture pools, code paths)
                 for rep in range(repeats):
                     t = time.perf_counter()
@@ -44,9 +45,10 @@ def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_js
             for rep in range(repeats):
                 with tempfile.TemporaryDirectory() as d:
                     t = time.perf_counter()
-                    generate(os.path.join(d, "x"), n, SynthOptions(world, W, H), seed=rep)
+                    generate(os.path.join(d, "x"), n, SynthOptions(world, W, H, detail=detail),
+                             seed=rep)
                     per["written"].append((time.perf_counter() - t) / n)
-            row = {"world": world, "size": f"{W}x{H}"}
+            row = {"world": world, "size": f"{W}x{H}", "detail": detail}
             for k, v in per.items():
                 row[f"{k}_s"] = float(np.median(v))
                 row[f"{k}_per_s"] = 1.0 / float(np.median(v))
@@ -55,9 +57,10 @@ def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_js
         print(json.dumps(rows))
     else:
         goal = {"320x240": 10, "640x480": 3}
-        print(f"{'world':<8} {'size':>8} {'render/s':>9} {'sample/s':>9} {'written/s':>10}  goal")
+        print(f"{'world':<8} {'detail':>6} {'size':>8} {'render/s':>9} {'sample/s':>9} "
+              f"{'written/s':>10}  goal")
         for r in rows:
-            print(f"{r['world']:<8} {r['size']:>8} {r['render_per_s']:>9.1f} "
+            print(f"{r['world']:<8} {r['detail']:>6} {r['size']:>8} {r['render_per_s']:>9.1f} "
                   f"{r['sample_per_s']:>9.1f} {r['written_per_s']:>10.1f}  >= {goal.get(r['size'], '-')}/s")
     return rows
 
@@ -67,6 +70,7 @@ if __name__ == "__main__":
     ap.add_argument("--world", default="outdoor")
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--detail", type=int, default=8)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    main(a.world, a.n, a.repeats, as_json=a.json)
+    main(a.world, a.n, a.repeats, as_json=a.json, detail=a.detail)

@@ -1375,25 +1375,32 @@ def write_synth_index(folder, *, world, count, **extra):
     return path
 
 
+def _write_png(path, arr):
+    """An (H, W, 3) uint8 RGB or (H, W) uint16 PNG, atomically.
+
+    OpenCV's encoder at compression 1 is five times faster than Pillow's
+    default, and the files are about 15 % larger.
+    """
+    import cv2
+
+    img = arr[..., ::-1] if arr.ndim == 3 else arr  # OpenCV wants BGR
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(img), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:  # pragma: no cover - cv2 encodes any uint8/uint16 array
+        raise FormatError(f"cannot encode {path}")
+    with atomic_write(path) as fh:
+        fh.write(buf.tobytes())
+
+
 def _write_extra(path, arr):
     """An optional sample file by its suffix: 8-bit RGB or 16-bit PNG, or .npy."""
-    from PIL import Image
-
     arr = np.asarray(arr)
     name = path.name
     if name.endswith(".npy"):
         with atomic_write(path) as fh:
             np.save(fh, arr.astype(np.float32) if arr.dtype.kind == "f" else arr, allow_pickle=False)
-    elif name.endswith(".png") and arr.ndim == 3 and arr.dtype == np.uint8:
-        with atomic_write(path) as fh:
-            Image.fromarray(arr, "RGB").save(fh, format="PNG")
-    elif name.endswith(".png") and arr.ndim == 2 and arr.dtype == np.uint16:
-        import cv2
-        ok, buf = cv2.imencode(".png", arr)
-        if not ok:  # pragma: no cover - cv2 encodes any uint16 array
-            raise FormatError(f"cannot encode {path}")
-        with atomic_write(path) as fh:
-            fh.write(buf.tobytes())
+    elif name.endswith(".png") and ((arr.ndim == 3 and arr.shape[2] == 3 and arr.dtype == np.uint8)
+                                    or (arr.ndim == 2 and arr.dtype == np.uint16)):
+        _write_png(path, arr)
     else:
         raise InvalidInputError(f"extra file {name}: need .npy, an (H, W, 3) uint8 or an (H, W) "
                                 f"uint16 .png, got {arr.shape} {arr.dtype}")
@@ -1437,7 +1444,6 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None, extra
     FormatError
         If the folder is missing or not writable.
     """
-    from PIL import Image
 
     meta = dict(meta or {})
     try:
@@ -1486,8 +1492,7 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None, extra
     paths = {"image": folder / f"{stem}.png", "depth": folder / f"{stem}.depth.npy",
              "json": folder / f"{stem}.json"}
     record_text = _json_text(record)  # fail before writing anything
-    with atomic_write(paths["image"]) as fh:
-        Image.fromarray(img8, "RGB").save(fh, format="PNG")
+    _write_png(paths["image"], img8)
     with atomic_write(paths["depth"]) as fh:
         np.save(fh, dep.astype(np.float32), allow_pickle=False)
     for key, arr in sorted(extras.items()):
