@@ -130,13 +130,16 @@ def test_unwritable_output_folder_is_usage_error(runner, photo_path, tmp_path):
     assert r.exit_code == 2 and "--out" in r.stderr
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
-def test_read_only_output_folder(runner, photo_path, tmp_path):
+def test_read_only_output_folder(runner, photo_path, tmp_path, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
+    real = os.access  # root writes anywhere, so ask os.access as a normal user would be told
+    monkeypatch.setattr(os, "access", lambda path, mode: real(path, mode) and not (
+        str(path) == str(ro) and mode & os.W_OK))
     r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(ro)])
-    assert r.exit_code == 2
+    assert r.exit_code == 2 and "not writable" in r.stderr
+    assert list(ro.iterdir()) == []
 
 
 def test_corrupt_model_file(runner, photo_path, tmp_path):

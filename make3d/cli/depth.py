@@ -1,7 +1,6 @@
 """``make3d depth``: metric depth maps from single photos."""
 
 import json
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -11,7 +10,7 @@ import click
 
 from make3d.cli.options import (expand_inputs, focal_opts, jobs_opt, json_opt,
                                 load_model_or_exit, method_opt, model_opt, out_opt,
-                                overwrite_opt, solver_opt)
+                                overwrite_opt, prepare_out_dir, solver_opt)
 from make3d.errors import Make3DError
 
 SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz")
@@ -29,7 +28,8 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
     import numpy as np
 
     from make3d.core.depth import estimate_depth
-    from make3d.io.depthmaps import write_depth_npy, write_depth_png, write_planes, write_preview
+    from make3d.io.depthmaps import (fit_preview, write_depth_npy, write_depth_png, write_planes,
+                                     write_preview)
     from make3d.io.images import read_image
 
     t0 = time.perf_counter()
@@ -46,7 +46,7 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
     write_depth_npy(paths[".depth.npy"], d)
     write_depth_png(paths[".depth.png"], d)
     if preview:
-        write_preview(paths[".preview.png"], *_preview_size(photo.image, d))
+        write_preview(paths[".preview.png"], *fit_preview(photo.image, d))
     out = {k.lstrip("."): str(p) for k, p in paths.items() if p in wanted}
     if method == "plane":
         write_planes(paths[".planes.npz"], labels=res.labels, alpha=res.alpha,
@@ -63,20 +63,6 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
             "superpixels": int(res.alpha.shape[0]) if res.alpha is not None else None,
             "seconds": round(time.perf_counter() - t0, 3),
             "timings": {k: round(v, 4) for k, v in res.timings.items()}}
-
-
-def _preview_size(image, depth, max_long=1200, max_short=900):
-    """Photo and depth shrunk to at most 1200x900 for the preview (it is twice as wide)."""
-    import cv2
-
-    from make3d.core.imageops import fit_size
-
-    H, W = depth.shape
-    w, h = fit_size(W, H, max_long, max_short)
-    if (w, h) == (W, H):
-        return image, depth
-    return (cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),
-            cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST))
 
 
 _WORKER = {}
@@ -127,14 +113,7 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
     paths = expand_inputs(inputs)
     if not paths:
         raise click.UsageError("no input photos given")
-    if out_dir:
-        try:
-            os.makedirs(out_dir, exist_ok=True)
-        except OSError as exc:
-            raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
-                                     param_hint="--out")
-        if not os.access(out_dir, os.W_OK):
-            raise click.BadParameter(f"{out_dir} is not writable", param_hint="--out")
+    prepare_out_dir(out_dir)
     model = load_model_or_exit(model_path)  # also fails fast, once, before workers start
     kw = dict(out_dir=out_dir, method=method, solver=solver, focal_px=focal_px,
               fov_deg=fov_deg, overwrite=overwrite, preview=not no_preview)

@@ -4,7 +4,8 @@
 * ``method_opt`` (--method), ``solver_opt`` (--solver): depth, eval.
 * ``out_opt`` (--out), ``overwrite_opt`` (--overwrite), ``json_opt`` (--json),
   ``jobs_opt`` (--jobs): depth, eval, train.
-* ``focal_opts`` (--focal-px, --fov-deg): depth.
+* ``focal_opts`` (--focal-px, --fov-deg): depth, mesh, stereo.
+* ``prepare_out_dir``: depth, stereo.
 """
 
 import sys
@@ -49,6 +50,21 @@ def focal_opts(f):
     f = click.option("--focal-px", type=float, default=None, callback=positive_float,
                      help="Focal length in pixels (overrides EXIF and --fov-deg).")(f)
     return f
+
+
+def prepare_out_dir(out_dir):
+    """Create ``--out`` if missing and check it is writable (click.BadParameter if not)."""
+    import os
+
+    if not out_dir:
+        return
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
+                                 param_hint="--out") from None
+    if not os.access(out_dir, os.W_OK):
+        raise click.BadParameter(f"{out_dir} is not writable", param_hint="--out")
 
 
 def fail(message):

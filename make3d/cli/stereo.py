@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from make3d.cli.options import (fail, json_opt, load_model_or_exit, model_opt, out_opt,
-                                overwrite_opt, positive_float, solver_opt)
+                                overwrite_opt, positive_float, prepare_out_dir, solver_opt)
 from make3d.errors import Make3DError
 
 #: Outputs per pair, named after the left image.
@@ -66,10 +66,10 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     """Depth of one pair, written beside the left image or into ``out_dir``; a summary dict."""
     import numpy as np
 
-    from make3d.cli.depth import _preview_size
     from make3d.core.stereo import StereoCalib, estimate_stereo_depth
     from make3d.errors import InvalidInputError
-    from make3d.io.depthmaps import write_depth_npy, write_depth_png, write_planes, write_preview
+    from make3d.io.depthmaps import (fit_preview, write_depth_npy, write_depth_png, write_planes,
+                                     write_preview)
     from make3d.io.images import read_image, write_image
     from make3d.io.pfm import write_pfm
 
@@ -104,7 +104,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
             elif suffix == ".depth.png":
                 write_depth_png(path, d)
             elif suffix == ".preview.png":
-                write_preview(path, *_preview_size(left.image, d))
+                write_preview(path, *fit_preview(left.image, d))
             elif suffix == ".planes.npz":
                 write_planes(path, labels=res.labels, alpha=res.alpha,
                              intrinsics=res.work_intrinsics, image_shape=d.shape,
@@ -190,12 +190,7 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         if not os.path.isfile(p):
             fail(f"{p}: no such file; check the path")
             sys.exit(1)
-    if out_dir:
-        try:
-            os.makedirs(out_dir, exist_ok=True)
-        except OSError as exc:
-            raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
-                                     param_hint="--out")
+    prepare_out_dir(out_dir)
     model = load_model_or_exit(model_path) if fusion != "none" else None
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
     try:

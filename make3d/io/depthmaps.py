@@ -30,8 +30,8 @@ from make3d.io.atomic import atomic_write
 from make3d.io.images import write_image
 
 __all__ = ["write_depth_npy", "read_depth_npy", "write_depth_png", "read_depth_png",
-           "colorize_depth", "write_preview", "PLANES_FORMAT", "PLANES_FORMAT_VERSION",
-           "Planes", "write_planes", "read_planes", "write_json"]
+           "colorize_depth", "fit_preview", "write_preview", "PLANES_FORMAT",
+           "PLANES_FORMAT_VERSION", "Planes", "write_planes", "read_planes", "write_json"]
 
 log = logging.getLogger(__name__)
 
@@ -340,6 +340,33 @@ def _colour_bar(height, vmin, vmax):
         y = int(np.clip(r + th // 2, th, height - base - 1))
         cv2.putText(panel, text, (x_text, y), font, scale, (0, 0, 0), thick, cv2.LINE_AA)
     return panel
+
+
+def fit_preview(image, depth, max_long=1200, max_short=900):
+    """The photo and its depth shrunk to at most ``max_long`` x ``max_short`` for a preview.
+
+    The preview shows them side by side, so it is twice as wide.  The depth
+    is resized by nearest neighbour (no new depths at edges).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+    depth : ndarray of shape (H, W)
+    max_long, max_short : int
+
+    Returns
+    -------
+    image, depth : ndarray
+        Unchanged if already small enough.
+    """
+    from make3d.core.imageops import fit_size
+
+    H, W = depth.shape
+    w, h = fit_size(W, H, max_long, max_short)
+    if (w, h) == (W, H):
+        return image, depth
+    return (cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),
+            cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST))
 
 
 def write_preview(path, image, depth, *, vmin=None, vmax=None):
