@@ -105,6 +105,29 @@ def test_eval_json_summary(trained, synth_dir, runner):
     assert 0 <= summary["delta1"] <= summary["delta2"] <= summary["delta3"] <= 1
     # on its own training scenes the model is far better than chance
     assert summary["log10"] < 0.1 and summary["delta1"] > 0.7
+    assert summary["scale"] == "none"
+
+
+def test_eval_median_scale_forgives_a_wrong_scale(trained, synth_dir, runner, tmp_path):
+    # a dataset 3x deeper than the model knows: metric errors grow, median-scaled ones do not
+    _, out = trained
+    deep = tmp_path / "deep"
+    deep.mkdir()
+    for s in open_dataset(f"synth:{synth_dir}"):
+        i = int(s.name.split("/")[-1])
+        write_synth_sample(deep, i, s.image, 3.0 * s.depth, s.intrinsics,
+                           meta={"scene": s.scene})
+    write_synth_index(deep, world="deep", count=len(SCENES))
+    res = {}
+    for scale in ("none", "median"):
+        for spec in (synth_dir, deep):
+            r = runner.invoke(cli, ["eval", f"synth:{spec}", "--model", str(out), "--json",
+                                    "--protocol", "all", "--scale", scale])
+            assert r.exit_code == 0, r.output
+            res[scale, spec == deep] = json.loads(r.stdout.strip().splitlines()[-1])["summary"]
+    assert res["none", True]["log10"] > res["none", False]["log10"] + 0.3  # log10(3) = 0.48
+    assert abs(res["median", True]["log10"] - res["median", False]["log10"]) < 1e-3
+    assert res["median", True]["scale"] == "median"
 
 
 def test_train_refuses_to_overwrite(runner, synth_dir, tmp_path):

@@ -21,7 +21,7 @@ def _init(model_path):
 
 
 def _eval_one(args):
-    spec, index, method, solver, max_truth = args
+    spec, index, method, solver, max_truth, scale = args
     from make3d.core.depth import estimate_depth
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.io.datasets import open_dataset
@@ -34,7 +34,7 @@ def _eval_one(args):
         res = estimate_depth(s.image, s.intrinsics, _W["model"], method=method, solver=solver)
         sec = time.perf_counter() - t0
         sums = compare_to_truth(res.depth, s.depth, s.depth_kind, s.intrinsics,
-                                max_truth=max_truth)
+                                max_truth=max_truth, scale=scale)
         return {"name": s.name, "sums": sums, "seconds": sec, **summarise([sums])}
     except Make3DError as exc:
         return {"name": f"{spec}[{index}]", "error": str(exc)}
@@ -46,12 +46,17 @@ def _eval_one(args):
 @click.option("--protocol", type=click.Choice(["c1", "c2", "all"]), default="c2",
               show_default=True,
               help="Make3D protocol: count truth < 70 m (c1), < 80 m (c2), or all.")
+@click.option("--scale", type=click.Choice(["none", "median"]), default="none",
+              show_default=True,
+              help="median: scale each prediction by its median ratio to the truth first "
+                   "(the errors of the depth's shape alone, e.g. for a model trained on "
+                   "other kinds of scene).")
 @method_opt
 @solver_opt
 @click.option("--max-images", type=click.IntRange(min=1), default=None)
 @json_opt
 @jobs_opt
-def evaluate(dataset, model_path, protocol, method, solver, max_images, as_json, jobs):
+def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, as_json, jobs):
     """Evaluate a depth model on DATASET (make3d:DIR, middlebury:DIR, rgbd:DIR, ...).
 
     Prints rel, log10, RMS (m) and the delta < 1.25^k accuracies, pooled over
@@ -71,7 +76,7 @@ def evaluate(dataset, model_path, protocol, method, solver, max_images, as_json,
         fail(str(exc))
         sys.exit(1)
     n = len(ds) if max_images is None else min(len(ds), max_images)
-    args = [(dataset, i, method, solver, PROTOCOLS[protocol]) for i in range(n)]
+    args = [(dataset, i, method, solver, PROTOCOLS[protocol], scale) for i in range(n)]
     sums, failed = [], 0
     with contextlib.ExitStack() as stack:  # shuts the worker pool down, even on errors
         if jobs == 1:
@@ -97,7 +102,7 @@ def evaluate(dataset, model_path, protocol, method, solver, max_images, as_json,
                            err=True)
     total = summarise(sums)
     total.update({"dataset": dataset, "images": len(sums), "protocol": protocol,
-                  "method": method})
+                  "method": method, "scale": scale})
     if as_json:
         click.echo(json.dumps({"summary": total}))
     else:
