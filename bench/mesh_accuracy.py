@@ -1,6 +1,6 @@
 """Accuracy of `make3d mesh` on synthetic scenes with exact depth (a `make3d synth` folder).
 
-Usage: python bench/mesh_accuracy.py SYNTH_DIR [--max-images N] [--model MODEL] [--json]
+Usage: python bench/mesh_accuracy.py [synth:]SYNTH_DIR [--max-images N] [--model MODEL] [--json]
 
 For every sample: depth (the plane MRF with the model) -> mesh with the default settings,
 then against the true z-depth:
@@ -100,10 +100,10 @@ def main(argv=None):
 
     import numpy as np
 
-    from make3d.io.datasets import Synth
+    from make3d.io.datasets import open_dataset
     from make3d.io.models import load_model
 
-    ds = Synth(a.synth_dir)
+    ds = open_dataset(a.synth_dir)  # a synth folder, or synth:DIR
     model = load_model(a.model)
     n = len(ds) if a.max_images is None else min(len(ds), a.max_images)
     rows = []
