@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from make3d.sim import shapes
+from make3d.sim.camera import look_at
 from make3d.sim.textures import N_VARIANTS, periodic_noise, pooled_facade, pooled_texture
 from make3d.sim.world import SimWorld
 
@@ -157,7 +158,6 @@ class OutdoorWorld(SimWorld):
                         math.sin(pitch)])
         self._yaw = yaw
         eye = np.array([0.0, 0.0, cam_h])
-        from make3d.sim.camera import look_at
         T = look_at(eye, eye + fwd)
         c, s = math.cos(roll), math.sin(roll)
         Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])

@@ -115,9 +115,9 @@ def render_sample(world, seed, options):
     main, info = world.reset(seed=seed)
     extras = {}
     if options.stereo_baseline_m:
-        _, extras["right"] = world.render_stereo(options.stereo_baseline_m)
+        extras["right"] = world.render(world.stereo_pose(options.stereo_baseline_m))
     if options.views:
-        for k, v in enumerate(world.render_views(options.views), 1):
+        for k, v in enumerate(world.render_views(options.views, main.depth), 1):
             extras[f"view{k:02d}"] = v
     return main, extras, info
 
@@ -283,10 +283,9 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
                         f"cannot resume {folder}: it was made with {key}={old.get(key)!r}, "
                         f"this run has {key}={header[key]!r}; use the same settings or --overwrite")
         elif overwrite:
-            for i in have:
-                for name in os.listdir(folder):
-                    if name.startswith(f"{i:06d}."):
-                        os.remove(folder / name)
+            for name in os.listdir(folder):  # every file of every sample, in one pass
+                if re.match(r"\d{6}\.", name):
+                    os.remove(folder / name)
             have = set()
         else:
             raise FormatError(f"{folder} already holds a dataset ({len(have)} samples); "

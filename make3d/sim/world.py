@@ -330,22 +330,27 @@ class SimWorld:
         left, right : View
             Same intrinsics and orientation; disparity = fx * B / z.
         """
+        return self.render(), self.render(self.stereo_pose(baseline_m))
+
+    def stereo_pose(self, baseline_m):
+        """``world_from_camera`` of the right camera of a rectified pair (see :meth:`render_stereo`)."""
         if not baseline_m > 0 or not math.isfinite(baseline_m):
             raise InvalidInputError(f"stereo baseline must be positive metres, got {baseline_m!r}")
-        left = self.render()
         right_pose = self.world_from_camera.copy()
         right_pose[:3, 3] += baseline_m * self.world_from_camera[:3, 0]
-        return left, self.render(right_pose)
+        return right_pose
 
-    def view_poses(self, n):
+    def view_poses(self, n, depth=None):
         """Poses of ``n`` views around the scene (override for a world-specific path).
 
         The default moves the camera along an arc of +-20 degrees around the
         point it looks at (at the median scene depth), keeping it level.
+        ``depth`` is the main view's depth if already rendered (else it is).
         """
         T = self.world_from_camera
-        view = self.render()
-        d = float(np.nanmedian(view.depth)) if np.isfinite(view.depth).any() else 5.0
+        if depth is None:
+            depth = self.render().depth
+        d = float(np.nanmedian(depth)) if np.isfinite(depth).any() else 5.0
         target = T[:3, 3] + d * T[:3, 2]
         angles = np.linspace(-math.radians(20), math.radians(20), n) if n > 1 else [0.0]
         poses = []
@@ -358,8 +363,10 @@ class SimWorld:
             poses.append(M @ T)
         return poses
 
-    def render_views(self, n):
+    def render_views(self, n, depth=None):
         """``n`` views around the scene with their poses (multi-view sets).
+
+        ``depth``: the main view's depth, if already rendered (saves a render).
 
         Returns
         -------
@@ -367,7 +374,7 @@ class SimWorld:
         """
         if int(n) != n or n < 1:
             raise InvalidInputError(f"views must be a positive integer, got {n!r}")
-        return [self.render(T) for T in self.view_poses(int(n))]
+        return [self.render(T) for T in self.view_poses(int(n), depth)]
 
     def project(self, points, view):
         """Pixel coordinates and depth of world points in a view.
