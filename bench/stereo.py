@@ -1,10 +1,20 @@
 """make3d stereo against OpenCV on real pairs with true disparity (issue 5, seed Table 3.1).
 
 Usage: python bench/stereo.py DATA [--cache DIR] [--folds 4] [--train-data SPEC ...]
-                              [--max-scenes N] [--no-skimage] [--train-only] [--json]
+                              [--disjoint] [--max-scenes N] [--no-skimage] [--train-only]
+                              [--json]
 
 DATA is a folder of Middlebury scenes (e.g. ../shared/data/stereo with middlebury2014Q/ and
-middlebury2001_2003/); scikit-image's bundled Motorcycle pair is added unless --no-skimage.
+middlebury2001_2003/) or a `make3d synth --stereo B` folder (synth:DIR; exact calibration,
+true disparity fx*B/z, non-occluded mask from the right view's depth); scikit-image's bundled
+Motorcycle pair is added unless --no-skimage. The seed's Table 3.1 setting (outdoor, up to
+80 m, a Bumblebee with an 11.7 cm baseline) is made with e.g.
+
+    make3d --seed 0 synth outdoor --count 120 --size 640x480 --stereo 0.117 --out train
+    make3d --seed 100 synth outdoor --count 40 --size 640x480 --stereo 0.117 --out test
+    python bench/stereo.py synth:test --train-data synth:train --disjoint --no-skimage
+
+(--disjoint: the test pairs are not in --train-data, so one model is trained on all of it).
 
 Leave-scene-out: the shipped model was trained on these scenes, so the monocular part of every
 "mono" and "fused" row comes from a model trained without the test scene. The scenes (of the
@@ -42,7 +52,9 @@ the same ratio on the Motorcycle pair at quarter and half Middlebury size.
 Table 3.1 rows (seed order), point-wise models on the 54 x 72 patch grid, log10 of patch
 depths at 100 % density: Baseline (mean training log depth), Stereo (raw SAD stereo, holes
 set to the baseline), Stereo (smooth) (Laplacian MRF with the stereo term and constant
-smoothing, no mono term), Mono (Gaussian), Mono (Laplacian), Stereo+Mono (Laplacian, Eq. 3.2).
+smoothing, no mono term), Mono (Gaussian), Mono (Laplacian), Stereo+Mono (Laplacian, Eq. 3.2,
+with the stereo term's weight learned per fold on the fold's training pairs, as `make3d
+train` does: make3d.core.stereo.fit_stereo_weight).
 """
 
 import argparse
@@ -65,6 +77,11 @@ def log(msg):
 
 # --------------------------------------------------------------------------- fold models
 
+#: Training points per photo of the plane model, as the shipped recipe (`make3d train
+#: --max-points`); without a cap 120 synthetic photos need over 20 GB.
+MAX_POINTS = 4000
+
+
 def scene_folds(scenes, n_folds):
     """Fold of each scene name: round robin over the sorted names (as bench/depth_ablation)."""
     names = sorted(set(scenes))
@@ -81,6 +98,9 @@ def default_train_specs(data):
 
 def fold_models(train_specs, n_folds, cache, seed=0):
     """One DepthModel (plane + point-wise) per fold, trained without that fold's scenes.
+
+    ``n_folds=1`` trains one model on all the training data (for test pairs that are not
+    part of it, see ``--disjoint``).
 
     Returns
     -------
@@ -100,8 +120,8 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     fold_of = scene_folds([e[3] for e in entries], n_folds)
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
-    key = hashlib.sha1(json.dumps([sorted(e[2] for e in entries), n_folds, seed, settings],
-                                  sort_keys=True).encode()).hexdigest()[:10]
+    key = hashlib.sha1(json.dumps([sorted(e[2] for e in entries), n_folds, seed, settings,
+                                   MAX_POINTS], sort_keys=True).encode()).hexdigest()[:10]
     paths = [cache / f"fold{k}of{n_folds}_{key}.npz" for k in range(n_folds)]
     if all(p.is_file() for p in paths):
         return [load_model(p) for p in paths], fold_of
@@ -129,8 +149,9 @@ def fold_models(train_specs, n_folds, cache, seed=0):
             models.append(load_model(path))
             continue
         t1 = time.perf_counter()
-        train = [j for j, sc in enumerate(scenes) if fold_of[sc] != k]
+        train = [j for j, sc in enumerate(scenes) if n_folds == 1 or fold_of[sc] != k]
         model = train_depth_model([rows[j] for j in train], settings=settings, rng=seed,
+                                  max_points=MAX_POINTS,
                                   meta={"training_data": {"images": [names[j] for j in train]},
                                         "command": f"bench/stereo.py fold {k} of {n_folds}"})
         pm = fit_pointwise([pw[j][0] for j in train], [pw[j][1] for j in train], rng=seed)
@@ -142,10 +163,49 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     return models, fold_of
 
 
+def fold_stereo_weights(train_specs, fold_of, models, n_folds):
+    """Learn each fold model's stereo weight (Eq. 3.2) on its own training pairs.
+
+    As ``make3d train`` does (``fit_stereo_weight``), on the training photos that are
+    metric stereo pairs and outside the fold (all of them with one fold). Sets
+    ``model.pointwise["stereo_weight"]``; returns one dict per fold (factor, pairs, errors).
+    """
+    from make3d.core.camera import range_to_z
+    from make3d.core.pointwise import PointwiseModel
+    from make3d.core.stereo import fit_stereo_weight, fusion_case
+    from make3d.io.datasets import open_dataset, stereo_pair
+
+    t0 = time.perf_counter()
+    grid = PointwiseModel.from_arrays(models[0].pointwise).grid_shape
+    cases = []   # (scene, FusionCase)
+    for spec in train_specs:
+        ds = open_dataset(spec)
+        for i, scene in enumerate(ds.scenes):
+            s = ds[i]
+            pair = stereo_pair(s) if s.depth is not None else None
+            if pair is None:
+                continue
+            z = s.depth if s.depth_kind == "z" else range_to_z(s.depth, s.intrinsics)
+            cases.append((scene, fusion_case(*pair, z, grid, settings=models[0].settings)))
+    out = []
+    for k, model in enumerate(models):
+        mine = [c for sc, c in cases if n_folds == 1 or fold_of[sc] != k]
+        pm = PointwiseModel.from_arrays(model.pointwise)
+        if not mine:
+            out.append({"factor": pm.stereo_weight, "pairs": 0})
+            continue
+        f, errors = fit_stereo_weight(mine, pm)
+        model.pointwise = dict(model.pointwise, stereo_weight=np.array(f))
+        out.append({"factor": f, "pairs": len(mine), "errors": errors})
+    log(f"stereo weights {[o['factor'] for o in out]} learned on the folds' training pairs "
+        f"({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
 def main_train_only(a):
     t0 = time.perf_counter()
     specs = a.train_data or default_train_specs(a.data)
-    fold_models(specs, a.folds, a.cache, a.seed)
+    fold_models(specs, 1 if a.disjoint else a.folds, a.cache, a.seed)
     log(f"fold models ready in {time.perf_counter() - t0:.0f} s")
 
 
@@ -165,7 +225,7 @@ def fold_baselines(train_specs, fold_of, n_folds):
             r = truth_range(s, 80.0)
             v = float(np.nanmean(np.log(r)))
             for k in range(n_folds):
-                if fold_of[scene] != k:
+                if n_folds == 1 or fold_of[scene] != k:
                     sums[k] += v
                     counts[k] += 1
     return sums / np.maximum(counts, 1)
@@ -187,7 +247,7 @@ def test_pairs(data, use_skimage=True, max_scenes=None):
     from PIL import Image
 
     from make3d.core.stereo import StereoCalib
-    from make3d.io.datasets import open_dataset
+    from make3d.io.datasets import open_dataset, stereo_pair
 
     ds = open_dataset(data)
     out = []
@@ -204,8 +264,9 @@ def test_pairs(data, use_skimage=True, max_scenes=None):
         mask = np.isfinite(gt) & (gt > 0)
         if "mask_nonocc" in s.meta:
             mask &= s.meta["mask_nonocc"]
-        if "calib" in s.meta:
-            calib, calibrated = StereoCalib.from_middlebury(s.meta["calib"], W, H), True
+        metric = stereo_pair(s)          # Middlebury 2014 calib.txt, make3d synth --stereo
+        if metric is not None:
+            calib, calibrated = metric[2], True
         else:
             f = s.intrinsics.fx
             calib, calibrated = StereoCalib.from_focal_baseline(f, NOMINAL_BASELINE_M, W, H), False
@@ -423,7 +484,7 @@ def speed_by_size(model, repeats, factors=(1, 2)):
     return out
 
 
-def print_report(results, folds, speed=None):
+def print_report(results, folds, speed=None, weights=None):
     def f(x, w=6, p=1):
         return f"{'n/a':>{w}}" if not np.isfinite(x) else f"{x:>{w}.{p}f}"
 
@@ -453,6 +514,10 @@ def print_report(results, folds, speed=None):
     for k in T31:
         v = np.mean([r["table31"][k] for r in cal]) if cal else float("nan")
         print(f"{k:<18} {f(v, 6, 3)}   {SEED_T31[k]}")
+    if weights:
+        print("Stereo+Mono's stereo weight, learned per fold on its training pairs "
+              "(fit_stereo_weight): " + ", ".join(f"{w['factor']:g} ({w['pairs']} pairs)"
+                                                  for w in weights))
     print("\n[bad-2 by region (% of the region's pixels), average over pairs: where OpenCV "
           "SGBM left holes at the left border, other holes, and the pixels it matched]")
     print(f"{'region':<14} {'share%':>6} {'sgbm-filled':>11} {'fused':>6}")
@@ -476,13 +541,19 @@ def print_report(results, folds, speed=None):
 def main(a):
     t0 = time.perf_counter()
     specs = a.train_data or default_train_specs(a.data)
+    if a.disjoint:
+        if not a.train_data:
+            sys.exit("--disjoint needs --train-data: the training data the test pairs are "
+                     "not part of")
+        a.folds = 1
     models, fold_of = fold_models(specs, a.folds, a.cache, a.seed)
     baselines = fold_baselines(specs, fold_of, a.folds)
+    weights = fold_stereo_weights(specs, fold_of, models, a.folds)
     pairs = test_pairs(a.data, not a.no_skimage, a.max_scenes)
     log(f"{len(pairs)} test pairs; fold models ready ({time.perf_counter() - t0:.0f} s)")
     results = []
     for k, pair in enumerate(pairs):
-        fold = fold_of.get(pair[1], 0)
+        fold = 0 if a.disjoint else fold_of.get(pair[1], 0)
         t1 = time.perf_counter()
         results.append(evaluate_pair(pair, models[fold], baselines[fold], a.repeats))
         log(f"  [{k + 1}/{len(pairs)}] {pair[0]} (fold {fold}): "
@@ -490,9 +561,10 @@ def main(a):
     speed = speed_by_size(models[0], a.repeats) if not a.no_skimage else None
     if a.json:
         print(json.dumps({"data": a.data, "folds": a.folds, "pairs": results, "speed": speed,
+                          "stereo_weights": weights,
                           "average": {row: mean_rows(results, row) for row in ROWS}}))
     else:
-        print_report(results, a.folds, speed)
+        print_report(results, a.folds, speed, weights)
     log(f"total {time.perf_counter() - t0:.0f} s")
 
 
@@ -508,6 +580,9 @@ if __name__ == "__main__":
     ap.add_argument("--max-scenes", type=int, default=None)
     ap.add_argument("--no-skimage", action="store_true")
     ap.add_argument("--train-only", action="store_true")
+    ap.add_argument("--disjoint", action="store_true",
+                    help="the test pairs are not in --train-data (e.g. make3d synth folders "
+                         "of other seeds): one model trained on all of it, no folds")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     if a.train_only:

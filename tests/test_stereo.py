@@ -352,3 +352,58 @@ def test_parallel_and_serial_fusion_agree():
     np.testing.assert_array_equal(a.depth, b.depth)
     np.testing.assert_array_equal(a.confidence, b.confidence)
     assert np.median(np.abs(a.disparity[:, 40:] - 9)) < 0.25
+
+
+def _constant_pointwise_model(log_depth=1.0):
+    from make3d.core.pointwise import PointwiseModel
+
+    return PointwiseModel(grid_shape=(9, 9), n_rows=1,
+                          theta_laplacian=np.r_[np.zeros(646), log_depth][None],
+                          v_laplacian=np.r_[np.zeros(646), 0.3][None],
+                          u_laplacian=np.tile(np.r_[np.zeros(170), 0.5], (1, 3, 1)),
+                          floor_laplacian=np.full(4, 1e-3))
+
+
+def test_fit_stereo_weight_trusts_stereo_when_it_is_right():
+    from make3d.core.pointwise import pointwise_features
+
+    rng = np.random.default_rng(3)
+    pm = _constant_pointwise_model()
+    feats = pointwise_features(rng.uniform(0, 1, (90, 90, 17)).astype(np.float32), (9, 9))
+    truth = np.log(np.linspace(2.0, 6.0, 9))[None, :].repeat(9, 0)
+    weight = np.full((9, 9), 0.5)
+    weight[:, 3] = 0.0                            # a column stereo missed
+    # stereo right, mono flat: the more weight on stereo, the better
+    good = st.FusionCase(feats, np.where(weight > 0, truth, np.nan), weight, truth)
+    f, errors = st.fit_stereo_weight([good], pm)
+    assert f >= 8 and errors[f] < 0.3 * errors[0.5]
+    # stereo noisy, mono right (after its shift to the stereo's median): little weight
+    flat = np.full((9, 9), 1.2)
+    noisy = flat + rng.laplace(0.0, 0.3, (9, 9))
+    bad = st.FusionCase(feats, noisy, np.full((9, 9), 0.5), flat)
+    f2, errors2 = st.fit_stereo_weight([bad], pm)
+    assert f2 <= 1.0 and errors2[f2] < errors2[64.0]
+    # the factor is the model's unless overridden
+    pm.stereo_weight = f
+    a, _ = st.fuse_pointwise_grid(pm, feats, good.target, weight)
+    b, _ = st.fuse_pointwise_grid(pm, feats, good.target, weight, stereo_weight=f)
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(InvalidInputError, match="no training pair"):
+        st.fit_stereo_weight([st.FusionCase(feats, truth, np.zeros((9, 9)), truth)], pm)
+
+
+def test_stereo_weight_is_saved_with_the_pointwise_model():
+    from make3d.core.pointwise import PointwiseModel
+
+    pm = _constant_pointwise_model()
+    pm.stereo_weight = 16.0
+    arrays = pm.to_arrays()
+    assert PointwiseModel.from_arrays(arrays).stereo_weight == 16.0
+    del arrays["stereo_weight"]                   # a model from before it was learned
+    assert PointwiseModel.from_arrays(arrays).stereo_weight == 1.0
+    with pytest.raises(InvalidInputError, match="stereo_weight"):
+        _constant_pointwise_model().__class__(grid_shape=(9, 9), n_rows=1, stereo_weight=-1,
+                                              theta_laplacian=pm.theta_laplacian,
+                                              v_laplacian=pm.v_laplacian,
+                                              u_laplacian=pm.u_laplacian,
+                                              floor_laplacian=pm.floor_laplacian)

@@ -87,6 +87,26 @@ def test_stereo_and_views_files(tmp_path):
     assert right.shape == (36, 48) and right.dtype == np.float32
 
 
+def test_reader_gives_true_disparity_of_a_stereo_pair(tmp_path):
+    generate(tmp_path, 1, SynthOptions("outdoor", 160, 120, stereo_baseline_m=0.3))
+    s = open_dataset(f"synth:{tmp_path}")[0]
+    assert s.meta["stereo_baseline_m"] == 0.3
+    with np.errstate(divide="ignore"):
+        np.testing.assert_allclose(s.disparity, s.intrinsics.fx * 0.3 / s.depth, rtol=1e-5)
+    nonocc = s.meta["mask_nonocc"]
+    assert nonocc.dtype == bool and 0.5 < nonocc.mean() < 1.0
+    assert not nonocc[~np.isfinite(s.disparity)].any()          # no sky
+    # the right image seen through the true disparity is the left image
+    from PIL import Image
+    left = np.asarray(Image.open(s.meta["image_path"]).convert("RGB"), np.float64)
+    right = np.asarray(Image.open(s.meta["image_right_path"]).convert("RGB"), np.float64)
+    r, c = np.nonzero(nonocc)
+    xr = np.rint(c - s.disparity[r, c]).astype(int)
+    err_true = np.mean(np.abs(left[r, c] - right[r, xr]))
+    err_off = np.mean(np.abs(left[r, c] - right[r, np.clip(xr + 2, 0, 159)]))
+    assert err_true < 0.3 * err_off
+
+
 def test_resume_finishes_an_interrupted_run(tmp_path):
     ref = tmp_path / "ref"
     generate(ref, 4, SMALL, seed=2)
@@ -180,3 +200,25 @@ def test_cli_unwritable_folder(runner, tmp_path, monkeypatch):
     r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(ro)])
     assert r.exit_code == 1 and "not writable" in r.stderr
     assert os.listdir(ro) == []
+
+
+def test_stereo_weight_learned_on_synthetic_pairs(tmp_path):
+    """The glue `make3d train` uses: stereo_pair -> fusion_case -> fit_stereo_weight."""
+    from make3d.core.pointwise import PointwiseModel
+    from make3d.core.stereo import fit_stereo_weight, fusion_case
+    from make3d.io.datasets import stereo_pair
+    from make3d.io.models import load_model
+
+    generate(tmp_path, 2, SynthOptions("outdoor", 160, 120, stereo_baseline_m=0.3))
+    model = load_model()               # the shipped one
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    cases = []
+    for s in open_dataset(f"synth:{tmp_path}"):
+        left, right, calib = stereo_pair(s)
+        assert calib.baseline_m == 0.3 and calib.ndisp >= np.nanmax(s.disparity)
+        cases.append(fusion_case(left, right, calib, s.depth, pm.grid_shape,
+                                 settings=model.settings))
+    f, errors = fit_stereo_weight(cases, pm, grid=(1.0, 8.0, 64.0))
+    assert f in errors and errors[f] == min(errors.values())
+    # stereo of a rendered pair is good: trusting it more helps
+    assert errors[8.0] < errors[1.0]

@@ -28,6 +28,25 @@ def _rows_of(args):
         return None, f"{spec}[{index}]: {exc}"
 
 
+def _stereo_case(args):
+    """Eq. 3.2 terms of a training sample that is a metric stereo pair, else None."""
+    spec, index, settings, grid_shape = args
+    from make3d.core.camera import range_to_z
+    from make3d.core.stereo import fusion_case
+    from make3d.io.datasets import open_dataset, stereo_pair
+
+    try:
+        sample = open_dataset(spec)[index]
+        pair = stereo_pair(sample)
+        if pair is None or sample.depth is None:
+            return None
+        z = sample.depth if sample.depth_kind == "z" else range_to_z(sample.depth,
+                                                                      sample.intrinsics)
+        return fusion_case(*pair, z, grid_shape, settings=settings)
+    except Make3DError:
+        return None
+
+
 def _pointwise_rows(args):
     spec, index, settings = args
     from make3d.core.training import pointwise_training_data
@@ -158,6 +177,22 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         feats = [p[0] for p in pw]
         logd = [p[1] for p in pw]
         pm = fit_pointwise(feats, logd, rng=seed)
+        # the stereo term's weight in the fused model (Eq. 3.2), on the training pairs
+        with contextlib.ExitStack() as stack:
+            mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+            cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in kept])
+                     if c is not None]
+        if cases:
+            from make3d.core.stereo import fit_stereo_weight
+
+            pm.stereo_weight, errors = fit_stereo_weight(cases, pm)
+            model.meta["stereo_weight"] = {
+                "factor": pm.stereo_weight, "pairs": len(cases),
+                "method": "fit_stereo_weight: the factor on the stereo term of Eq. 3.2 with "
+                          "the least mean |log10| error of the fused MAP on the training pairs",
+                "log10_by_factor": {str(g): round(e, 5) for g, e in errors.items()}}
+            click.echo(f"stereo weight {pm.stereo_weight:g} learned on {len(cases)} stereo "
+                       f"pairs", err=True)
         model.pointwise = pm.to_arrays()
     try:
         save_model(out_path, model)

@@ -83,6 +83,7 @@ Learning
 from dataclasses import dataclass
 import functools
 import logging
+import math
 
 import numpy as np
 import scipy.linalg
@@ -461,6 +462,12 @@ class PointwiseModel:
         Pairwise variance (scale) models per band and scale, bias last.
     floor_gaussian, floor_laplacian : ndarray of shape (4,), float64
         Floors of the data term and of the pairwise terms at scales 1-3.
+    stereo_weight : float
+        Factor on the stereo term when the Laplacian model is fused with
+        stereo (Eq. 3.2, :func:`make3d.core.stereo.fuse_pointwise_grid`):
+        learned on stereo training pairs by
+        :func:`make3d.core.stereo.fit_stereo_weight`; 1 (the term as the
+        seed's sigma_g gives it) for a model trained without stereo pairs.
     """
 
     grid_shape: tuple
@@ -473,9 +480,14 @@ class PointwiseModel:
     v_laplacian: np.ndarray = None
     u_laplacian: np.ndarray = None
     floor_laplacian: np.ndarray = None
+    stereo_weight: float = 1.0
 
     def __post_init__(self):
         self.grid_shape = _check_grid(self.grid_shape)
+        self.stereo_weight = float(self.stereo_weight)
+        if not (math.isfinite(self.stereo_weight) and self.stereo_weight > 0):
+            raise InvalidInputError(f"stereo_weight must be a positive number, got "
+                                    f"{self.stereo_weight}")
         self.n_rows = int(self.n_rows)
         if not 1 <= self.n_rows <= self.grid_shape[0]:
             raise InvalidInputError(
@@ -511,14 +523,15 @@ class PointwiseModel:
         -------
         dict of str to ndarray
             Keys ``format_version``, ``grid_shape``, ``n_rows``, ``hist_edges``,
-            ``feature_eps`` and ``{theta,v,u,floor}_{gaussian,laplacian}`` for
-            the fitted kinds.
+            ``feature_eps``, ``stereo_weight`` and
+            ``{theta,v,u,floor}_{gaussian,laplacian}`` for the fitted kinds.
         """
         out = {"format_version": np.array(FORMAT_VERSION, dtype=np.int64),
                "grid_shape": np.array(self.grid_shape, dtype=np.int64),
                "n_rows": np.array(self.n_rows, dtype=np.int64),
                "hist_edges": np.array(HIST_EDGES),
-               "feature_eps": np.array(FEATURE_EPS, dtype=np.float64)}
+               "feature_eps": np.array(FEATURE_EPS, dtype=np.float64),
+               "stereo_weight": np.array(self.stereo_weight, dtype=np.float64)}
         for kind in self.kinds:
             for p in ("theta", "v", "u", "floor"):
                 out[f"{p}_{kind}"] = np.array(getattr(self, f"{p}_{kind}"))
@@ -559,6 +572,12 @@ class PointwiseModel:
             raise ModelError("the point-wise model was trained with other feature settings "
                              "(histogram edges or eps); retrain with `make3d train`")
         kw = {}
+        if "stereo_weight" in d:             # absent in models from before it was learned
+            try:
+                kw["stereo_weight"] = float(np.asarray(d["stereo_weight"]))
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"point-wise model stereo_weight is corrupt ({exc!r}); "
+                                 f"retrain with `make3d train`") from None
         for kind in _KINDS:
             for p in ("theta", "v", "u", "floor"):
                 key = f"{p}_{kind}"
@@ -982,6 +1001,9 @@ def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoo
             raise InvalidInputError(f"solver must be 'fast' or 'highs', got {solver!r}")
         keep = c2 > 0
         ek = np.flatnonzero(e_w > 0)
+        if not keep.any() and not ek.size:
+            # no pairwise and no extra term: the data term alone, minimised by d_hat
+            return d_hat.reshape(model.grid_shape).astype(np.float32)
         A = sp.vstack([sp.identity(M, format="csr"), Q[keep],
                        sp.identity(M, format="csr")[ek]]).tocsr()
         b = np.concatenate([d_hat, np.zeros(int(keep.sum())), e_t[ek]])

@@ -74,7 +74,8 @@ __all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "
            "feature_disparities", "disparity_range", "match_sad", "match_sgbm", "opencv_sgbm",
            "match", "fill_holes", "occlusion_holes", "disparity_to_depth", "depth_to_disparity",
            "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
-           "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth"]
+           "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth",
+           "STEREO_WEIGHT_GRID", "FusionCase", "fusion_case", "fit_stereo_weight"]
 
 #: Standard deviation of the disparity, pixels (seed §3.2.2: "0.2 pixels").
 SIGMA_G = 0.2
@@ -1268,11 +1269,14 @@ def smooth_stereo_grid(target, weight, *, smoothness=10.0, solver="fast"):
     return res.x.reshape(R, C).astype(np.float32)
 
 
-def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fast"):
+def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fast",
+                        stereo_weight=None):
     """MAP log depth of Eq. 3.2: the point-wise Laplacian MRF plus the stereo term.
 
     The monocular prediction is first shifted (in log depth) by the median
-    difference to the stereo target over the patches that have one.
+    difference to the stereo target over the patches that have one.  The
+    stereo term's weights are multiplied by the model's learned
+    ``stereo_weight`` (:func:`fit_stereo_weight`).
 
     Parameters
     ----------
@@ -1281,6 +1285,8 @@ def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fa
     target, weight : ndarray of shape (R, C)
         From :func:`stereo_grid_terms` (log range and ``1 / lambda``).
     solver : {"fast", "highs"}
+    stereo_weight : float, optional
+        Overrides ``pointwise_model.stereo_weight``.
 
     Returns
     -------
@@ -1296,9 +1302,139 @@ def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fa
         d_hat = predict_pointwise(pointwise_model, features, method="laplacian", solver=solver,
                                   smoothness=0.0)
         offset = float(np.median(target[has] - d_hat[has]))
+    f = pointwise_model.stereo_weight if stereo_weight is None else float(stereo_weight)
     lr = predict_pointwise(pointwise_model, features, method="laplacian", solver=solver,
-                           extra_data=(np.where(has, target - offset, 0.0), weight))
+                           extra_data=(np.where(has, target - offset, 0.0), f * weight))
     return (lr + offset).astype(np.float32), offset
+
+
+#: Factors on the stereo term of the point-wise fusion that :func:`fit_stereo_weight` tries.
+STEREO_WEIGHT_GRID = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+
+
+@dataclass
+class FusionCase:
+    """One stereo training pair on the point-wise model's patch grid (:func:`fusion_case`).
+
+    Attributes
+    ----------
+    features : make3d.core.pointwise.PointFeatures
+    target, weight : ndarray of shape (R, C)
+        The stereo term (:func:`stereo_grid_terms`).
+    truth : ndarray of shape (R, C)
+        True natural-log range per patch, NaN unknown.
+    """
+
+    features: object
+    target: np.ndarray
+    weight: np.ndarray
+    truth: np.ndarray
+
+
+def fusion_case(left, right, calib, true_depth, grid_shape, *, settings, backend="sad",
+                sigma_g=SIGMA_G, min_disparity=None, max_disparity=None):
+    """The terms of Eq. 3.2 for one rectified training pair with true z-depth.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W, 3)
+        The pair, RGB (uint8 or float in [0, 1]).
+    calib : StereoCalib
+    true_depth : ndarray of shape (H, W)
+        True z-depth of the left view, metres, NaN unknown.
+    grid_shape : tuple of int
+        The point-wise model's patch grid.
+    settings : dict
+        Model settings (working-copy size of the monocular features).
+    backend : {"sad", "sgbm"}
+        The stereo matcher (the seed's SAD by default, as in Table 3.1).
+    sigma_g : float
+    min_disparity, max_disparity : int, optional
+        Search range (default from the calibration / the images).
+
+    Returns
+    -------
+    FusionCase
+    """
+    from make3d.core.filters import filter_bank
+    from make3d.core.imageops import working_copy
+    from make3d.core.pointwise import patch_log_depth, pointwise_features
+
+    L, R = check_pair(left, right)
+    H, W = L.shape
+    if max_disparity is None:
+        max_disparity = calib.ndisp
+    lo, num = disparity_range(W, check_rectified(L, R)["dx"],
+                              min_disparity=0 if max_disparity else min_disparity,
+                              max_disparity=max_disparity)
+    m = match(left, right, backend, lo, num)
+    intr = calib.intrinsics
+    target, weight = stereo_grid_terms(m, calib, grid_shape, sigma_g=sigma_g)
+    image = _as_rgb(left)
+    work, _ = working_copy(image, intr, settings["work_long"], settings["work_short"])
+    feats = pointwise_features(filter_bank(work), grid_shape)
+    truth = patch_log_depth(z_to_range(np.asarray(true_depth, np.float64), intr), grid_shape,
+                            min_valid=0.5).astype(np.float64)
+    return FusionCase(feats, target, weight, truth)
+
+
+def fit_stereo_weight(cases, pointwise_model, *, grid=STEREO_WEIGHT_GRID, solver="fast"):
+    """Learn the factor on the stereo term of Eq. 3.2 from training pairs.
+
+    The seed derives the stereo term's weight from ``sigma_g ~ 0.2 px``
+    alone and notes (fn. 4) that it could be learned instead.  Per pixel that
+    figure holds (measured: 0.18 px on make3d synth pairs, 0.26 px on
+    Middlebury with the SAD matcher), but a patch's stereo log depth averages
+    many pixels, and the learned monocular smoothness terms are strong, so
+    the weight that balances stereo against the monocular MRF is an
+    empirical question.  This picks, from ``grid``, the factor whose fused
+    MAP has the smallest mean absolute log error on the cases' known
+    patches (within 0.1 % of the smallest: the smaller factor, since the L1
+    MAP stops changing once stereo wins every patch).
+
+    Parameters
+    ----------
+    cases : sequence of FusionCase
+        Training pairs (:func:`fusion_case`), never test pairs.
+    pointwise_model : make3d.core.pointwise.PointwiseModel
+        With its Laplacian part.
+    grid : sequence of float
+        Factors to try (> 0).
+    solver : {"fast", "highs"}
+
+    Returns
+    -------
+    factor : float
+    errors : dict of float to float
+        Mean absolute log10 error of each factor, pooled over the cases'
+        patches with truth.
+
+    Raises
+    ------
+    InvalidInputError
+        If no case has a patch with both truth and stereo.
+    """
+    grid = sorted(float(g) for g in grid)
+    if not grid or grid[0] <= 0:
+        raise InvalidInputError(f"stereo weight factors must be positive, got {grid}")
+    sums = dict.fromkeys(grid, 0.0)
+    n = 0
+    for c in cases:
+        known = np.isfinite(c.truth)
+        if not (known & (c.weight > 0)).any():
+            continue
+        n += int(known.sum())
+        for g in grid:
+            fused, _ = fuse_pointwise_grid(pointwise_model, c.features, c.target, c.weight,
+                                           solver=solver, stereo_weight=g)
+            sums[g] += float(np.abs(fused[known] - c.truth[known]).sum())
+    if n == 0:
+        raise InvalidInputError("no training pair has patches with both true depth and "
+                                "stereo matches: cannot learn the stereo weight")
+    errors = {g: sums[g] / n / math.log(10) for g in grid}
+    low = min(errors.values())
+    best = min(g for g in grid if errors[g] <= low * (1 + 1e-3))
+    return best, errors
 
 
 def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None,

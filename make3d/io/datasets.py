@@ -52,7 +52,9 @@ know them ignore them; their names are listed in the sample's JSON under
     DIR/NNNNNN.depth.png        uint16 z-depth in millimetres, 0 = unknown, 65535 = 65.535 m or more
     DIR/NNNNNN.seg.png          uint16 body id + 1 per pixel, 0 = nothing hit (sky)
     DIR/NNNNNN.right.png        right image of a rectified stereo pair
-    DIR/NNNNNN.right.depth.npy  its z-depth; JSON "stereo": {"baseline_m", ...}
+    DIR/NNNNNN.right.depth.npy  its z-depth; JSON "stereo": {"baseline_m", ...}; the
+                                reader gives the true disparity, ``meta["mask_nonocc"]``,
+                                ``image_right_path`` and ``stereo_baseline_m``
     DIR/NNNNNN.viewKK.png       view KK (01, 02, ...) of a multi-view set,
     DIR/NNNNNN.viewKK.depth.npy with JSON "views": [{"world_from_camera", ...}]
 
@@ -87,7 +89,7 @@ __all__ = [
     "Make3D", "Middlebury2014", "Middlebury2001", "Middlebury", "RGBDFolder", "KITTI", "Synth",
     "DATASET_KINDS", "open_dataset", "read_middlebury_calib", "read_kitti_calib",
     "write_synth_sample", "write_synth_index", "split_by_scene", "leave_scene_out",
-    "SYNTH_FORMAT", "SYNTH_VERSION",
+    "SYNTH_FORMAT", "SYNTH_VERSION", "stereo_pair",
 ]
 
 SYNTH_FORMAT = "make3d-synth"
@@ -1603,8 +1605,97 @@ class Synth(Dataset):
             if seg.shape != (H, W):
                 raise FormatError(f"{seg_path}: {seg.shape[::-1]} but the image is {W}x{H}")
             meta["sky"] = seg == 0
+        disparity = None
+        stereo = rec.get("stereo")
+        right_path = root / f"{s}.right.png"
+        if isinstance(stereo, dict) and right_path.is_file():
+            disparity, meta["mask_nonocc"] = _synth_disparity(
+                depth, root / f"{s}.right.depth.npy", intr.fx, stereo.get("baseline_m"))
+            meta.update(image_right_path=str(right_path),
+                        stereo_baseline_m=float(stereo["baseline_m"]))
         return DepthSample(entry.name, entry.scene, image, depth.astype(np.float32), "z", intr,
-                           "synthetic", None, meta)
+                           "synthetic", disparity, meta)
+
+
+def _synth_disparity(depth, right_depth_path, fx, baseline_m):
+    """True disparity of a synthetic rectified pair and its non-occluded mask.
+
+    ``d = fx * baseline_m / z`` (the right camera has the same K, so there
+    is no disparity offset).  A left pixel is non-occluded when the right
+    view sees the same surface there: the right view's own disparity,
+    interpolated at ``col - d``, agrees within 1 px (Middlebury's
+    ``mask0nocc`` in spirit).
+    """
+    try:
+        b = float(baseline_m)
+        zr = np.load(right_depth_path, allow_pickle=False)
+    except (OSError, ValueError, TypeError) as exc:
+        raise FormatError(f"{right_depth_path}: cannot read the right view's depth of a "
+                          f"stereo sample ({exc}); re-run make3d synth") from None
+    if not b > 0 or zr.shape != depth.shape:
+        raise FormatError(f"{right_depth_path}: baseline {baseline_m!r} m and depth "
+                          f"{zr.shape} do not fit the left view {depth.shape}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = (fx * b / depth).astype(np.float32)
+        dr = fx * b / zr.astype(np.float64)
+    H, W = depth.shape
+    xr = np.arange(W)[None, :] - np.nan_to_num(d, nan=-1e9)
+    inside = (xr >= 0) & (xr <= W - 1)
+    x0 = np.clip(np.floor(xr), 0, W - 2).astype(np.int64)
+    t = np.clip(xr - x0, 0.0, 1.0)
+    rows = np.arange(H)[:, None]
+    with np.errstate(invalid="ignore"):
+        at = (1 - t) * dr[rows, x0] + t * dr[rows, x0 + 1]
+        nonocc = inside & np.isfinite(d) & (np.abs(at - d) <= 1.0)
+    return d, nonocc
+
+
+def stereo_pair(sample):
+    """The rectified pair of a sample that has one, with its metric calibration.
+
+    Middlebury 2014 scenes (``calib.txt``) and ``make3d synth --stereo``
+    samples have one; other samples (and Middlebury 2001/2003, which have no
+    metric calibration) give None.
+
+    Parameters
+    ----------
+    sample : DepthSample
+
+    Returns
+    -------
+    tuple (left, right, calib) or None
+        ``left`` is ``sample.image`` and ``right`` the other view, (H, W, 3)
+        float32 RGB in [0, 1]; ``calib`` a
+        :class:`make3d.core.stereo.StereoCalib` of the left view with
+        ``ndisp`` set (Middlebury's, or the true disparity's maximum plus 10 %
+        rounded up to 16 for synthetic pairs).
+
+    Raises
+    ------
+    FormatError
+        If the right image cannot be read or its size differs.
+    """
+    from make3d.core.stereo import StereoCalib
+
+    rp = sample.meta.get("image_right_path")
+    if rp is None or sample.disparity is None:
+        return None
+    left = sample.image
+    H, W = left.shape[:2]
+    if "calib" in sample.meta:
+        calib = StereoCalib.from_middlebury(sample.meta["calib"], W, H)
+    elif "stereo_baseline_m" in sample.meta:
+        k = sample.intrinsics
+        top = np.nanmax(sample.disparity) if np.isfinite(sample.disparity).any() else 16.0
+        calib = StereoCalib(k.fx, k.fy, k.cx, k.cy, float(sample.meta["stereo_baseline_m"]),
+                            W, H, 0.0, int(16 * math.ceil(1.1 * float(top) / 16)))
+    else:
+        return None
+    right = _read_rgb(rp)
+    if right.shape != left.shape:
+        raise FormatError(f"{rp}: the right view is {right.shape[1]}x{right.shape[0]}, the "
+                          f"left {W}x{H}")
+    return left, right, calib
 
 
 # ---------------------------------------------------------------------------
