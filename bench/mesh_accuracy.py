@@ -2,8 +2,9 @@
 
 Usage: python bench/mesh_accuracy.py [synth:]SYNTH_DIR [--max-images N] [--model MODEL] [--json]
 
-For every sample: depth (the plane MRF with the model) -> mesh with the default settings,
-then against the true z-depth:
+For every sample: depth (the plane MRF with the model) -> mesh with the defaults of
+`make3d mesh` (boundaries open where the planes' gap exceeds OCCLUSION_GAP, or where the MRF's
+y_ij < OCCLUSION_Y and the gap exceeds OCCLUSION_Y_GAP), then against the true z-depth:
 
 * ``mesh m`` -- median distance (metres) from 5000 points on the mesh, spread evenly over
   the photo (by texture area, as the pixels of a depth map are), to
@@ -14,8 +15,10 @@ then against the true z-depth:
 * ``x1.0 scaled`` -- the mesh's median distance after scaling it by median(true / estimated
   depth) (the depth model's overall scale error removed).
 * ``span`` -- faces stretched across a true occlusion boundary
-  (``make3d.core.mesh.spanning_faces``); ``span@join`` -- the same for a mesh of the same
-  planes with every neighbour joined (no occlusion handling), to show what is avoided.
+  (``make3d.core.mesh.spanning_faces``); ``span@gap`` -- the same with the gap test alone
+  (the MRF's y_ij ignored); ``span@join`` -- with every neighbour joined (no occlusion
+  handling), to show what is avoided.  ``open`` -- boundary node pairs left open (``y open``:
+  of them, opened by the MRF's y_ij alone).
 * ``oracle m`` / ``oracle span`` -- mesh of planes fitted to the true depth on the same
   superpixels: the error of the mesh construction alone.
 
@@ -35,8 +38,9 @@ def evaluate_sample(sample, model, *, rng=0):
 
     from make3d.core.camera import range_to_z, scale_intrinsics
     from make3d.core.depth import estimate_depth
-    from make3d.core.mesh import (TrueSurface, build_mesh, depth_points, planes_from_depth,
-                                  sample_surface, spanning_faces)
+    from make3d.core.mesh import (OCCLUSION_GAP, OCCLUSION_Y, TrueSurface, build_mesh,
+                                  depth_points, planes_from_depth, sample_surface,
+                                  spanning_faces)
 
     truth = np.asarray(sample.depth, dtype=np.float32)
     if sample.depth_kind == "range":
@@ -48,7 +52,10 @@ def evaluate_sample(sample, model, *, rng=0):
     s = model.settings
     kw = dict(sky="drop", min_depth=s["min_depth"], max_depth=s["max_depth"])
     planes = (res.labels, res.alpha, res.work_intrinsics)
-    mesh = build_mesh(*planes, **kw)
+    # the rule of `make3d mesh` with its defaults
+    mesh = build_mesh(*planes, occlusion_gap=OCCLUSION_GAP, edges=res.edges, y=res.y,
+                      occlusion_y=OCCLUSION_Y, **kw)
+    gap_only = build_mesh(*planes, occlusion_gap=OCCLUSION_GAP, **kw)
     joined = build_mesh(*planes, occlusion_gap=np.inf, **kw)
 
     surface = TrueSurface(truth, tk)
@@ -74,6 +81,9 @@ def evaluate_sample(sample, model, *, rng=0):
             "depth_median_m": float(np.median(d_depth)),
             "scale": scale, "mesh_scaled_median_m": float(np.median(d_scaled)),
             "spanning": int(spanning_faces(mesh, truth).sum()),
+            "spanning_gap_only": int(spanning_faces(gap_only, truth).sum()),
+            "open_nodes": int(mesh.stats["open_nodes"]),
+            "y_open_nodes": int(mesh.stats["y_open_nodes"]),
             "spanning_joined": int(spanning_faces(joined, truth).sum()),
             "oracle_median_m": float(np.median(d_oracle)),
             "oracle_spanning": int(spanning_faces(oracle, truth).sum()),
@@ -110,8 +120,8 @@ def main(argv=None):
     if not a.json:
         print(f"make3d mesh vs exact depth: {ds.name}, {n} samples")
         print(f"{'sample':28} {'true m':>7} {'mesh m':>7} {'rel':>6} {'depth m':>8} "
-              f"{'scale':>6} {'scaled m':>8} {'span':>5} {'span@join':>9} {'oracle m':>8} "
-              f"{'o.span':>6}")
+              f"{'scale':>6} {'scaled m':>8} {'open':>6} {'y open':>6} {'span':>5} "
+              f"{'span@gap':>8} {'span@join':>9} {'oracle m':>8} {'o.span':>6}")
     for i in range(n):
         r = evaluate_sample(ds[i], model)
         rows.append(r)
@@ -120,19 +130,24 @@ def main(argv=None):
         else:
             print(f"{r['name'][-28:]:28} {r['true_median_m']:7.2f} {r['mesh_median_m']:7.3f} "
                   f"{r['mesh_rel']:6.3f} {r['depth_median_m']:8.3f} {r['scale']:6.2f} "
-                  f"{r['mesh_scaled_median_m']:8.3f} {r['spanning']:5d} "
+                  f"{r['mesh_scaled_median_m']:8.3f} {r['open_nodes']:6d} "
+                  f"{r['y_open_nodes']:6d} {r['spanning']:5d} {r['spanning_gap_only']:8d} "
                   f"{r['spanning_joined']:9d} {r['oracle_median_m']:8.4f} "
                   f"{r['oracle_spanning']:6d}")
     if rows and not a.json:
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]
                if isinstance(rows[0][k], (int, float))}
         tot = {k: int(sum(r[k] for r in rows))
-               for k in ("spanning", "spanning_joined", "oracle_spanning")}
-        print(f"{'median (span: total)':28} {med['true_median_m']:7.2f} "
+               for k in ("spanning", "spanning_gap_only", "spanning_joined", "oracle_spanning",
+                         "open_nodes", "y_open_nodes", "faces")}
+        print(f"{'median (open, span: total)':28} {med['true_median_m']:7.2f} "
               f"{med['mesh_median_m']:7.3f} {med['mesh_rel']:6.3f} {med['depth_median_m']:8.3f} "
-              f"{med['scale']:6.2f} {med['mesh_scaled_median_m']:8.3f} {tot['spanning']:5d} "
+              f"{med['scale']:6.2f} {med['mesh_scaled_median_m']:8.3f} {tot['open_nodes']:6d} "
+              f"{tot['y_open_nodes']:6d} {tot['spanning']:5d} {tot['spanning_gap_only']:8d} "
               f"{tot['spanning_joined']:9d} {med['oracle_median_m']:8.4f} "
               f"{tot['oracle_spanning']:6d}")
+        print(f"{tot['faces']} faces in all; {tot['spanning']} span a true occlusion "
+              f"({tot['spanning_gap_only']} with the gap test alone)")
     return rows
 
 

@@ -30,8 +30,9 @@ def _planes(folder, name="scene", *, labels=None, alpha=None, photo=True, size=(
     if alpha is None:
         alpha = np.array([[0.0, 0.05, 0.5], [0.0, 0.0, 0.25]])
     path = Path(folder) / f"{name}.planes.npz"
+    mrf = {"edges": np.array([[0, 1]]), "y": np.array([0.2])} if len(alpha) > 1 else {}
     write_planes(path, labels=labels, alpha=alpha, intrinsics=k, image_shape=(2 * H, 2 * W),
-                 extra={"edges": np.array([[0, 1]]), "y": np.array([0.2])})
+                 extra=mrf)
     if photo:
         rng = np.random.default_rng(1)
         write_image(Path(folder) / f"{name}.png", rng.random((2 * H, 2 * W, 3)))
@@ -111,7 +112,11 @@ def test_occlusions_from_the_gap_or_from_the_planes_file(runner, tmp_path):
     src = _planes(tmp_path)                     # 2 m beside 4 m: an occlusion
     args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite"]
     assert _json_lines(runner.invoke(cli, args))[0]["open_nodes"] > 0
-    joined = _json_lines(runner.invoke(cli, args + ["--occlusion-gap", "inf"]))[0]
+    # the file's y (0.2) still calls it an occlusion; with that test off too all is joined
+    assert _json_lines(runner.invoke(cli, args + ["--occlusion-gap", "inf"]))[0][
+        "y_open_nodes"] > 0
+    joined = _json_lines(runner.invoke(cli, args + ["--occlusion-gap", "inf",
+                                                    "--occlusion-y", "0"]))[0]
     assert joined["open_nodes"] == 0
     # the same plane on both sides, but the file marks their boundary as an occlusion
     same = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.5]])
@@ -323,3 +328,67 @@ def test_mesh_speed_bench_runs(tmp_path, capsys):
     assert set(rows) == {"glb", "gltf", "obj", "ply", "wrl"}
     assert all(r["total_s"] > 0 and r["faces"] > 0 for r in rows.values())
     assert json.loads(capsys.readouterr().out.strip())["formats"]["glb"]["mb"] > 0
+
+
+# --------------------------------------------------------------------------- the MRF's y_ij
+
+def test_the_mrf_y_in_a_planes_file_opens_boundaries(runner, tmp_path):
+    """2 m beside 2.1 m (a 5% gap, joined by the gap test): y decides."""
+    k = CameraIntrinsics.from_fov(96, 64, 60.0)
+    lab = np.zeros((64, 96), np.int32)
+    lab[:, 48:] = 1
+    near = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1 / 2.1]])
+    src = _planes(tmp_path, labels=lab, alpha=near)
+    args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite"]
+
+    def run(y, *extra):
+        write_planes(src, labels=lab, alpha=near, intrinsics=k, image_shape=(128, 192),
+                     extra={"edges": np.array([[0, 1]]), "y": np.array([y])})
+        r = runner.invoke(cli, args + list(extra))
+        assert r.exit_code == 0, r.output
+        return _json_lines(r)[0]
+
+    low = run(0.2)
+    assert low["open_nodes"] > 0 and low["y_open_nodes"] == low["open_nodes"]
+    assert run(0.9)["open_nodes"] == 0
+    assert run(0.2, "--occlusion-y", "0")["open_nodes"] == 0
+    assert run(0.9, "--occlusion-y", "0.95")["y_open_nodes"] == low["open_nodes"]
+    # edges and y that do not match: one line, exit 1, no file
+    write_planes(src, labels=lab, alpha=near, intrinsics=k, image_shape=(128, 192),
+                 extra={"edges": np.array([[0, 1]]), "y": np.array([0.2, 0.3])})
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "bad.glb")])
+    assert r.exit_code == 1 and "do not match" in _one_error_line(r)
+    assert not (tmp_path / "bad.glb").exists()
+    r = runner.invoke(cli, args + ["--occlusion-y", "1.5"])
+    assert r.exit_code == 2
+
+
+def test_planes_files_from_make3d_depth_carry_y_to_the_mesh(runner, photo_path, tmp_path):
+    from make3d.core.mesh import build_mesh
+    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.io.depthmaps import read_planes
+
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "d")])
+    assert r.exit_code == 0, r.output
+    src = tmp_path / "d" / "scene.planes.npz"
+    pl = read_planes(src)
+    edges, y = pl.extra["edges"], pl.extra["y"]
+    assert edges.shape == (len(y), 2) and len(y) > 0 and ((y > 0) & (y < 1)).all()
+    # y = 1 calls every boundary an occlusion: every listed pair with a gap opens
+    lines = {}
+    for name, inp in (("planes", src), ("photo", photo_path)):
+        r = runner.invoke(cli, ["mesh", str(inp), "--out", str(tmp_path / f"{name}.glb"),
+                                "--photo", str(photo_path), "--occlusion-y", "1", "--json"])
+        assert r.exit_code == 0, r.output
+        lines[name] = _json_lines(r)[0]
+    want = build_mesh(pl.labels, pl.alpha, pl.intrinsics, edges=edges, y=y, occlusion_y=1.0,
+                      sky="backdrop", min_depth=DEFAULT_SETTINGS["min_depth"],
+                      max_depth=DEFAULT_SETTINGS["max_depth"])
+    assert want.stats["y_open_nodes"] > 0
+    for line in lines.values():      # the plane file and the photo give the same mesh
+        assert line["y_open_nodes"] == want.stats["y_open_nodes"]
+        assert line["open_nodes"] == want.stats["open_nodes"]
+        assert line["vertices"] == want.n_vertices
+    off = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "off.glb"),
+                              "--occlusion-y", "0", "--json"])
+    assert _json_lines(off)[0]["y_open_nodes"] == 0

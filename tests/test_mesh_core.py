@@ -283,3 +283,89 @@ def test_surface_distances_and_sampling():
     empty = SceneMesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2)), k,
                       np.zeros(0, bool))
     assert sample_surface(empty, 10).shape == (0, 3)
+
+
+# --------------------------------------------------------------------------- the MRF's y_ij
+
+def _two_planes(right_z=2.1):
+    """Superpixel 0 (left half) at 2 m, 1 (right half) at ``right_z``, on a 40 x 30 grid."""
+    k = CameraIntrinsics.from_fov(40, 30, 60.0)
+    lab = np.zeros((30, 40), np.int32)
+    lab[:, 20:] = 1
+    return k, lab, np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1.0 / right_z]])
+
+
+def test_low_y_opens_a_boundary_the_planes_agree_on_within_the_gap():
+    k, lab, alpha = _two_planes(2.1)               # a 5% gap: under occlusion_gap = 0.1
+    joined_v = 21 * 16                              # step 2: 21 x 16 grid nodes, all shared
+    plain = mesh_from_planes(lab, alpha, k, step=2)
+    assert plain.n_vertices == joined_v and plain.stats["open_nodes"] == 0
+    low = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2])
+    # the 16 nodes on the boundary column get a vertex on each side
+    assert low.n_vertices == joined_v + 16
+    assert low.stats["open_nodes"] == low.stats["y_open_nodes"] == 16
+    assert n_components(low) == 2
+    np.testing.assert_allclose(np.unique(np.round(low.vertices[:, 2], 9)), [2.0, 2.1])
+    # the pair's order does not matter, and build_mesh passes the MRF through
+    rev = build_mesh(lab, alpha, k, step=2, edges=np.array([[1, 0]]), y=np.array([0.2]))
+    assert rev.n_vertices == joined_v + 16
+    # switched off, or a small-gap threshold above the 5% gap: joined again
+    assert mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2],
+                            occlusion_y=0).n_vertices == joined_v
+    assert mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2],
+                            occlusion_y_gap=0.06).n_vertices == joined_v
+    # a large gap opens the boundary whatever y says
+    k, lab, far = _two_planes(3.0)
+    m = mesh_from_planes(lab, far, k, step=2, edges=[[0, 1]], y=[0.99])
+    assert m.n_vertices == joined_v + 16 and m.stats["y_open_nodes"] == 0
+
+
+def test_high_y_keeps_a_boundary_shared():
+    k, lab, alpha = _two_planes(2.1)
+    for y in (0.5, 0.6, 0.99):                     # not below occlusion_y = 0.5
+        m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[y])
+        assert m.n_vertices == 21 * 16 and m.stats["open_nodes"] == 0
+        assert n_components(m) == 1
+    # a threshold above y opens it
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.6], occlusion_y=0.7)
+    assert m.stats["y_open_nodes"] == 16
+    # of repeated pairs the lowest y counts
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1], [1, 0]], y=[0.9, 0.2])
+    assert m.stats["y_open_nodes"] == 16
+
+
+def test_low_y_keeps_a_fold_joined_and_unknown_pairs_go_by_the_gap():
+    k, lab, _ = _two_planes()
+    # the right plane is tilted and meets the left one (z = 2 m) on the boundary corners
+    xb = (20 - 0.5 - k.cx) / k.fx
+    fold = np.array([[0.0, 0.0, 0.5], [0.8, 0.0, 0.5 - 0.8 * xb]])
+    z_right = 1.0 / (fold[1, 0] * ((np.arange(41) - 0.5 - k.cx) / k.fx) + fold[1, 2])
+    assert z_right[40] / z_right[20] < 0.9           # really a fold, not one plane
+    m = mesh_from_planes(lab, fold, k, step=2, edges=[[0, 1]], y=[0.1])
+    assert m.n_vertices == 21 * 16 and m.stats["open_nodes"] == 0
+    # a pair the MRF did not list (here only 0-2 is listed) is judged by the gap alone
+    k, lab, alpha = _two_planes(2.1)
+    lab3 = lab.copy()
+    lab3[:2, :2] = 2
+    alpha3 = np.vstack([alpha, [[0.0, 0.0, 0.5]]])
+    m = mesh_from_planes(lab3, alpha3, k, step=2, edges=[[0, 2]], y=[0.1])
+    assert m.stats["open_nodes"] == 0
+
+
+def test_bad_edges_and_y_raise():
+    k, lab, alpha = _two_planes()
+    for kw, msg in [(dict(edges=[[0, 1]]), "together"),
+                    (dict(y=[0.2]), "together"),
+                    (dict(edges=[[0, 1]], y=[0.2, 0.3]), "one value per edge"),
+                    (dict(edges=[[0, 1, 2]], y=[0.2]), r"\(M, 2\) integer"),
+                    (dict(edges=[[0.0, 1.0]], y=[0.2]), "integer"),
+                    (dict(edges=[[0, 2]], y=[0.2]), "there are 2 planes"),
+                    (dict(edges=[[0, 1]], y=[1.5]), r"\[0, 1\]"),
+                    (dict(edges=[[0, 1]], y=[np.nan]), r"\[0, 1\]"),
+                    (dict(occlusion_y=1.5), "occlusion_y must"),
+                    (dict(occlusion_y_gap=-0.1), "occlusion_y_gap")]:
+        with pytest.raises(InvalidInputError, match=msg):
+            mesh_from_planes(lab, alpha, k, step=2, **kw)
+    # empty edges are fine (a photo of one superpixel)
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=np.zeros((0, 2), np.int32), y=[])
+    assert m.stats["open_nodes"] == 0

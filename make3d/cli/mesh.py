@@ -10,7 +10,7 @@ import click
 
 from make3d.cli.options import (expand_inputs, fail, focal_opts, json_opt, load_model_or_exit,
                                 model_opt, overwrite_opt, solver_opt)
-from make3d.core.mesh import OCCLUSION_GAP
+from make3d.core.mesh import OCCLUSION_GAP, OCCLUSION_Y, OCCLUSION_Y_GAP
 from make3d.errors import InvalidInputError, Make3DError
 
 FORMATS = ("glb", "gltf", "obj", "ply", "wrl")
@@ -41,8 +41,10 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     -------
     dict
         ``labels``, ``alpha``, ``intrinsics`` (of the label grid), ``texture``
-        (the photo), ``texture_source``, ``sky_mask`` (or None),
-        ``occluded_pairs`` (or None), ``min_depth``, ``max_depth``.
+        (the photo), ``texture_source``, ``sky_mask`` (or None), ``edges``
+        and ``y`` (the plane MRF's neighbour pairs and their y_ij, or None),
+        ``occluded_pairs`` (or None; from an ``occluded`` flag per edge in
+        older plane files), ``min_depth``, ``max_depth``.
     """
     import numpy as np
 
@@ -54,7 +56,13 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
 
         pl = read_planes(src)
         texture, source = texture_for_planes(src, pl, photo)
-        occluded = None
+        occluded = edges = y = None
+        if "edges" in pl.extra and "y" in pl.extra:
+            edges, y = np.asarray(pl.extra["edges"]), np.asarray(pl.extra["y"])
+            if edges.ndim != 2 or edges.shape[1:] != (2,) or y.shape != (len(edges),):
+                raise InvalidInputError(f"{src}: its MRF edges {edges.shape} and y {y.shape} "
+                                        f"do not match (want (M, 2) and (M,)); re-create the "
+                                        f"file with make3d depth")
         if "edges" in pl.extra and "occluded" in pl.extra:
             e, o = np.asarray(pl.extra["edges"]), np.asarray(pl.extra["occluded"], bool)
             if e.ndim == 2 and e.shape[1] == 2 and o.shape == (len(e),):
@@ -66,7 +74,7 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
                                     f"re-create the file")
         return {"labels": pl.labels, "alpha": pl.alpha, "intrinsics": pl.intrinsics,
                 "texture": texture, "texture_source": source, "sky_mask": sky,
-                "occluded_pairs": occluded,
+                "edges": edges, "y": y, "occluded_pairs": occluded,
                 "min_depth": float(pl.meta.get("min_depth", DEFAULT_SETTINGS["min_depth"])),
                 "max_depth": float(pl.meta.get("max_depth", DEFAULT_SETTINGS["max_depth"]))}
     from make3d.core.depth import estimate_depth
@@ -77,8 +85,8 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     s = model.settings
     return {"labels": res.labels, "alpha": res.alpha, "intrinsics": res.work_intrinsics,
             "texture": ph.image, "texture_source": str(src), "sky_mask": None,
-            "occluded_pairs": None, "min_depth": float(s["min_depth"]),
-            "max_depth": float(s["max_depth"])}
+            "edges": res.edges, "y": res.y, "occluded_pairs": None,
+            "min_depth": float(s["min_depth"]), "max_depth": float(s["max_depth"])}
 
 
 def _no_depth(src, max_depth):
@@ -88,8 +96,8 @@ def _no_depth(src, max_depth):
 
 def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=False,
             sky="backdrop", max_faces=None, grid_step=None, occlusion_gap=None,
-            texture_size=4096, photo=None, overwrite=False, model=None, solver="fast",
-            focal_px=None, fov_deg=None):
+            occlusion_y=None, texture_size=4096, photo=None, overwrite=False, model=None,
+            solver="fast", focal_px=None, fov_deg=None):
     """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict."""
     import numpy as np
 
@@ -128,12 +136,16 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     if not point_cloud or "preview" in todo or "flythrough" in todo:
         mesh = build_mesh(*planes, max_faces=max_faces, step=grid_step,
                           occlusion_gap=OCCLUSION_GAP if occlusion_gap is None
-                          else occlusion_gap, occluded_pairs=data["occluded_pairs"], **kw)
+                          else occlusion_gap,
+                          edges=data["edges"], y=data["y"],
+                          occlusion_y=OCCLUSION_Y if occlusion_y is None else occlusion_y,
+                          occluded_pairs=data["occluded_pairs"], **kw)
         if not (~mesh.backdrop).any():
             raise _no_depth(src, data["max_depth"])
         summary.update(vertices=mesh.n_vertices, faces=mesh.n_faces,
                        backdrop_faces=int(mesh.backdrop.sum()), grid_step=mesh.step,
                        open_nodes=mesh.stats.get("open_nodes"),
+                       y_open_nodes=mesh.stats.get("y_open_nodes"),
                        simplify=mesh.stats.get("simplify"))
     written = {}
     if "model" in todo:
@@ -254,6 +266,10 @@ def _resolve_outputs(paths, out, preview, photo, flythrough):
 @click.option("--occlusion-gap", type=click.FloatRange(min=0.0), default=OCCLUSION_GAP,
               show_default=True,
               help="Relative depth gap above which neighbours are left apart as an occlusion.")
+@click.option("--occlusion-y", type=click.FloatRange(0.0, 1.0), default=OCCLUSION_Y,
+              show_default=True,
+              help=f"Also leave apart neighbours whose MRF y (P(no occlusion)) is below "
+                   f"this and whose gap is over {OCCLUSION_Y_GAP:g}; 0 turns this test off.")
 @click.option("--point-cloud", is_flag=True, help="Write a coloured point cloud instead.")
 @click.option("--texture-size", type=click.IntRange(min=16), default=4096, show_default=True,
               help="Longest side of the texture, pixels.")
@@ -270,9 +286,9 @@ def _resolve_outputs(paths, out, preview, photo, flythrough):
 @overwrite_opt
 @json_opt
 @click.pass_context
-def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap, point_cloud,
-         texture_size, preview, flythrough, frames, model_path, solver, focal_px, fov_deg,
-         overwrite, as_json):
+def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap, occlusion_y,
+         point_cloud, texture_size, preview, flythrough, frames, model_path, solver, focal_px,
+         fov_deg, overwrite, as_json):
     """Build a textured 3D model of each PHOTO, or of each PLANES file from `make3d depth`.
 
     Plane files (NAME.planes.npz) are meshed without recomputing depth; their
@@ -307,8 +323,9 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             r = run_one(src, out=target, preview=view, flythrough=flythrough, frames=frames,
                         point_cloud=point_cloud, sky=sky, max_faces=max_faces,
                         grid_step=grid_step, occlusion_gap=occlusion_gap,
-                        texture_size=texture_size, photo=photo, overwrite=overwrite,
-                        model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg)
+                        occlusion_y=occlusion_y, texture_size=texture_size, photo=photo,
+                        overwrite=overwrite, model=model, solver=solver, focal_px=focal_px,
+                        fov_deg=fov_deg)
         except Make3DError as exc:
             msg = str(exc)
             r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}

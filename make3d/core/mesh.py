@@ -17,11 +17,26 @@ turns that into a triangle mesh:
    relative gap ``|z_i - z_j| / min(z_i, z_j)`` at the node is at most
    ``occlusion_gap`` (default :data:`OCCLUSION_GAP`).  Where the gap is
    larger the boundary is an occlusion and each side keeps its own vertex, so
-   no "rubber sheet" is stretched across the depth jump.  Because the
-   decision is made per node, a boundary whose planes meet at one end (a
-   fold) and part at the other is closed where they meet and open where they
-   do not.  A merged vertex sits at the mean depth of its candidates, still
-   on the node's ray.
+   no "rubber sheet" is stretched across the depth jump.  The plane MRF's
+   own verdict counts too: given its ``edges`` and ``y`` (``y_ij`` = the
+   model's probability that the boundary of superpixels ``i``, ``j`` is not
+   an occlusion), a boundary with ``y_ij < occlusion_y`` (default
+   :data:`OCCLUSION_Y`) is opened already where its gap exceeds the smaller
+   ``occlusion_y_gap`` (default :data:`OCCLUSION_Y_GAP`).  In short, the
+   node pair of ``i`` and ``j`` stays apart when::
+
+       gap > occlusion_gap  or  (y_ij < occlusion_y  and  gap > occlusion_y_gap)
+
+   or when ``(i, j)`` is one of ``occluded_pairs``.  The small gap is kept
+   because ``y_ij`` also drops at folds, where the planes meet (gap near 0)
+   and must stay joined, and because the model's ``y_ij`` alone is a weak
+   occlusion detector.  Because the decision is made per node, a boundary
+   whose planes meet at one end (a fold) and part at the other is closed
+   where they meet and open where they do not.  Cells on superpixels that
+   are not neighbours in the MRF's graph (a thin superpixel between them
+   fell between the grid's sample points) have no ``y_ij`` and are judged
+   by the gap alone.  A merged vertex sits at the mean depth of its
+   candidates, still on the node's ray.
 3. Cells with no plane (label -1, ``sky_mask``) or whose plane is behind the
    camera or beyond ``max_depth`` at a corner are *sky*: left out
    (``sky="drop"``) or put on a fronto-parallel backdrop at
@@ -50,11 +65,11 @@ import numpy as np
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
-__all__ = ["SKY_MODES", "OCCLUSION_GAP", "MAX_CELLS", "SceneMesh", "PointCloud", "grid_step",
-           "mesh_from_planes", "point_cloud_from_planes", "project_uv", "sample_colors",
-           "simplify_mesh", "build_mesh", "to_y_up", "Y_UP_FROM_CV", "planes_from_depth",
-           "occlusion_edges", "spanning_faces", "sample_surface", "depth_points",
-           "TrueSurface", "surface_distances"]
+__all__ = ["SKY_MODES", "OCCLUSION_GAP", "OCCLUSION_Y", "OCCLUSION_Y_GAP", "MAX_CELLS",
+           "SceneMesh", "PointCloud", "grid_step", "mesh_from_planes", "point_cloud_from_planes",
+           "project_uv", "sample_colors", "simplify_mesh", "build_mesh", "to_y_up",
+           "Y_UP_FROM_CV", "planes_from_depth", "occlusion_edges", "spanning_faces",
+           "sample_surface", "depth_points", "TrueSurface", "surface_distances"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +81,18 @@ SKY_MODES = ("drop", "backdrop")
 #: grid nodes nearby is a few percent at most; real occlusions in photos are
 #: jumps of tens of percent.
 OCCLUSION_GAP = 0.1
+#: ``y_ij`` (the MRF's probability of "no occlusion") below which a boundary
+#: counts as an occlusion for the MRF: the probability's decision boundary.
+#: The shipped model's ``y_ij`` lie in about [0.4, 0.6]; below 0.5 it flags
+#: ~10% of the boundaries, with ~3 times the base rate of true occlusions on
+#: synthetic scenes (bench/mesh_accuracy.py; docs/conventions.md).
+OCCLUSION_Y = 0.5
+#: Relative gap at a node above which a boundary the MRF calls an occlusion
+#: (``y_ij < OCCLUSION_Y``) is opened: above the gaps of most neighbours the
+#: MRF calls connected (90% of them are below 0.03 indoors, 0.01 outdoors),
+#: so it opens MRF occlusions whose planes really part, and keeps folds
+#: (gap near 0) joined.
+OCCLUSION_Y_GAP = 0.03
 #: Default cell budget of the vertex grid (two triangles per cell): a
 #: 640 x 480 working copy gets a grid step of 3 pixels, about 68k faces
 #: (1.5 MB of glTF geometry, 3.5 MB as OBJ text).
@@ -96,7 +123,8 @@ class SceneMesh:
     step : int
         Grid step in label pixels (0 if the mesh was simplified).
     stats : dict
-        Counts from the construction (cells, joined and open boundary nodes).
+        Counts from the construction: cells, joined and open boundary node
+        pairs, and the open ones opened by the MRF's ``y`` alone.
     """
 
     vertices: np.ndarray
@@ -243,7 +271,8 @@ def _grid_lines(n, step):
 def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELLS,
                      occlusion_gap=OCCLUSION_GAP, sky="drop", sky_mask=None,
                      min_depth=0.0, max_depth=80.0, backdrop_depth=None,
-                     occluded_pairs=None):
+                     edges=None, y=None, occlusion_y=OCCLUSION_Y,
+                     occlusion_y_gap=OCCLUSION_Y_GAP, occluded_pairs=None):
     """Triangle mesh of a piecewise-planar depth model (see the module notes).
 
     Parameters
@@ -261,7 +290,8 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         Cell budget for the default step.
     occlusion_gap : float, optional
         Largest relative depth gap at a vertex at which two superpixels are
-        joined; ``inf`` joins every neighbour, 0 only exactly equal depths.
+        joined; ``inf`` turns the gap test off (with ``occlusion_y=0`` too,
+        every neighbour is joined), 0 joins only exactly equal depths.
     sky : {"drop", "backdrop"}
         Leave sky / beyond-range cells out, or put them on a backdrop.
     sky_mask : ndarray of shape (h, w), bool, optional
@@ -271,13 +301,32 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         corner beyond ``max_depth`` (or behind the camera) is sky.
     backdrop_depth : float, optional
         z of the backdrop, metres (default ``max_depth``).
+    edges : array_like of shape (M, 2), int, optional
+        Neighbouring superpixel pairs of the plane MRF
+        (:attr:`~make3d.core.depth.DepthResult.edges`, or the ``edges``
+        array of a plane file).
+    y : array_like of shape (M,), float, optional
+        The MRF's ``y_ij`` of ``edges``: the model's probability that the
+        boundary is *not* an occlusion (or fold), in [0, 1].  Give both
+        ``edges`` and ``y`` or neither.
+    occlusion_y : float, optional
+        A boundary whose ``y_ij`` is below this is an occlusion for the MRF:
+        it is opened at every node where its relative gap exceeds
+        ``occlusion_y_gap`` (default :data:`OCCLUSION_Y`; 0 turns the test
+        off).  Pairs of cells whose superpixels are not in ``edges`` are
+        judged by the gap alone.
+    occlusion_y_gap : float, optional
+        The smaller gap that opens an MRF occlusion (default
+        :data:`OCCLUSION_Y_GAP`); 0 opens it wherever the depths differ.
     occluded_pairs : array_like of shape (P, 2), int, optional
-        Superpixel pairs never to join (occlusion boundaries known from
-        elsewhere, e.g. stored in the plane file).
+        Superpixel pairs never to join, whatever their gap (occlusion
+        boundaries known from elsewhere).
 
     Returns
     -------
     SceneMesh
+        ``stats`` counts the boundary nodes joined and open, and of the open
+        ones those opened by the MRF's ``y`` alone (``y_open_nodes``).
 
     Raises
     ------
@@ -299,12 +348,27 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
 
     >>> mesh_from_planes(lab, [[0, 0, 0.5], [0, 0, 0.25]], k, step=2).n_vertices
     24
+
+    At 2 m and 2.1 m (a 5% gap) they are joined, unless the MRF says their
+    boundary is an occlusion:
+
+    >>> near = [[0, 0, 0.5], [0, 0, 1 / 2.1]]
+    >>> mesh_from_planes(lab, near, k, step=2).n_vertices
+    20
+    >>> m = mesh_from_planes(lab, near, k, step=2, edges=[[0, 1]], y=[0.2])
+    >>> m.n_vertices, m.stats["y_open_nodes"]
+    (24, 4)
     """
     lab, alpha = _check_planes(labels, alpha, intrinsics)
     h, w = lab.shape
     sky_mask, bz = _check_sky(sky, sky_mask, (h, w), min_depth, max_depth, backdrop_depth)
     if not occlusion_gap >= 0:
         raise InvalidInputError(f"occlusion_gap must be >= 0, got {occlusion_gap}")
+    if not occlusion_y_gap >= 0:
+        raise InvalidInputError(f"occlusion_y_gap must be >= 0, got {occlusion_y_gap}")
+    if not 0 <= occlusion_y <= 1:
+        raise InvalidInputError(f"occlusion_y must be in [0, 1], got {occlusion_y}")
+    ykey, yval = _edge_y(edges, y, len(alpha))
     s = grid_step(h, w, max_cells) if step is None else int(step)
     if s < 1:
         raise InvalidInputError(f"step must be a positive number of pixels, got {step}")
@@ -341,7 +405,8 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
 
     verts, uvs, faces, backdrop = [], [], [], []
     stats = {"cells": int(len(cell_lab)), "scene_cells": int(scene.sum()),
-             "sky_cells": int((~scene).sum()), "joined_nodes": 0, "open_nodes": 0}
+             "sky_cells": int((~scene).sum()), "joined_nodes": 0, "open_nodes": 0,
+             "y_open_nodes": 0}
     uv_u = cols / w
     uv_v = 1.0 - rows / h
 
@@ -388,13 +453,21 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         za, zb = cz[pa], cz[pb]
         gap = np.abs(za - zb) / np.minimum(za, zb)
         join = gap <= occlusion_gap
+        la, lb = clab[pa], clab[pb]
+        pkey = np.minimum(la, lb) * K + np.maximum(la, lb)
         if occluded_pairs is not None and len(pa):
             op = np.asarray(occluded_pairs, dtype=np.int64).reshape(-1, 2)
             okey = np.minimum(op[:, 0], op[:, 1]) * K + np.maximum(op[:, 0], op[:, 1])
-            la, lb = clab[pa], clab[pb]
-            join &= ~np.isin(np.minimum(la, lb) * K + np.maximum(la, lb), okey)
+            join &= ~np.isin(pkey, okey)
+        y_open = np.zeros(len(pa), bool)
+        if len(ykey) and len(pa) and occlusion_y > 0:
+            at = np.minimum(np.searchsorted(ykey, pkey), len(ykey) - 1)
+            mrf_occluded = (ykey[at] == pkey) & (yval[at] < occlusion_y)
+            y_open = join & mrf_occluded & (gap > occlusion_y_gap)
+            join &= ~y_open
         stats["joined_nodes"] = int(join.sum())
         stats["open_nodes"] = int((~join).sum())
+        stats["y_open_nodes"] = int(y_open.sum())
         comp = _components(len(ukey), pa[join], pb[join])
         nv = int(comp.max()) + 1
         cnt = np.bincount(comp, minlength=nv)
@@ -424,6 +497,35 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
                          intrinsics, np.zeros(0, bool), s, stats)
     return SceneMesh(np.concatenate(verts), np.concatenate(faces).astype(np.int64),
                      np.concatenate(uvs), intrinsics, np.concatenate(backdrop), s, stats)
+
+
+def _edge_y(edges, y, n_planes):
+    """Sorted pair keys ``min * K + max`` of the MRF's edges and their y (lowest per pair)."""
+    if edges is None and y is None:
+        return np.zeros(0, np.int64), np.zeros(0)
+    if edges is None or y is None:
+        raise InvalidInputError("give the MRF's edges and y together, or neither")
+    e = np.asarray(edges)
+    yv = np.asarray(y, dtype=np.float64)
+    if e.size == 0 and yv.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
+        raise InvalidInputError(f"edges must be an (M, 2) integer array of superpixel pairs, "
+                                f"got {e.dtype} {e.shape}")
+    if yv.shape != (len(e),):
+        raise InvalidInputError(f"y must have one value per edge, shape ({len(e)},), got "
+                                f"{yv.shape}")
+    if not (np.isfinite(yv).all() and (yv >= 0).all() and (yv <= 1).all()):
+        raise InvalidInputError("y must be probabilities in [0, 1]")
+    e = e.astype(np.int64)
+    if len(e) and (e.min() < 0 or e.max() >= n_planes):
+        raise InvalidInputError(f"edges name superpixels {int(e.min())}..{int(e.max())} but "
+                                f"there are {n_planes} planes")
+    key = np.minimum(e[:, 0], e[:, 1]) * n_planes + np.maximum(e[:, 0], e[:, 1])
+    order = np.lexsort((yv, key))
+    key, yv = key[order], yv[order]
+    first = np.r_[True, key[1:] != key[:-1]]
+    return key[first], yv[first]
 
 
 def _quads_to_triangles(q):
@@ -670,8 +772,9 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
         (:func:`simplify_mesh`, needs ``fast-simplification``), or a coarser
         grid; ``"auto"`` takes quadric decimation when it is installed.
     **kwargs
-        Passed to :func:`mesh_from_planes` (``step`` is not allowed with
-        ``max_faces``).
+        Passed to :func:`mesh_from_planes` (``occlusion_gap``, the MRF's
+        ``edges`` and ``y``, ``occlusion_y``, ...; ``step`` is not allowed
+        with ``max_faces``).
 
     Returns
     -------
