@@ -28,6 +28,18 @@ def _rows_of(args):
         return None, f"{spec}[{index}]: {exc}"
 
 
+def _has_stereo(args):
+    """Whether a training sample is a metric stereo pair (a right view and disparity)."""
+    spec, index, _ = args
+    from make3d.io.datasets import has_stereo_pair, open_dataset
+
+    try:
+        s = open_dataset(spec)[index]
+    except Make3DError:
+        return False
+    return s.depth is not None and has_stereo_pair(s)
+
+
 def _stereo_case(args):
     """Eq. 3.2 terms of a training sample that is a metric stereo pair, else None."""
     spec, index, settings, grid_shape = args
@@ -169,6 +181,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         sys.exit(1)
     if pointwise:
         from make3d.core.pointwise import fit_pointwise
+        from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, spread_subset
 
         # the same photos as the plane model: not the excluded or skipped ones
         with contextlib.ExitStack() as stack:
@@ -180,11 +193,11 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         # the stereo term's weight in the fused model (Eq. 3.2), on the training pairs
         with contextlib.ExitStack() as stack:
             mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
-            cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in kept])
+            pairs = [j for j, has in zip(kept, mapper(_has_stereo, kept)) if has]
+            pairs = [pairs[i] for i in spread_subset(len(pairs), STEREO_WEIGHT_MAX_PAIRS)]
+            cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in pairs])
                      if c is not None]
         if cases:
-            from make3d.core.stereo import fit_stereo_weight
-
             pm.stereo_weight, errors = fit_stereo_weight(cases, pm)
             model.meta["stereo_weight"] = {
                 "factor": pm.stereo_weight, "pairs": len(cases),

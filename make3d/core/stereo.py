@@ -75,7 +75,8 @@ __all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "
            "match", "fill_holes", "occlusion_holes", "disparity_to_depth", "depth_to_disparity",
            "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
            "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth",
-           "STEREO_WEIGHT_GRID", "FusionCase", "fusion_case", "fit_stereo_weight"]
+           "STEREO_WEIGHT_GRID", "STEREO_WEIGHT_MAX_PAIRS", "FusionCase", "fusion_case",
+           "fit_stereo_weight"]
 
 #: Standard deviation of the disparity, pixels (seed §3.2.2: "0.2 pixels").
 SIGMA_G = 0.2
@@ -1309,7 +1310,17 @@ def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fa
 
 
 #: Factors on the stereo term of the point-wise fusion that :func:`fit_stereo_weight` tries.
-STEREO_WEIGHT_GRID = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+STEREO_WEIGHT_GRID = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0)
+#: Training pairs :func:`fit_stereo_weight` needs at most (callers pick evenly spaced ones:
+#: one scalar is learned, and each pair costs a MAP solve per factor, ~0.3 s each).
+STEREO_WEIGHT_MAX_PAIRS = 40
+
+
+def spread_subset(n, k):
+    """Indices of at most ``k`` of ``n`` items, evenly spaced, in order (all if ``n <= k``)."""
+    if n <= k:
+        return list(range(n))
+    return sorted({int(i) for i in np.linspace(0, n - 1, k).round()})
 
 
 @dataclass

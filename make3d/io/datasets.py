@@ -89,7 +89,7 @@ __all__ = [
     "Make3D", "Middlebury2014", "Middlebury2001", "Middlebury", "RGBDFolder", "KITTI", "Synth",
     "DATASET_KINDS", "open_dataset", "read_middlebury_calib", "read_kitti_calib",
     "write_synth_sample", "write_synth_index", "split_by_scene", "leave_scene_out",
-    "SYNTH_FORMAT", "SYNTH_VERSION", "stereo_pair",
+    "SYNTH_FORMAT", "SYNTH_VERSION", "stereo_pair", "has_stereo_pair",
 ]
 
 SYNTH_FORMAT = "make3d-synth"
@@ -1650,6 +1650,12 @@ def _synth_disparity(depth, right_depth_path, fx, baseline_m):
     return d, nonocc
 
 
+def has_stereo_pair(sample):
+    """Whether :func:`stereo_pair` gives a pair for this sample (without reading it)."""
+    return (sample.meta.get("image_right_path") is not None and sample.disparity is not None
+            and ("calib" in sample.meta or "stereo_baseline_m" in sample.meta))
+
+
 def stereo_pair(sample):
     """The rectified pair of a sample that has one, with its metric calibration.
 
@@ -1677,20 +1683,18 @@ def stereo_pair(sample):
     """
     from make3d.core.stereo import StereoCalib
 
-    rp = sample.meta.get("image_right_path")
-    if rp is None or sample.disparity is None:
+    if not has_stereo_pair(sample):
         return None
+    rp = sample.meta["image_right_path"]
     left = sample.image
     H, W = left.shape[:2]
     if "calib" in sample.meta:
         calib = StereoCalib.from_middlebury(sample.meta["calib"], W, H)
-    elif "stereo_baseline_m" in sample.meta:
+    else:
         k = sample.intrinsics
         top = np.nanmax(sample.disparity) if np.isfinite(sample.disparity).any() else 16.0
         calib = StereoCalib(k.fx, k.fy, k.cx, k.cy, float(sample.meta["stereo_baseline_m"]),
                             W, H, 0.0, int(16 * math.ceil(1.1 * float(top) / 16)))
-    else:
-        return None
     right = _read_rgb(rp)
     if right.shape != left.shape:
         raise FormatError(f"{rp}: the right view is {right.shape[1]}x{right.shape[0]}, the "
