@@ -172,24 +172,32 @@ def fold_stereo_weights(train_specs, fold_of, models, n_folds):
     """
     from make3d.core.camera import range_to_z
     from make3d.core.pointwise import PointwiseModel
-    from make3d.core.stereo import fit_stereo_weight, fusion_case
+    from make3d.core.stereo import (STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, fusion_case,
+                                    spread_subset)
     from make3d.io.datasets import open_dataset, stereo_pair
 
     t0 = time.perf_counter()
     grid = PointwiseModel.from_arrays(models[0].pointwise).grid_shape
-    cases = []   # (scene, FusionCase)
-    for spec in train_specs:
-        ds = open_dataset(spec)
-        for i, scene in enumerate(ds.scenes):
-            s = ds[i]
+    cases = {}   # (spec, index) -> (scene, FusionCase), built when first needed
+    samples = [(spec, i, scene) for spec in train_specs
+               for i, scene in enumerate(open_dataset(spec).scenes)]
+
+    def case(spec, i, scene):
+        if (spec, i) not in cases:
+            s = open_dataset(spec)[i]
             pair = stereo_pair(s) if s.depth is not None else None
-            if pair is None:
-                continue
-            z = s.depth if s.depth_kind == "z" else range_to_z(s.depth, s.intrinsics)
-            cases.append((scene, fusion_case(*pair, z, grid, settings=models[0].settings)))
+            z = None if pair is None else (
+                s.depth if s.depth_kind == "z" else range_to_z(s.depth, s.intrinsics))
+            cases[spec, i] = None if pair is None else fusion_case(
+                *pair, z, grid, settings=models[0].settings)
+        return cases[spec, i]
+
     out = []
     for k, model in enumerate(models):
-        mine = [c for sc, c in cases if n_folds == 1 or fold_of[sc] != k]
+        # as make3d train: at most STEREO_WEIGHT_MAX_PAIRS evenly spaced training pairs
+        mine = [c for sp, i, sc in samples if n_folds == 1 or fold_of[sc] != k
+                if (c := case(sp, i, sc)) is not None]
+        mine = [mine[j] for j in spread_subset(len(mine), STEREO_WEIGHT_MAX_PAIRS)]
         pm = PointwiseModel.from_arrays(model.pointwise)
         if not mine:
             out.append({"factor": pm.stereo_weight, "pairs": 0})
