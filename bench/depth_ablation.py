@@ -2,13 +2,17 @@
 
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
                                       [--extra-train synth:DIR ...] [--max-extra N]
+                                      [--setting KEY=VALUE ...]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
 grouped into folds by scene (leave-scene-out: no scene is in both the training and the test
 part of a fold); each fold trains every model on the other folds and tests on its own.
 --extra-train adds samples (e.g. make3d synth worlds) to the training part of every fold;
 they are never tested on. --extra-weight W gives them, together, W times the weight of the
-real training part.
+real training part. --setting KEY=VALUE (repeatable, as `make3d train --setting`) changes a
+pipeline setting of make3d.core.model.DEFAULT_SETTINGS for every model, e.g. `--setting sp_k=100
+--setting sp_min_size=100 --setting work_long=1200 --setting work_short=900`; the mean number of
+superpixels per photo is printed with the table.
 
 Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, as Make3D's C2):
   row prior (no features)   theta with the bias only, per row band; no MRF terms
@@ -47,15 +51,15 @@ def scene_folds(scenes, n_folds):
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000,
-         extra_weight=None):
+         extra_weight=None, overrides=None):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
-    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.core.model import DEFAULT_SETTINGS, format_setting
     from make3d.core.training import (collect_scene_data, pointwise_training_data,
                                       train_depth_model)
     from make3d.io.datasets import open_dataset
 
-    settings = dict(DEFAULT_SETTINGS)
+    settings = {**DEFAULT_SETTINGS, **(overrides or {})}
     samples = []
     for spec in specs:
         ds = open_dataset(spec)
@@ -79,6 +83,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
             pw.append(pointwise_training_data(s, settings))
         print(f"\r  features {k + 1}/{len(samples)}", end="", file=sys.stderr)
     print(f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    n_sp = [int(sc.graph.n) for sc in scenes]
     extra_rows, extra_pw = [], []
     for spec in extra_train:
         ds = open_dataset(spec)
@@ -144,8 +149,14 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     if as_json:
         print(json.dumps({"data": specs, "extra_train": list(extra_train),
                           "n_extra": len(extra_rows), "folds": n_folds, "photos": len(samples),
+                          "settings": dict(overrides or {}),
+                          "superpixels_mean": float(np.mean(n_sp)),
+                          "superpixels_range": [min(n_sp), max(n_sp)],
                           "rows": table, "per_dataset": per_set}))
     else:
+        changed = " ".join(format_setting(k, v) for k, v in (overrides or {}).items())
+        print(f"settings: {changed or 'defaults'}; superpixels per photo: mean "
+              f"{np.mean(n_sp):.0f}, range {min(n_sp)}-{max(n_sp)}")
         for title, tab in [("all", table)] + [(g, per_set[g]) for g in groups]:
             print(f"\n[{title}]")
             print(f"{'method':<26} {'log10':>6} {'rel':>6} {'rms m':>6} {'d<1.25':>7}   "
@@ -176,8 +187,19 @@ if __name__ == "__main__":
                     help="L1 penalty of the shared regressor (see make3d.core.learning)")
     ap.add_argument("--band-penalty", type=float, default=1e-2,
                     help="L1 penalty of the row-band offsets")
+    ap.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE",
+                    help="pipeline setting (repeatable), e.g. sp_k=100; see "
+                         "make3d.core.model.DEFAULT_SETTINGS")
     a = ap.parse_args()
+    from make3d.core.model import parse_settings
+    from make3d.errors import InvalidInputError
+
+    try:
+        overrides = parse_settings(a.setting)
+    except InvalidInputError as exc:
+        print(f"depth_ablation: error: --setting: {exc}", file=sys.stderr)
+        sys.exit(2)
     main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
-         extra_weight=a.extra_weight)
+         extra_weight=a.extra_weight, overrides=overrides)

@@ -257,3 +257,104 @@ def test_balance_weighs_each_dataset_the_same(runner, tmp_path):
             err[flag] = _log10_error(out, f"synth:{near}")
     # the near set holds 1/4 of the weight plain and 1/2 balanced: its error must drop
     assert err["--balance"] < err[""]
+
+
+# --------------------------------------------------------------------- --setting (issue 2)
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_parse_settings_types_and_round_trip():
+    from make3d.core.model import DEFAULT_SETTINGS, format_setting, parse_settings
+
+    got = parse_settings(["sp_k=100", "sp_min_size=100", "work_long=1200", "work_short=900",
+                          "sp_scales=0.8,1.6,5", "w_connect=0.123456789", "sp_k=90"])
+    assert got == {"sp_k": 90.0, "sp_min_size": 100, "work_long": 1200, "work_short": 900,
+                   "sp_scales": [0.8, 1.6, 5.0], "w_connect": 0.123456789}
+    assert list(got) == ["sp_k", "sp_min_size", "work_long", "work_short", "sp_scales",
+                         "w_connect"]
+    for key, value in got.items():  # each of its default's type
+        assert type(value) is type(DEFAULT_SETTINGS[key]), key
+    assert parse_settings([format_setting(k, v) for k, v in got.items()]) == got
+    assert format_setting("sp_k", 100.0) == "sp_k=100"
+
+
+@pytest.mark.parametrize("item, words", [
+    ("sp_k", "KEY=VALUE"), ("=3", "KEY=VALUE"), ("work_size=1200", "unknown setting"),
+    ("sp_k=many", "sp_k"), ("sp_k=nan", "sp_k"), ("sp_k=-1", "sp_k"),
+    ("sp_min_size=2.5", "whole number"), ("work_long=0", "work_long"),
+    ("sp_scales=0.8,,5", "sp_scales"), ("min_depth=0", "min_depth"),
+    ("max_depth=0.1", "max_depth")])
+def test_train_bad_setting_is_one_line_usage_error(runner, synth_dir, tmp_path, item, words):
+    out = tmp_path / "m.npz"
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), "--no-pointwise",
+                            "--setting", "sp_k=100", "--setting", item])
+    assert r.exit_code == 2, r.output
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("make3d: error: --setting"), r.stderr
+    assert words in err[0] and "Traceback" not in r.output
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_train_setting_goes_into_the_model_and_depth_uses_it(runner, synth_dir, tmp_path):
+    from make3d.io.depthmaps import read_planes
+
+    out = tmp_path / "m.npz"
+    with one_blas_thread():
+        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
+                                "--no-pointwise", "--setting", "sp_k=100", "--setting",
+                                "sp_min_size=50", "--setting", "work_long=128",
+                                "--setting", "work_short=96"])
+    assert r.exit_code == 0, r.output
+    model = load_model(out)
+    s = model.settings
+    assert s["sp_k"] == 100.0 and s["sp_min_size"] == 50 and isinstance(s["sp_min_size"], int)
+    assert (s["work_long"], s["work_short"]) == (128, 96)
+    assert s["sp_sigma"] == 0.5  # the others keep their defaults
+    cmd = model.meta["command"]
+    for item in ("sp_k=100", "sp_min_size=50", "work_long=128", "work_short=96"):
+        assert f"--setting {item}" in cmd
+    # `make3d depth` takes the settings from the model: a 128x96 working copy of 160x120
+    photo = tmp_path / "p.png"
+    Image.fromarray((synthetic_photo(W, H, seed=5) * 255).astype(np.uint8)).save(photo)
+    r = runner.invoke(cli, ["depth", str(photo), "--model", str(out), "--out",
+                            str(tmp_path / "o"), "--no-preview"])
+    assert r.exit_code == 0, r.output
+    assert read_planes(tmp_path / "o" / "p.planes.npz").labels.shape == (96, 128)
+    # the default model's working copy is the photo itself (160x120 < 640x480)
+    r = runner.invoke(cli, ["depth", str(photo), "--out", str(tmp_path / "d"), "--no-preview"])
+    assert r.exit_code == 0, r.output
+    assert read_planes(tmp_path / "d" / "p.planes.npz").labels.shape == (H, W)
+
+
+def test_ablation_bench_bad_setting_exits_2(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "depth_ablation.py"),
+                        str(tmp_path), "--setting", "sp_kk=100"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and "unknown setting 'sp_kk'" in err[0] and r.stdout == ""
+
+
+@pytest.mark.slow
+def test_ablation_bench_uses_the_settings(synth_dir, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("depth_ablation",
+                                                  ROOT / "bench" / "depth_ablation.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    counts = {}
+    with one_blas_thread():
+        for k in (20.0, 400.0):
+            bench.main([f"synth:{synth_dir}"], n_folds=2, as_json=True, pointwise=False,
+                       max_points=500, overrides={"sp_k": k, "sp_min_size": 20})
+            out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+            assert out["settings"] == {"sp_k": k, "sp_min_size": 20}
+            assert out["photos"] == len(SCENES) and "full PP-MRF" in out["rows"]
+            counts[k] = out["superpixels_mean"]
+    assert counts[20.0] > counts[400.0] > 0  # a larger k merges more: fewer superpixels

@@ -75,8 +75,10 @@ def _pointwise_rows(args):
 
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
-                  max_points=4000, balance=False):
+                  max_points=4000, balance=False, overrides=None):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
+    from make3d.core.model import format_setting
+
     parts = ["make3d"] + (["--seed", str(seed)] if seed else []) + ["train", *datasets,
                                                                      "--out", out_path]
     if not pointwise:
@@ -89,6 +91,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
         parts += ["--max-points", str(max_points)]
     if balance:
         parts.append("--balance")
+    for key, value in (overrides or {}).items():
+        parts += ["--setting", format_setting(key, value)]
     if jobs != 1:
         parts += ["--jobs", str(jobs)]
     return " ".join(shlex.quote(str(a)) for a in parts)
@@ -108,28 +112,38 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Training points drawn per image (memory: about 4 kB a point).")
 @click.option("--balance", is_flag=True,
               help="Give each DATASET the same total weight, however many images it has.")
+@click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
+              help="Change a pipeline setting (repeatable), e.g. sp_k=100; the model keeps it "
+                   "and `make3d depth` uses it. Keys: make3d.core.model.DEFAULT_SETTINGS.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing model file.")
 @jobs_opt
 @click.pass_context
 def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, balance,
-          overwrite, jobs):
+          setting_items, overwrite, jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
     Example:
       make3d train middlebury:../shared/data/stereo/middlebury2014Q \\
                    rgbd:../shared/data/rgbd --out model.npz
+      make3d train ../shared/data --out model.npz --setting sp_k=100 \\
+                   --setting work_long=1200 --setting work_short=900
     """
     import os
 
-    from make3d.core.model import DEFAULT_SETTINGS
+    from make3d.core.model import DEFAULT_SETTINGS, parse_settings
     from make3d.core.training import train_depth_model
     from make3d.io.datasets import open_dataset
     from make3d.io.models import save_model
 
+    try:
+        overrides = parse_settings(setting_items)
+    except Make3DError as exc:  # a usage error: one line, exit status 2
+        fail(f"--setting: {exc}")
+        sys.exit(2)
     if os.path.exists(out_path) and not overwrite:
         raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
-    settings = dict(DEFAULT_SETTINGS)
+    settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
     jobs_list, names, skipped = [], [], []
     for spec in datasets:
@@ -167,7 +181,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
-                                     exclude_scene, jobs, max_points, balance)}
+                                     exclude_scene, jobs, max_points, balance, overrides)}
     weights = None
     if balance:  # each dataset the same total weight, in units of images
         weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]

@@ -1,5 +1,6 @@
 """The learned depth model: parameters of the plane MRF (and the point-wise MRF)."""
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -9,8 +10,9 @@ from make3d.errors import InvalidInputError
 #: Defaults of the inference pipeline; a model stores the values it was trained
 #: with in ``settings`` and inference uses those.
 DEFAULT_SETTINGS = {
-    # working copy of the photo: long side <= 640 px (the 1200x900 cap of the
-    # original code is allowed with --work-size; 640 is where the speed goal is set)
+    # working copy of the photo: at most 640x480 px, where the speed goal is set (the
+    # original code's ~1200x900 cap: `make3d train --setting work_long=1200 --setting
+    # work_short=900`; see make3d/models/README.md, "Superpixel settings")
     "work_long": 640,
     "work_short": 480,
     # superpixels (Felzenszwalb-Huttenlocher, as the original code)
@@ -28,6 +30,82 @@ DEFAULT_SETTINGS = {
     "min_depth": 0.2,
     "max_depth": 80.0,
 }
+
+
+def _setting_value(key, text):
+    """``text`` as the type of ``DEFAULT_SETTINGS[key]`` (InvalidInputError if it is not)."""
+    default = DEFAULT_SETTINGS[key]
+    if isinstance(default, list):
+        try:
+            value = [float(v) for v in text.split(",")]
+        except ValueError:
+            value = None
+        if not value or not all(math.isfinite(v) and v > 0 for v in value):
+            raise InvalidInputError(f"setting {key} takes positive numbers separated by "
+                                    f"commas, such as 0.8,1.6,5, got {text!r}")
+        return value
+    if isinstance(default, int):
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < 1:
+            raise InvalidInputError(f"setting {key} takes a whole number >= 1, got {text!r}")
+        return value
+    try:
+        value = float(text)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value) or value < 0:
+        raise InvalidInputError(f"setting {key} takes a finite number >= 0, got {text!r}")
+    return value
+
+
+def parse_settings(items):
+    """Pipeline settings from ``KEY=VALUE`` strings, checked against :data:`DEFAULT_SETTINGS`.
+
+    Parameters
+    ----------
+    items : iterable of str
+        ``KEY=VALUE`` pairs such as ``"sp_k=100"``; a list setting (``sp_scales``) takes
+        numbers separated by commas. A key given twice keeps its last value.
+
+    Returns
+    -------
+    dict
+        The overrides only, in the order first given, each of its default's type (int,
+        float or list of float).
+
+    Raises
+    ------
+    InvalidInputError
+        For a pair without ``=``, an unknown key, or a value of the wrong type or range.
+    """
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key, text = key.strip(), text.strip()
+        if not sep or not key:
+            raise InvalidInputError(f"expected KEY=VALUE such as sp_k=100, got {item!r}")
+        if key not in DEFAULT_SETTINGS:
+            raise InvalidInputError(f"unknown setting {key!r}; known: "
+                                    f"{', '.join(sorted(DEFAULT_SETTINGS))}")
+        out[key] = _setting_value(key, text)
+    lo, hi = ({**DEFAULT_SETTINGS, **out}[k] for k in ("min_depth", "max_depth"))
+    if not 0 < lo < hi:
+        raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
+                                f" and max_depth={hi:g}")
+    return out
+
+
+def format_setting(key, value):
+    """``KEY=VALUE`` text that :func:`parse_settings` reads back to ``value``."""
+    def num(v):  # short where that is exact: 100, not 100.0
+        return f"{v:g}" if isinstance(v, float) and float(f"{v:g}") == v else repr(v)
+
+    if isinstance(value, (list, tuple)):
+        return f"{key}={','.join(num(v) for v in value)}"
+    return f"{key}={num(value)}"
 
 
 @dataclass
