@@ -53,19 +53,22 @@ def time_formats(planes_path, runs, out):
     """Median seconds of read + texture + build + write, per format, and the file sizes."""
     import numpy as np
 
+    from make3d.cli.mesh import load_input
     from make3d.core.mesh import build_mesh
-    from make3d.io.depthmaps import read_planes
-    from make3d.io.meshes import texture_for_planes, write_mesh
+    from make3d.io.meshes import write_mesh
 
     rows = {}
     for fmt in ("glb", "gltf", "obj", "ply", "wrl"):
         stages = []
         for i in range(runs + 1):  # the first run warms up imports and caches
             t0 = time.perf_counter()
-            pl = read_planes(planes_path)
-            tex, _ = texture_for_planes(planes_path, pl)
+            d = load_input(planes_path)         # plane file, texture, the MRF's edges and y
+            tex = d["texture"]
             t1 = time.perf_counter()
-            mesh = build_mesh(pl.labels, pl.alpha, pl.intrinsics, sky="backdrop")
+            # the defaults of `make3d mesh` (gap and y tests, backdrop sky)
+            mesh = build_mesh(d["labels"], d["alpha"], d["intrinsics"], sky="backdrop",
+                              edges=d["edges"], y=d["y"], min_depth=d["min_depth"],
+                              max_depth=d["max_depth"])
             t2 = time.perf_counter()
             files = write_mesh(out / f"mesh.{fmt}", mesh, tex)
             t3 = time.perf_counter()
