@@ -222,3 +222,23 @@ def test_stereo_weight_learned_on_synthetic_pairs(tmp_path):
     assert f in errors and errors[f] == min(errors.values())
     # stereo of a rendered pair is good: trusting it more helps
     assert errors[8.0] < errors[1.0]
+
+
+def test_train_learns_the_stereo_weight_from_stereo_pairs(tmp_path, runner):
+    from make3d.core.pointwise import PointwiseModel
+    from make3d.core.stereo import STEREO_WEIGHT_GRID
+    from make3d.io.models import load_model
+
+    data = tmp_path / "pairs"
+    generate(data, 2, SynthOptions("outdoor", 160, 120, stereo_baseline_m=0.3))
+    generate(tmp_path / "mono", 1, SynthOptions("outdoor", 160, 120))
+    out = tmp_path / "m.npz"
+    r = runner.invoke(cli, ["train", f"synth:{data}", f"synth:{tmp_path / 'mono'}",
+                            "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "learned on 2 stereo pairs" in r.stderr
+    m = load_model(out)
+    sw = m.meta["stereo_weight"]
+    assert sw["pairs"] == 2 and sw["factor"] in STEREO_WEIGHT_GRID
+    assert set(sw["log10_by_factor"]) == {str(g) for g in STEREO_WEIGHT_GRID}
+    assert PointwiseModel.from_arrays(m.pointwise).stereo_weight == sw["factor"]
