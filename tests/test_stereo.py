@@ -273,6 +273,18 @@ def test_disparity_out_of_range(motorcycle):
         st.disparity_range(100, min_disparity=30, max_disparity=10)
 
 
+def test_ndisp_of_the_image_width_is_no_bound(motorcycle):
+    """ETH3D's calib.txt says ndisp = width: the range then comes from the features."""
+    from dataclasses import replace
+
+    left, right, gt, calib = motorcycle
+    W = gt.shape[1]
+    eth = st.estimate_stereo_depth(left, right, replace(calib, ndisp=W), fusion="none")
+    free = st.estimate_stereo_depth(left, right, replace_ndisp(calib), fusion="none")
+    np.testing.assert_array_equal(eth.disparity, free.disparity)
+    assert np.nanmedian(np.abs(eth.disparity - gt)) < 1.0
+
+
 def replace_ndisp(calib):
     from dataclasses import replace
     return replace(calib, ndisp=None)

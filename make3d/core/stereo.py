@@ -71,8 +71,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "StereoCalib",
            "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
-           "feature_disparities", "disparity_range", "match_sad", "match_sgbm", "opencv_sgbm",
-           "match", "fill_holes", "occlusion_holes", "disparity_to_depth", "depth_to_disparity",
+           "feature_disparities", "disparity_range", "calib_search_limits", "match_sad",
+           "match_sgbm", "opencv_sgbm", "match", "fill_holes", "occlusion_holes", "disparity_to_depth", "depth_to_disparity",
            "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
            "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth",
            "STEREO_WEIGHT_GRID", "STEREO_WEIGHT_MAX_PAIRS", "FusionCase", "fusion_case",
@@ -536,6 +536,46 @@ def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
                 f"{side} the search range {lo}..{hi} px (features span "
                 f"{np.percentile(dx, 1):.0f}..{np.percentile(dx, 99):.0f} px); {fix}")
     return lo, num
+
+
+def calib_search_limits(calib, width, min_disparity=None, max_disparity=None):
+    """The disparity limits a pair's calibration gives, where the caller gave none.
+
+    Middlebury's ``ndisp`` is a real bound on the scene's disparities: it
+    becomes ``max_disparity`` (and 0 the minimum).  ETH3D writes the same
+    format with ``ndisp`` = the image width, which bounds nothing and leaves
+    no room to match: such a value (one whose search would not fit in the
+    image, see :func:`disparity_range`) is ignored and the range comes from
+    the matched features instead.
+
+    Parameters
+    ----------
+    calib : StereoCalib
+    width : int
+        Image width.
+    min_disparity, max_disparity : float or None
+        The caller's limits (kept when given).
+
+    Returns
+    -------
+    (min_disparity, max_disparity) : float or None each
+
+    Examples
+    --------
+    >>> c = StereoCalib.from_focal_baseline(500.0, 0.1, 640, 480)
+    >>> calib_search_limits(replace(c, ndisp=100), 640)
+    (0, 100.0)
+    >>> calib_search_limits(replace(c, ndisp=640), 640)      # ETH3D: ndisp = width
+    (None, None)
+    """
+    if max_disparity is None and calib.ndisp:
+        lo = 0 if min_disparity is None else int(math.floor(min_disparity))
+        if lo + 16 * math.ceil((calib.ndisp - lo) / 16) < width - 8:
+            return (0 if min_disparity is None else min_disparity), float(calib.ndisp)
+        log.info("the calibration's ndisp=%g does not fit a %d px wide image (ETH3D writes "
+                 "the width); taking the disparity range from matched features", calib.ndisp,
+                 width)
+    return min_disparity, max_disparity
 
 
 # --------------------------------------------------------------------------- matching
@@ -1373,10 +1413,8 @@ def fusion_case(left, right, calib, true_depth, grid_shape, *, settings, backend
 
     L, R = check_pair(left, right)
     H, W = L.shape
-    if max_disparity is None:
-        max_disparity = calib.ndisp
-    lo, num = disparity_range(W, check_rectified(L, R)["dx"],
-                              min_disparity=0 if max_disparity else min_disparity,
+    min_disparity, max_disparity = calib_search_limits(calib, W, min_disparity, max_disparity)
+    lo, num = disparity_range(W, check_rectified(L, R)["dx"], min_disparity=min_disparity,
                               max_disparity=max_disparity)
     m = match(left, right, backend, lo, num)
     intr = calib.intrinsics
@@ -1536,8 +1574,9 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         Stereo + mono in the plane-parameter MRF (default), in the point-wise
         Laplacian MRF (Eq. 3.2), or stereo alone (NaN where unmatched).
     min_disparity, max_disparity : float, optional
-        Search range in pixels; default: from ``calib.ndisp`` if set, else
-        from matched image features.
+        Search range in pixels; default: from ``calib.ndisp`` if set and
+        smaller than the image (:func:`calib_search_limits`), else from
+        matched image features.
     sigma_g : float
         Disparity standard deviation in pixels (seed: 0.2).
     keep_px : float or None
@@ -1606,10 +1645,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         found = check_rectified(L, R)
         dx = found.pop("dx")
         info = found
-    if max_disparity is None and calib.ndisp:
-        max_disparity = float(calib.ndisp)
-        if min_disparity is None:
-            min_disparity = 0
+    min_disparity, max_disparity = calib_search_limits(calib, W, min_disparity, max_disparity)
     lo, num = disparity_range(W, dx, min_disparity=min_disparity, max_disparity=max_disparity)
     timings["checks"] = time.perf_counter() - t0
     if callback is not None:
