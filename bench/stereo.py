@@ -170,26 +170,20 @@ def fold_stereo_weights(train_specs, fold_of, models, n_folds):
     metric stereo pairs and outside the fold (all of them with one fold). Sets
     ``model.pointwise["stereo_weight"]``; returns one dict per fold (factor, pairs, errors).
     """
-    from make3d.core.camera import range_to_z
     from make3d.core.pointwise import PointwiseModel
-    from make3d.core.stereo import (STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, fusion_case,
-                                    spread_subset)
-    from make3d.io.datasets import open_dataset, stereo_pair
+    from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, spread_subset
+    from make3d.io.datasets import open_dataset, stereo_training_case
 
     t0 = time.perf_counter()
     grid = PointwiseModel.from_arrays(models[0].pointwise).grid_shape
-    cases = {}   # (spec, index) -> (scene, FusionCase), built when first needed
+    cases = {}   # (spec, index) -> FusionCase or None, built when first needed
     samples = [(spec, i, scene) for spec in train_specs
                for i, scene in enumerate(open_dataset(spec).scenes)]
 
     def case(spec, i, scene):
         if (spec, i) not in cases:
-            s = open_dataset(spec)[i]
-            pair = stereo_pair(s) if s.depth is not None else None
-            z = None if pair is None else (
-                s.depth if s.depth_kind == "z" else range_to_z(s.depth, s.intrinsics))
-            cases[spec, i] = None if pair is None else fusion_case(
-                *pair, z, grid, settings=models[0].settings)
+            cases[spec, i] = stereo_training_case(open_dataset(spec)[i], grid,
+                                                  models[0].settings)
         return cases[spec, i]
 
     out = []

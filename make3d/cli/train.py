@@ -43,18 +43,10 @@ def _has_stereo(args):
 def _stereo_case(args):
     """Eq. 3.2 terms of a training sample that is a metric stereo pair, else None."""
     spec, index, settings, grid_shape = args
-    from make3d.core.camera import range_to_z
-    from make3d.core.stereo import fusion_case
-    from make3d.io.datasets import open_dataset, stereo_pair
+    from make3d.io.datasets import open_dataset, stereo_training_case
 
     try:
-        sample = open_dataset(spec)[index]
-        pair = stereo_pair(sample)
-        if pair is None or sample.depth is None:
-            return None
-        z = sample.depth if sample.depth_kind == "z" else range_to_z(sample.depth,
-                                                                      sample.intrinsics)
-        return fusion_case(*pair, z, grid_shape, settings=settings)
+        return stereo_training_case(open_dataset(spec)[index], grid_shape, settings)
     except Make3DError:
         return None
 

@@ -90,6 +90,7 @@ __all__ = [
     "DATASET_KINDS", "open_dataset", "read_middlebury_calib", "read_kitti_calib",
     "write_synth_sample", "write_synth_index", "split_by_scene", "leave_scene_out",
     "SYNTH_FORMAT", "SYNTH_VERSION", "stereo_pair", "has_stereo_pair",
+    "stereo_training_case",
 ]
 
 SYNTH_FORMAT = "make3d-synth"
@@ -1700,6 +1701,37 @@ def stereo_pair(sample):
         raise FormatError(f"{rp}: the right view is {right.shape[1]}x{right.shape[0]}, the "
                           f"left {W}x{H}")
     return left, right, calib
+
+
+def stereo_training_case(sample, grid_shape, settings):
+    """The terms of Eq. 3.2 of a sample that is a metric stereo pair with true depth.
+
+    :func:`stereo_pair` and the true z-depth through
+    :func:`make3d.core.stereo.fusion_case`: what ``make3d train`` learns the
+    stereo weight from.
+
+    Parameters
+    ----------
+    sample : DepthSample
+    grid_shape : tuple of int
+        The point-wise model's patch grid.
+    settings : dict
+        Model settings.
+
+    Returns
+    -------
+    make3d.core.stereo.FusionCase or None
+        None if the sample has no pair or no true depth.
+    """
+    from make3d.core.camera import range_to_z
+    from make3d.core.stereo import fusion_case
+
+    pair = stereo_pair(sample) if sample.depth is not None else None
+    if pair is None:
+        return None
+    z = sample.depth if sample.depth_kind == "z" else range_to_z(sample.depth,
+                                                                  sample.intrinsics)
+    return fusion_case(*pair, z, grid_shape, settings=settings)
 
 
 # ---------------------------------------------------------------------------
