@@ -31,7 +31,10 @@ def _rows_of(spec, settings, max_train):
     rows = []
     t0 = time.perf_counter()
     for i in range(n):
-        rows.append(collect_scene_data(ds[i], settings, max_range=settings["max_depth"]))
+        sample = ds[i]
+        if sample.depth is None:  # e.g. a Middlebury scene without true disparity
+            continue
+        rows.append(collect_scene_data(sample, settings, max_range=settings["max_depth"]))
         print(f"\r  {spec}: features {i + 1}/{n}", end="", file=sys.stderr)
     print(f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return rows
