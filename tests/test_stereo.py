@@ -364,6 +364,92 @@ def test_parallel_and_serial_fusion_agree():
     np.testing.assert_array_equal(a.depth, b.depth)
     np.testing.assert_array_equal(a.confidence, b.confidence)
     assert np.median(np.abs(a.disparity[:, 40:] - 9)) < 0.25
+    # both ends of the range given: the rectification check runs alongside the matching
+    c = st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=32,
+                                 parallel=True)
+    d = st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=32,
+                                 parallel=False)
+    for k in ("depth", "disparity", "confidence", "sigma", "source", "alpha"):
+        np.testing.assert_array_equal(getattr(c, k), getattr(d, k))
+    assert c.rectification == d.rectification
+
+
+def test_fused_path_still_refuses_bad_pairs(motorcycle):
+    """The rectification and range checks that run alongside the matching still refuse."""
+    from make3d.io.models import load_model
+
+    left, right, _, calib = motorcycle
+    model = load_model()
+    moved = cv2.warpAffine(right, np.float32([[1, 0, 0], [0, 1, 9]]),
+                           (right.shape[1], right.shape[0]))
+    with pytest.raises(InvalidInputError, match=r"not rectified.*px apart vert"):
+        st.estimate_stereo_depth(left, moved, calib, model)       # ndisp: range known
+    with pytest.raises(InvalidInputError, match="disparity out of range.*raise the maximum"):
+        st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=20)
+
+
+def _occlusion_holes_reference(disparity, jump=3.0):
+    """occlusion_holes as numpy row scans (the implementation before the numba kernel)."""
+    d = np.asarray(disparity, dtype=np.float32)
+    H, W = d.shape
+    ok = np.isfinite(d)
+    cols = np.broadcast_to(np.arange(W), (H, W))
+    li = np.maximum.accumulate(np.where(ok, cols, -1), axis=1)
+    ri = np.minimum.accumulate(np.where(ok, cols, W)[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(H)[:, None]
+    lv = np.where(li >= 0, d[rows, np.clip(li, 0, W - 1)], np.nan)
+    rv = np.where(ri < W, d[rows, np.clip(ri, 0, W - 1)], np.nan)
+    with np.errstate(invalid="ignore"):
+        mask = ~ok & (rv > lv + jump) & (ri - cols <= rv - lv + 1)
+    return mask, np.where(mask, lv, np.nan).astype(np.float32)
+
+
+def test_occlusion_holes_match_the_row_scans():
+    rng = np.random.default_rng(1729)
+    for trial in range(60):
+        H, W = (int(v) for v in rng.integers(1, 40, 2))
+        d = rng.uniform(-5, 40, (H, W)).astype(np.float32)
+        d[rng.random((H, W)) < rng.uniform(0, 0.9)] = np.nan
+        if trial % 10 == 0:
+            d[:] = np.nan
+        jump = float(rng.choice([3.0, 0.5, 2.7]))
+        mask, bg = st.occlusion_holes(d, jump)
+        ref_mask, ref_bg = _occlusion_holes_reference(d, jump)
+        np.testing.assert_array_equal(mask, ref_mask)
+        np.testing.assert_array_equal(bg, ref_bg)
+
+
+def test_merge_in_the_holes_equals_the_whole_image_merge():
+    """fuse_plane evaluates the planes only in the holes: the same maps as on every pixel."""
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.core.depth import planes_to_depth
+
+    rng = np.random.default_rng(4)
+    H, W, K = 37, 53, 9
+    calib = st.StereoCalib(60.0, 61.0, 25.3, 17.9, 0.2, W, H, doffs=0.0)
+    intr = calib.intrinsics
+    work = CameraIntrinsics(30.0, 30.5, 12.4, 8.7, 26, 18)
+    labels = rng.integers(0, K, (18, 26)).astype(np.int32)
+    alpha = np.c_[rng.normal(0, 0.05, (K, 2)), rng.uniform(0.02, 0.5, K)]
+    alpha[0] = [0.0, 0.0, -0.1]               # a plane behind the camera
+    disp = rng.uniform(-3, 30, (H, W)).astype(np.float32)   # some with g + doffs <= 0
+    disp[rng.random((H, W)) < 0.3] = np.nan
+    sig = np.where(np.isfinite(disp), 0.01, np.nan).astype(np.float32)
+    sp_sigma = rng.uniform(0.01, 0.3, K)
+    s = {"min_depth": 0.2, "max_depth": 80.0}
+    full = cv2.resize(labels, (W, H), interpolation=cv2.INTER_NEAREST)
+    for occlusion in (True, False):
+        z_plane = planes_to_depth(labels, alpha, work, intr, s)
+        g_plane = st.depth_to_disparity(z_plane, calib)
+        ref = st._merge(disp, sig, g_plane, sp_sigma[full].astype(np.float32), None, occlusion)
+        ref_depth = st.disparity_to_depth(ref[0], calib)
+        bad = ~np.isfinite(ref_depth)
+        assert bad.any()
+        ref_depth[bad] = z_plane[bad]
+        got = st._merge_holes(disp, sig, full, alpha, sp_sigma, calib, s, occlusion)
+        for a, b in zip(got, ref + (ref_depth,)):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
 
 
 def _constant_pointwise_model(log_depth=1.0):

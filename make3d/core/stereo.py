@@ -62,6 +62,7 @@ import math
 import time
 
 import cv2
+from numba import njit
 import numpy as np
 
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
@@ -965,20 +966,6 @@ def _resize_nearest(a, w, h):
     return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
 
 
-def _row_neighbours(disparity):
-    """Nearest valid disparity to the left and to the right of every pixel (NaN if none)."""
-    d = np.asarray(disparity, dtype=np.float32)
-    H, W = d.shape
-    ok = np.isfinite(d)
-    cols = np.broadcast_to(np.arange(W), (H, W))
-    li = np.maximum.accumulate(np.where(ok, cols, -1), axis=1)
-    ri = np.minimum.accumulate(np.where(ok, cols, W)[:, ::-1], axis=1)[:, ::-1]
-    rows = np.arange(H)[:, None]
-    lv = np.where(li >= 0, d[rows, np.clip(li, 0, W - 1)], np.nan)
-    rv = np.where(ri < W, d[rows, np.clip(ri, 0, W - 1)], np.nan)
-    return lv, rv, ri - cols
-
-
 def occlusion_holes(disparity, jump=3.0):
     """Unmatched pixels explained by occlusion, and the background disparity they take.
 
@@ -1002,10 +989,40 @@ def occlusion_holes(disparity, jump=3.0):
     >>> m.astype(int).tolist(), float(bg[0, 2])
     ([[0, 0, 1, 1, 1, 1, 1, 0]], 2.0)
     """
-    lv, rv, to_edge = _row_neighbours(disparity)
-    with np.errstate(invalid="ignore"):
-        mask = ~np.isfinite(disparity) & (rv > lv + jump) & (to_edge <= rv - lv + 1)
-    return mask, np.where(mask, lv, np.nan).astype(np.float32)
+    d = np.ascontiguousarray(disparity, dtype=np.float32)
+    mask = np.zeros(d.shape, bool)
+    background = np.full(d.shape, np.nan, np.float32)
+    _occlusion_rows(d, np.float32(jump), mask, background)
+    return mask, background
+
+
+@njit(cache=True, nogil=True)
+def _occlusion_rows(d, jump, mask, background):
+    """:func:`occlusion_holes` in one pass per row (float32 arithmetic, as numpy's)."""
+    H, W = d.shape
+    for i in range(H):
+        row = d[i]
+        # nearest valid disparity to the right (and its column), filled from the right
+        rv = np.float32(np.nan)
+        ri = W
+        right = np.empty(W, np.float32)
+        right_at = np.empty(W, np.int64)
+        for j in range(W - 1, -1, -1):
+            if np.isfinite(row[j]):
+                rv = row[j]
+                ri = j
+            right[j] = rv
+            right_at[j] = ri
+        lv = np.float32(np.nan)
+        for j in range(W):
+            v = row[j]
+            if np.isfinite(v):
+                lv = v
+                continue
+            r = right[j]
+            if r > lv + jump and right_at[j] - j <= r - lv + np.float32(1.0):
+                mask[i, j] = True
+                background[i, j] = lv
 
 
 def _merge(stereo_disp, stereo_sigma, fused_disp, fused_sigma, keep_px, occlusion=True):
@@ -1022,6 +1039,71 @@ def _merge(stereo_disp, stereo_sigma, fused_disp, fused_sigma, keep_px, occlusio
     sigma = np.where(keep, stereo_sigma, fused_sigma).astype(np.float32)
     source = np.where(keep, 1, np.where(occ, 3, np.where(np.isfinite(fused_disp), 2, 0)))
     return disp, sigma, source.astype(np.uint8)
+
+
+def _merge_holes(stereo_disp, stereo_sigma, full_labels, alpha, sp_sigma, calib, settings,
+                 occlusion=True):
+    """:func:`_merge` (``keep_px=None``) of the plane MRF's surface, and the depth.
+
+    Every stereo match is kept, so the planes' depth and disparity are computed
+    only where they are used (the holes that are not occlusions, and the
+    pixels whose merged disparity has no depth), with the arithmetic of
+    :func:`make3d.core.depth.planes_to_depth` and :func:`depth_to_disparity`:
+    the result is the same as evaluating them on the whole image.
+
+    Returns
+    -------
+    disparity, sigma : ndarray of shape (H, W), float32
+    source : ndarray of shape (H, W), uint8
+    depth : ndarray of shape (H, W), float32
+    """
+    disp = np.asarray(stereo_disp).astype(np.float32)
+    H, W = disp.shape
+    keep = np.isfinite(disp)
+    occ, bg = occlusion_holes(disp)
+    if not occlusion:
+        occ[:] = False
+    hole = np.flatnonzero(~keep)
+    occ_h = occ.ravel()[hole]
+    lab = full_labels.ravel()
+    fill = hole[~occ_h]
+    g_fill = depth_to_disparity(_plane_depth_at(fill, lab, alpha, calib, settings), calib)
+    flat = disp.reshape(-1)
+    flat[hole[occ_h]] = bg.ravel()[hole[occ_h]]
+    flat[fill] = g_fill
+    sigma = np.asarray(stereo_sigma).astype(np.float32)
+    sigma.reshape(-1)[hole] = sp_sigma[lab[hole]].astype(np.float32)
+    source = keep.astype(np.uint8)
+    src = source.reshape(-1)
+    src[hole[occ_h]] = 3
+    src[fill] = np.where(np.isfinite(g_fill), 2, 0)
+    depth = disparity_to_depth(disp, calib)
+    bad = np.flatnonzero(~np.isfinite(depth))
+    if bad.size:  # planes past infinity in disparity: keep the plane depth
+        depth.reshape(-1)[bad] = _plane_depth_at(bad, lab, alpha, calib, settings)
+    return disp, sigma, source, depth
+
+
+def _plane_depth_at(index, labels, alpha, calib, settings):
+    """``planes_to_depth(...).ravel()[index]`` for the flat pixel indices ``index``
+    of the full-resolution ``labels`` (the same float32 arithmetic, on those pixels only)."""
+    H, W = calib.height, calib.width
+    rows, cols = np.divmod(index, W)
+    lab = labels[index]
+    a = np.asarray(alpha, dtype=np.float64).astype(np.float32)
+    x32 = ((np.arange(W, dtype=np.float64) - calib.cx) / calib.fx).astype(np.float32)
+    y32 = ((np.arange(H, dtype=np.float64) - calib.cy) / calib.fy).astype(np.float32)
+    li = np.clip(lab, 0, None)
+    denom = a[:, 0][li] * x32[cols]
+    denom += a[:, 1][li] * y32[rows]
+    denom += a[:, 2][li]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.float32(1.0) / denom
+    z[(lab < 0) | ~(z > 0) | ~np.isfinite(z)] = np.nan
+    bad = ~np.isfinite(z)
+    z = np.clip(z, settings["min_depth"], settings["max_depth"])
+    z[bad] = settings["max_depth"]
+    return z.astype(np.float32)
 
 
 def _stereo_sigma(match_, calib, sigma_g):
@@ -1061,7 +1143,8 @@ def _robust_planes(sp_, rays, z, w, K, iters=5, min_points=6):
 
 def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, stride=3,
                max_points=None, aggregate=False, mono_weight=1.0, occlusion_fill=True,
-               solver="fast", tol=1e-3, settings=None, scene=None, callback=None):
+               solver="fast", tol=1e-3, settings=None, scene=None, mono_mrf=None,
+               callback=None):
     """Stereo + mono in the plane-parameter MRF: stereo as extra fractional data terms.
 
     Every ``stride``-th working-copy pixel with a stereo match adds
@@ -1112,6 +1195,8 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     scene : make3d.core.depth.SceneData, optional
         ``analyse_image(image, calib.intrinsics, settings)`` if already
         computed (e.g. in parallel with the matching).
+    mono_mrf : tuple, optional
+        ``build_plane_mrf(scene, model)`` of that scene if already computed.
     callback : callable, optional
         ``callback(stage_name)``.
 
@@ -1121,7 +1206,7 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     """
     from make3d.core.depth import (analyse_image, build_plane_mrf, planes_to_depth,
                                    upsample_labels)
-    from make3d.core.mrf_plane import add_data_terms, solve_plane_mrf
+    from make3d.core.mrf_plane import PlaneMRF, solve_plane_mrf
 
     intr = calib.intrinsics
     s = dict(model.settings)
@@ -1175,18 +1260,22 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     else:
         pts = (sp_, pixel_rays(wk, rr, cc), z_s, weight)
 
-    mrf, y = build_plane_mrf(scene, model)
+    mrf, y = build_plane_mrf(scene, model) if mono_mrf is None else mono_mrf
     # the monocular scale, aligned to the stereo's on the matched sample points
     at = rng_w[np.asarray(scene.pts_rows, np.int64), np.asarray(scene.pts_cols, np.int64)]
     m = np.isfinite(at) & (at > 0)
     scale = 1.0
+    data_dhat, pair_dhat, data_weight = mrf.data_dhat, mrf.pair_dhat, mrf.data_weight
     if m.sum() >= 20:
         scale = float(np.exp(np.median(np.log(at[m] / mrf.data_dhat[m]))))
-        mrf = replace(mrf, data_dhat=mrf.data_dhat * scale, pair_dhat=mrf.pair_dhat * scale)
+        data_dhat, pair_dhat = data_dhat * scale, pair_dhat * scale
     if mono_weight != 1.0:
-        mrf = replace(mrf, data_weight=mrf.data_weight * mono_weight)
-    if len(pts[0]):
-        mrf = add_data_terms(mrf, *pts)
+        data_weight = data_weight * mono_weight
+    # one PlaneMRF (one validation pass) with the stereo points appended to the data terms
+    mrf = PlaneMRF(mrf.n_planes, np.concatenate([mrf.data_plane, pts[0]]),
+                   np.vstack([mrf.data_ray, pts[1]]), np.concatenate([data_dhat, pts[2]]),
+                   np.concatenate([data_weight, pts[3]]), mrf.pair_i, mrf.pair_j,
+                   mrf.pair_ray_i, mrf.pair_ray_j, pair_dhat, mrf.pair_weight)
     timings["mrf_build"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = solve_plane_mrf(mrf, solver=solver, tol=tol)
@@ -1194,8 +1283,6 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     if callback is not None:
         callback("map")
     t0 = time.perf_counter()
-    z_plane = planes_to_depth(labels, res.alpha, wk, intr, s)
-    g_plane = depth_to_disparity(z_plane, calib)
     # spread of each superpixel's stereo about its plane: the fused surface's error there
     plane_rng = 1.0 / np.maximum(np.einsum("ij,ij->i", pixel_rays(wk, rr, cc),
                                            res.alpha[sp_]), 1e-9)
@@ -1204,13 +1291,21 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     mean_sig = np.bincount(sp_, lam * math.sqrt(2.0), minlength=K) / n1
     sp_sigma = np.where(n_sp >= 3, np.maximum(resid, mean_sig), MONO_LAMBDA)
     full_labels = upsample_labels(labels, intr.width, intr.height)
-    fused_sigma = sp_sigma[full_labels].astype(np.float32)
-    disp, sigma, source = _merge(match_.disparity, stereo_sigma, g_plane, fused_sigma,
-                                 keep_px, occlusion_fill)
-    depth = disparity_to_depth(disp, calib)
-    bad = ~np.isfinite(depth)
-    if bad.any():  # planes past infinity in disparity: keep the plane depth
-        depth[bad] = z_plane[bad]
+    if keep_px is None and len(res.alpha):
+        # every stereo match is kept: the planes are needed only in the holes
+        disp, sigma, source, depth = _merge_holes(match_.disparity, stereo_sigma, full_labels,
+                                                  res.alpha, sp_sigma, calib, s,
+                                                  occlusion_fill)
+    else:
+        z_plane = planes_to_depth(labels, res.alpha, wk, intr, s)
+        g_plane = depth_to_disparity(z_plane, calib)
+        fused_sigma = sp_sigma[full_labels].astype(np.float32)
+        disp, sigma, source = _merge(match_.disparity, stereo_sigma, g_plane, fused_sigma,
+                                     keep_px, occlusion_fill)
+        depth = disparity_to_depth(disp, calib)
+        bad = ~np.isfinite(depth)
+        if bad.any():  # planes past infinity in disparity: keep the plane depth
+            depth[bad] = z_plane[bad]
     timings["merge"] = time.perf_counter() - t0
     return StereoResult(depth=depth, disparity=disp, confidence=_confidence(sigma),
                         sigma=sigma, source=source, stereo=match_, calib=calib,
@@ -1598,7 +1693,9 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         ``aggregate``, ``mono_weight``, ``occlusion_fill``, ``tol``).
     parallel : bool
         With the plane fusion, match in a second thread while the monocular
-        analysis runs (both release the GIL; the result is the same).
+        analysis (and, when the calibration or the caller gives both ends of
+        the search range, the rectification check) runs: both release the
+        GIL; the result is the same.
     callback : callable, optional
         ``callback(stage_name)`` after each stage.
 
@@ -1614,6 +1711,12 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         is unknown, or a fusion needs a model and none is given.
     SolverError
         If the MRF solve fails.
+
+    Notes
+    -----
+    The call runs with one BLAS thread (``threadpoolctl.threadpool_limits(1)``,
+    process-wide while it runs): the matching thread has the other core, and
+    the model's small matrix products gain nothing from threads.
 
     Examples
     --------
@@ -1632,6 +1735,22 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     if fusion != "none" and model is None:
         raise InvalidInputError(f"fusion {fusion!r} needs a monocular model; pass "
                                 f"make3d.io.models.load_model() or use fusion='none'")
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread (as make3d.core.learning's fits): the matching thread has the other
+    # core, and the matrices are small; with 2 threads OpenBLAS wakes and spins a helper
+    # thread, which on a busy machine made a 12k-term dot product take 8 ms (10 us alone).
+    with threadpool_limits(1):
+        return _stereo_depth(left, right, calib, model, backend, fusion, min_disparity,
+                             max_disparity, sigma_g, keep_px, check_rectification, solver,
+                             settings, matcher_options or {}, fusion_options or {}, parallel,
+                             callback)
+
+
+def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max_disparity,
+                  sigma_g, keep_px, check_rectification, solver, settings, matcher_options,
+                  fusion_options, parallel, callback):
+    """The body of :func:`estimate_stereo_depth` (arguments checked)."""
     timings = {}
     t0 = time.perf_counter()
     L, R = check_pair(left, right)
@@ -1642,35 +1761,61 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
             f"{W}x{H}; use the calibration of this resolution")
     info = {"matches": 0, "row_offset_px": None}
     dx = None
-    if check_rectification:
+    min_disparity, max_disparity = calib_search_limits(calib, W, min_disparity, max_disparity)
+    overlap = fusion == "plane" and parallel
+    # with both limits known the search range does not depend on the features: the
+    # rectification check (ORB features) then runs alongside the matching
+    defer = check_rectification and overlap and min_disparity is not None \
+        and max_disparity is not None
+    if check_rectification and not defer:
         found = check_rectified(L, R)
         dx = found.pop("dx")
         info = found
-    min_disparity, max_disparity = calib_search_limits(calib, W, min_disparity, max_disparity)
     lo, num = disparity_range(W, dx, min_disparity=min_disparity, max_disparity=max_disparity)
     timings["checks"] = time.perf_counter() - t0
-    if callback is not None:
+    if callback is not None and not defer:
         callback("checks")
     t0 = time.perf_counter()
     image = _as_rgb(left)
-    scene = None
-    if fusion == "plane" and parallel:
+    scene = mono_mrf = None
+    if overlap:
         # the matcher (OpenCV, or numpy) and the superpixels (numba, nogil) release the
-        # GIL: match in a second thread while the monocular analysis runs
+        # GIL: match in a second thread while the checks and the monocular analysis run
         from concurrent.futures import ThreadPoolExecutor
 
-        from make3d.core.depth import analyse_image
+        from make3d.core.depth import analyse_image, build_plane_mrf
 
         s = dict(model.settings)
         s.update(FUSION_SETTINGS if settings is None else settings)
+        checks = _OnceJob(check_rectified, L, R) if defer else None
+
+        def match_then_check():
+            out = match(left, right, backend, lo, num, **matcher_options)
+            if checks is not None:
+                checks.run()       # if the main thread has not started it yet
+            return out
+
         with ThreadPoolExecutor(1) as pool:
-            job = pool.submit(match, left, right, backend, lo, num, **(matcher_options or {}))
+            job = pool.submit(match_then_check)
             scene = analyse_image(image, calib.intrinsics, s, callback=callback)
+            mono_mrf = build_plane_mrf(scene, model)
+            if checks is not None:
+                # whichever thread is free first runs the check; its error comes first
+                checks.run()
+                found = checks.result()
+                dx = found.pop("dx")
+                info = found
+                # the features must agree with the range (raises as before if not)
+                disparity_range(W, dx, min_disparity=min_disparity,
+                                max_disparity=max_disparity)
+                timings["checks"] += checks.seconds
+                if callback is not None:
+                    callback("checks")
             m = job.result()
         timings["matching"] = m.seconds
         timings["matching+analysis"] = time.perf_counter() - t0
     else:
-        m = match(left, right, backend, lo, num, **(matcher_options or {}))
+        m = match(left, right, backend, lo, num, **matcher_options)
         timings["matching"] = time.perf_counter() - t0
     if callback is not None:
         callback("matching")
@@ -1683,8 +1828,8 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
                            method=f"{backend}+none")
     elif fusion == "plane":
         res = fuse_plane(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
-                         solver=solver, settings=settings, scene=scene, callback=callback,
-                         **(fusion_options or {}))
+                         solver=solver, settings=settings, scene=scene, mono_mrf=mono_mrf,
+                         callback=callback, **fusion_options)
         if scene is not None:  # its stages ran alongside the matching
             for k in scene.timings:
                 res.timings.pop(k, None)
@@ -1694,6 +1839,40 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     res.rectification = info
     res.timings = {**timings, **res.timings}
     return res
+
+
+class _OnceJob:
+    """``fn(*args)`` run once by whichever thread calls :meth:`run` first; the others wait."""
+
+    def __init__(self, fn, *args):
+        import threading
+
+        self._fn, self._args = fn, args
+        self._claim = threading.Lock()
+        self._done = threading.Event()
+        self._claimed = False
+        self._value = self._error = None
+        self.seconds = 0.0
+
+    def run(self):
+        with self._claim:
+            mine, self._claimed = not self._claimed, True
+        if not mine:
+            return
+        t0 = time.perf_counter()
+        try:
+            self._value = self._fn(*self._args)
+        except BaseException as e:  # re-raised by result(), in the caller's thread
+            self._error = e
+        finally:
+            self.seconds = time.perf_counter() - t0
+            self._done.set()
+
+    def result(self):
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def _as_rgb(image):
