@@ -316,6 +316,12 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
         the method needs parts the model lacks.
     SolverError
         If the MAP solve fails (with the solver's status).
+
+    Notes
+    -----
+    Runs with one BLAS thread (``threadpoolctl.threadpool_limits(1)``,
+    process-wide while it runs); use processes (``make3d depth --jobs``) to
+    use more cores.
     """
     if method not in METHODS:
         raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
@@ -324,11 +330,21 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     if (intrinsics.width, intrinsics.height) != (W, H):
         raise InvalidInputError(
             f"intrinsics are for {intrinsics.width}x{intrinsics.height} but the image is {W}x{H}")
-    if method != "plane":
-        return _estimate_pointwise(image, intrinsics, model, method, solver, callback)
-    if isinstance(terms, str) or not set(terms) <= set(TERMS):
+    if method == "plane" and (isinstance(terms, str) or not set(terms) <= set(TERMS)):
         raise InvalidInputError(f"terms must be a subset of {TERMS}, got {terms!r}")
+    from threadpoolctl import threadpool_limits
 
+    # One BLAS thread (as make3d.core.stereo and the model fits): the products are small, and
+    # a second OpenBLAS thread spinning for work slows them on a busy machine (0.53 against
+    # 0.65 s per 640x480 photo, 2026-12-18); with --jobs the processes have the cores.
+    with threadpool_limits(1):
+        if method != "plane":
+            return _estimate_pointwise(image, intrinsics, model, method, solver, callback)
+        return _estimate_plane(image, intrinsics, model, solver, terms, callback)
+
+
+def _estimate_plane(image, intrinsics, model, solver, terms, callback):
+    """The plane-MRF path of :func:`estimate_depth` (arguments checked)."""
     scene = analyse_image(image, intrinsics, model.settings, callback=callback)
     res, y = solve_scene(scene, model, terms=terms, solver=solver)
     if callback is not None:
@@ -339,7 +355,7 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     scene.timings["depth"] = time.perf_counter() - t0
     return DepthResult(depth=depth, intrinsics=intrinsics, labels=scene.labels,
                        alpha=res.alpha, work_intrinsics=scene.intrinsics,
-                       edges=scene.graph.edges, y=y, method=method, solver=solver,
+                       edges=scene.graph.edges, y=y, method="plane", solver=solver,
                        objective=float(res.objective), timings=scene.timings)
 
 def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
