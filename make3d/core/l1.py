@@ -229,9 +229,10 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
     row_nnz = np.diff(A.indptr)
     keep = (w > 0) & (row_nnz > 0)
     const = float(w[~keep] @ np.abs(b[~keep]))
-    Ar, br, wr = A[keep], b[keep], w[keep]
+    Ak, br, wr = A[keep], b[keep], w[keep]
+    Ar = Ak
     used = np.zeros(n, dtype=bool)
-    used[Ar.indices] = True
+    used[Ak.indices] = True
     x = np.zeros(n) if x0 is None else x0.copy()
     if nonneg:
         x = np.maximum(x, 0.0)
@@ -246,7 +247,7 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
         x[used] = xr
     else:
         iters = 0
-    objective = float(wr @ np.abs(A[keep] @ x - br)) + const if keep.any() else const
+    objective = float(wr @ np.abs(Ak @ x - br)) + const if keep.any() else const
     return L1Result(x=x, objective=objective, status="optimal", iterations=int(iters),
                     method=method, seconds=time.perf_counter() - start)
 
