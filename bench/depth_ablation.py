@@ -3,6 +3,7 @@
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
                                       [--extra-train synth:DIR ...] [--max-extra N]
                                       [--setting KEY=VALUE ...]
+                                      [--shared-penalty P|auto] [--band-penalty P|auto]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
 grouped into folds by scene (leave-scene-out: no scene is in both the training and the test
@@ -12,7 +13,13 @@ they are never tested on. --extra-weight W gives them, together, W times the wei
 real training part. --setting KEY=VALUE (repeatable, as `make3d train --setting`) changes a
 pipeline setting of make3d.core.model.DEFAULT_SETTINGS for every model, e.g. `--setting sp_k=100
 --setting sp_min_size=100 --setting work_long=1200 --setting work_short=900`; the mean number of
-superpixels per photo is printed with the table.
+superpixels per photo is printed with the table. --shared-penalty / --band-penalty set theta's
+L1 penalties (make3d.core.learning.fit_l1_bands) for every model; "auto" makes each fold choose
+them by leave-scene-out cross-validation on its own training part only
+(make3d.core.training.select_penalties, --penalty-folds inner folds), so the outer test scenes
+never take part in the choice (a nested evaluation); the choices are printed per fold.
+--nu-from held-out learns the confidences nu from cross-fitted (inner leave-scene-out)
+residuals of theta instead of its residuals on its own training points.
 
 Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, as Make3D's C2):
   row prior (no features)   theta with the bias only, per row band; no MRF terms
@@ -49,9 +56,22 @@ def scene_folds(scenes, n_folds):
     return np.array([fold_of[s] for s in scenes])
 
 
+def penalty_arg(text):
+    """A penalty on the command line: a number >= 0 or 'auto'."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0 or 'auto'")
+    return value
+
+
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000,
-         extra_weight=None, overrides=None):
+         extra_weight=None, overrides=None, penalty_folds=4, nu_from="train"):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS, format_setting
@@ -100,10 +120,15 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     methods = list(SEED_ROWS) if pointwise else list(SEED_ROWS)[:5]
     sums = {m: [] for m in methods}
     group_of = {}  # test-sum index -> data set (first part of the sample name)
+    chosen = []  # per fold: the penalties of the full model and the prior
+    test_order = []  # sample index of each test-sum entry
+    extra_groups = [f"extra:{r.name}" for r in extra_rows]
     for f in range(n_folds):
         train = [i for i in range(len(samples)) if fold[i] != f]
         test = [i for i in range(len(samples)) if fold[i] == f]
-        pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty, max_points=max_points)
+        pen = dict(shared_penalty=shared_penalty, band_penalty=band_penalty, max_points=max_points,
+                   groups=[samples[i].scene for i in train] + extra_groups,
+                   penalty_folds=penalty_folds, nu_from=nu_from)
         train_rows = [rows[i] for i in train] + extra_rows
         if extra_weight is not None and extra_rows:  # the extra set's weight, relative to real
             pen["image_weights"] = ([1.0] * len(train)
@@ -111,13 +136,20 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
                                     * len(extra_rows))
         full = train_depth_model(train_rows, settings=settings, rng=seed, **pen)
         prior_rows = [type(r)(**{**r.__dict__, "X": np.zeros_like(r.X)}) for r in train_rows]
-        prior = train_depth_model(prior_rows, settings=settings, rng=seed, **pen)
+        # the prior has no features: only its band penalty matters
+        prior = train_depth_model(prior_rows, settings=settings, rng=seed,
+                                  **{**pen, "shared_penalty": 1e-3 if shared_penalty == "auto"
+                                     else shared_penalty})
+        chosen.append({name: {k: m.meta["fit"].get(k) for k in ("shared_penalty", "band_penalty",
+                                                                "penalty_selection")}
+                       for name, m in (("full", full), ("prior", prior))})
         pm = None
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
             pw_train = [pw[i] for i in train] + extra_pw
             pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed)
         for i in test:
+            test_order.append(i)
             s, sc = samples[i], scenes[i]
             group_of[len(sums[methods[0]])] = s.name.split("/")[0]
             runs = {"row prior (no features)": (prior, ()), "row prior + MRF": (prior, TERMS),
@@ -140,8 +172,10 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
                     sums[f"point-wise {kind.capitalize()}"].append(
                         compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics,
                                          max_truth=80.0))
-        print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}",
-              file=sys.stderr)
+        print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}; "
+              f"penalties shared/band: full {chosen[-1]['full']['shared_penalty']:g}/"
+              f"{chosen[-1]['full']['band_penalty']:g}, prior "
+              f"{chosen[-1]['prior']['band_penalty']:g}", file=sys.stderr)
     table = {m: summarise(sums[m]) for m in methods}
     groups = sorted(set(group_of.values()))
     per_set = {g: {m: summarise([x for k, x in enumerate(sums[m]) if group_of[k] == g])
@@ -150,6 +184,11 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         print(json.dumps({"data": specs, "extra_train": list(extra_train),
                           "n_extra": len(extra_rows), "folds": n_folds, "photos": len(samples),
                           "settings": dict(overrides or {}),
+                          "shared_penalty": shared_penalty, "band_penalty": band_penalty,
+                          "penalties_per_fold": chosen, "nu_from": nu_from,
+                          "per_photo": {samples[i].name: {m: summarise([sums[m][k]])["log10"]
+                                                          for m in methods}
+                                        for k, i in enumerate(test_order)},
                           "superpixels_mean": float(np.mean(n_sp)),
                           "superpixels_range": [min(n_sp), max(n_sp)],
                           "rows": table, "per_dataset": per_set}))
@@ -183,10 +222,16 @@ if __name__ == "__main__":
                          "(1: as much; default: every image weighs the same)")
     ap.add_argument("--max-points", type=int, default=4000,
                     help="training points per image (as make3d train)")
-    ap.add_argument("--shared-penalty", type=float, default=1e-3,
-                    help="L1 penalty of the shared regressor (see make3d.core.learning)")
-    ap.add_argument("--band-penalty", type=float, default=1e-2,
-                    help="L1 penalty of the row-band offsets")
+    ap.add_argument("--shared-penalty", type=penalty_arg, default=1e-3,
+                    help="L1 penalty of the shared regressor (see make3d.core.learning), or "
+                         "'auto': chosen per fold by inner leave-scene-out CV")
+    ap.add_argument("--band-penalty", type=penalty_arg, default=1e-2,
+                    help="L1 penalty of the row-band offsets, or 'auto'")
+    ap.add_argument("--penalty-folds", type=int, default=4,
+                    help="inner cross-validation folds of an 'auto' penalty")
+    ap.add_argument("--nu-from", choices=["train", "held-out"], default="train",
+                    help="residuals nu learns from: theta's own training fit, or cross-fitted "
+                         "by scene (make3d.core.training.train_depth_model)")
     ap.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE",
                     help="pipeline setting (repeatable), e.g. sp_k=100; see "
                          "make3d.core.model.DEFAULT_SETTINGS")
@@ -202,4 +247,5 @@ if __name__ == "__main__":
     main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
-         extra_weight=a.extra_weight, overrides=overrides)
+         extra_weight=a.extra_weight, overrides=overrides, penalty_folds=a.penalty_folds,
+         nu_from=a.nu_from)

@@ -358,3 +358,29 @@ def test_ablation_bench_uses_the_settings(synth_dir, capsys):
             assert out["photos"] == len(SCENES) and "full PP-MRF" in out["rows"]
             counts[k] = out["superpixels_mean"]
     assert counts[20.0] > counts[400.0] > 0  # a larger k merges more: fewer superpixels
+
+
+@pytest.mark.slow
+def test_train_auto_penalty_chooses_by_scene_cv_and_records_it(runner, synth_dir, tmp_path):
+    out = tmp_path / "m.npz"
+    with one_blas_thread():
+        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
+                                "--no-pointwise", "--shared-penalty", "auto", "--band-penalty",
+                                "1", "--penalty-folds", "2", "--max-points", "300"])
+    assert r.exit_code == 0, r.output
+    model = load_model(out)
+    fit = model.meta["fit"]
+    assert fit["band_penalty"] == 1.0 and fit["shared_penalty"] in (1e-3, 1e-2, 1e-1)
+    assert sorted(fit["penalty_selection"]["scores"]) == ["0.001/1", "0.01/1", "0.1/1"]
+    assert "2-fold leave-scene-out" in fit["penalty_selection"]["method"]
+    cmd = model.meta["command"]
+    assert "--shared-penalty auto --band-penalty 1 --penalty-folds 2" in cmd
+
+
+@pytest.mark.parametrize("value", ["-1", "lots", "nan"])
+def test_train_bad_penalty_is_a_usage_error(runner, synth_dir, tmp_path, value):
+    out = tmp_path / "m.npz"
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), "--no-pointwise",
+                            "--band-penalty", value])
+    assert r.exit_code == 2, r.output
+    assert "--band-penalty" in r.output and "'auto'" in r.output and not out.exists()

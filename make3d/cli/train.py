@@ -66,8 +66,22 @@ def _pointwise_rows(args):
         return None
 
 
+def _penalty(ctx, param, value):
+    """Click callback: a penalty >= 0, or 'auto' (chosen by leave-scene-out CV)."""
+    if value == "auto":
+        return value
+    try:
+        number = float(value)
+    except ValueError:
+        number = -1.0
+    if not number >= 0:
+        raise click.BadParameter(f"must be a number >= 0 or 'auto', got {value!r}")
+    return number
+
+
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
-                  max_points=4000, balance=False, overrides=None):
+                  max_points=4000, balance=False, overrides=None, penalties=(1e-3, 1e-2),
+                  penalty_folds=4):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
     from make3d.core.model import format_setting
 
@@ -83,6 +97,12 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
         parts += ["--max-points", str(max_points)]
     if balance:
         parts.append("--balance")
+    for flag, value, default in zip(("--shared-penalty", "--band-penalty"), penalties,
+                                    (1e-3, 1e-2)):
+        if value != default:
+            parts += [flag, f"{value:g}" if isinstance(value, float) else value]
+    if "auto" in penalties and penalty_folds != 4:
+        parts += ["--penalty-folds", str(penalty_folds)]
     for key, value in (overrides or {}).items():
         parts += ["--setting", format_setting(key, value)]
     if jobs != 1:
@@ -104,6 +124,14 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Training points drawn per image (memory: about 4 kB a point).")
 @click.option("--balance", is_flag=True,
               help="Give each DATASET the same total weight, however many images it has.")
+@click.option("--shared-penalty", default="1e-3", show_default=True, callback=_penalty,
+              help="L1 penalty of theta's shared regressor, or 'auto': chosen by "
+                   "leave-scene-out cross-validation on the training data "
+                   "(make3d.core.training.select_penalties).")
+@click.option("--band-penalty", default="1e-2", show_default=True, callback=_penalty,
+              help="L1 penalty of theta's row-band offsets, or 'auto'.")
+@click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,
+              help="Cross-validation folds (by scene) of an 'auto' penalty.")
 @click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
               help="Change a pipeline setting (repeatable), e.g. sp_k=100; the model keeps it "
                    "and `make3d depth` uses it. Keys: make3d.core.model.DEFAULT_SETTINGS.")
@@ -111,7 +139,7 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @jobs_opt
 @click.pass_context
 def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, balance,
-          setting_items, overwrite, jobs):
+          shared_penalty, band_penalty, penalty_folds, setting_items, overwrite, jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
@@ -137,7 +165,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
-    jobs_list, names, skipped = [], [], []
+    jobs_list, names, skipped, scene_of = [], [], [], {}
     for spec in datasets:
         try:
             ds = open_dataset(spec)
@@ -151,6 +179,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                 skipped.append(f"{name}: excluded (scene {scene})")
             else:
                 jobs_list.append((spec, i, settings))
+                scene_of[(spec, i)] = f"{spec}:{scene}"
     if balance:
         counts = collections.Counter(spec for spec, _, _ in jobs_list)
     t0 = time.perf_counter()
@@ -173,7 +202,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
-                                     exclude_scene, jobs, max_points, balance, overrides)}
+                                     exclude_scene, jobs, max_points, balance, overrides,
+                                     (shared_penalty, band_penalty), penalty_folds)}
     weights = None
     if balance:  # each dataset the same total weight, in units of images
         weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]
@@ -181,7 +211,10 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                            for spec, n in counts.items()}
     try:
         model = train_depth_model(rows, settings=settings, rng=seed, meta=meta,
-                                  max_points=max_points, image_weights=weights)
+                                  max_points=max_points, image_weights=weights,
+                                  shared_penalty=shared_penalty, band_penalty=band_penalty,
+                                  groups=[scene_of[(spec, i)] for spec, i, _ in kept],
+                                  penalty_folds=penalty_folds)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)

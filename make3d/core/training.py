@@ -137,8 +137,201 @@ def _subsample_points(rows, max_points, rng):
     return out
 
 
+#: Shared-regressor L1 penalties :func:`select_penalties` tries by default.
+SHARED_PENALTY_GRID = (1e-3, 1e-2, 1e-1)
+#: Band-offset L1 penalties :func:`select_penalties` tries by default.
+BAND_PENALTY_GRID = (1e-2, 1e-1, 1.0)
+
+
+@dataclass
+class PenaltySelection:
+    """Result of :func:`select_penalties`.
+
+    Attributes
+    ----------
+    shared_penalty, band_penalty : float
+        The chosen penalties.
+    scores : dict
+        ``(shared_penalty, band_penalty) -> held-out error`` for every candidate:
+        the mean absolute log10 error of the regressor's point predictions on
+        the held-out scenes, each held-out image weighing its image weight.
+    n_folds : int
+        Leave-scene-out folds used.
+    """
+
+    shared_penalty: float
+    band_penalty: float
+    scores: dict
+    n_folds: int
+
+
+def _check_image_weights(rows, image_weights):
+    if image_weights is None:
+        return np.ones(len(rows))
+    image_weights = np.asarray(image_weights, dtype=np.float64)
+    if image_weights.shape != (len(rows),) or not (np.isfinite(image_weights).all()
+                                                   and (image_weights >= 0).all()):
+        raise InvalidInputError(f"image_weights must be {len(rows)} finite weights >= 0, got "
+                                f"shape {image_weights.shape}")
+    return image_weights
+
+
+def _pool_points(rows, image_weights):
+    """Stack the rows' points: features, row fraction, log range, weights, image index."""
+    X = np.vstack([r.X[r.pts_sp] for r in rows])
+    row_frac = np.concatenate([r.row_frac for r in rows])
+    target = np.concatenate([r.log_range for r in rows])
+    # every image weighs the same (or its image weight), however many points it has
+    w = np.concatenate([np.full(len(r.log_range), iw / len(r.log_range))
+                        for r, iw in zip(rows, image_weights)])
+    image = np.repeat(np.arange(len(rows)), [len(r.log_range) for r in rows])
+    return X, row_frac, target, w, image
+
+
+def _scene_folds(groups, n_folds):
+    """Fold of each row: round robin over the sorted scene names; and the fold count."""
+    names = sorted(set(groups))
+    n_folds = int(min(max(n_folds, 2), len(names)))
+    fold_of = {g: k % n_folds for k, g in enumerate(names)}
+    return np.array([fold_of[g] for g in groups]), n_folds
+
+
+def held_out_predictions(X, row_frac, target, weights, point_fold, *, n_bands=N_ROW_BANDS,
+                         shared_penalty=1e-3, band_penalty=1e-2, rng=0):
+    """Cross-fitted theta predictions: each fold's points predicted by a fit on the others.
+
+    Parameters
+    ----------
+    X : ndarray of shape (N, D)
+        Raw features of each point.
+    row_frac, target, weights : ndarray of shape (N,)
+        As for :func:`make3d.core.learning.fit_l1_bands`.
+    point_fold : ndarray of shape (N,), int
+        Fold of each point (by scene, so that no scene is on both sides).
+    n_bands : int
+    shared_penalty, band_penalty : float
+    rng : int or Generator
+
+    Returns
+    -------
+    ndarray of shape (N,), float64
+        Predicted log range of every point by the model that did not see its fold.
+    """
+    gen = np.random.default_rng(rng)
+    pred = np.empty(len(target))
+    for f in np.unique(point_fold):
+        tr = point_fold != f
+        Z, mean, scale = standardise(X[tr])
+        theta = fit_l1_bands(Z, target[tr], row_frac[tr], n_bands=n_bands,
+                             shared_penalty=shared_penalty, band_penalty=band_penalty,
+                             weights=weights[tr] * (tr.sum() / weights[tr].sum()), rng=gen)
+        pred[~tr] = band_predict(standardise(X[~tr], mean, scale)[0], theta, row_frac[~tr])
+    return pred
+
+
+def select_penalties(rows, groups, *, shared_grid=SHARED_PENALTY_GRID,
+                     band_grid=BAND_PENALTY_GRID, n_folds=4, n_bands=N_ROW_BANDS,
+                     max_points=None, image_weights=None, rng=0):
+    """Choose theta's L1 penalties by leave-scene-out cross-validation.
+
+    The training rows are split into ``n_folds`` folds by scene (round robin
+    over the sorted scene names, as ``bench/depth_ablation.py``); for every pair
+    of candidate penalties, the row-band regressor of
+    :func:`make3d.core.learning.fit_l1_bands` is fitted on the other folds
+    (features standardised on them) and scored on the held-out fold's points.
+    The pair with the least held-out error wins; ties go to the larger
+    penalties (the simpler model).
+
+    Parameters
+    ----------
+    rows : list of SceneRows
+        From :func:`collect_scene_data`.
+    groups : sequence of str
+        Scene of each row; rows of one scene are never split between the
+        fitting and the scoring part of a fold.
+    shared_grid, band_grid : sequence of float
+        Candidate ``shared_penalty`` and ``band_penalty`` values; every pair is
+        tried.
+    n_folds : int
+        Folds (at most the number of scenes; at least 2 scenes are needed).
+    n_bands : int
+    max_points : int, optional
+        Points per image, as :func:`train_depth_model`.
+    image_weights : sequence of float, optional
+        As :func:`train_depth_model`; also the weight of each held-out image in
+        the score.
+    rng : int or Generator
+        Seeds the point subsampling, as :func:`train_depth_model`.
+
+    Returns
+    -------
+    PenaltySelection
+
+    Raises
+    ------
+    InvalidInputError
+        If ``groups`` does not match ``rows``, fewer than 2 scenes have
+        training points, or a grid is empty.
+
+    Notes
+    -----
+    The score is the regressor's own loss (absolute error of log range, per
+    image), not the error after the MRF: it needs no MAP solve, so the whole
+    grid costs about ``n_folds * len(shared_grid) * len(band_grid)`` fits of
+    theta.
+    """
+    groups = list(groups)
+    if len(groups) != len(rows):
+        raise InvalidInputError(f"groups has {len(groups)} entries for {len(rows)} rows")
+    shared_grid = [float(v) for v in shared_grid]
+    band_grid = [float(v) for v in band_grid]
+    if not shared_grid or not band_grid:
+        raise InvalidInputError("select_penalties needs at least one candidate of each penalty")
+    image_weights = _check_image_weights(rows, image_weights)
+    keep = [i for i, r in enumerate(rows) if len(r.log_range)]
+    rows = _subsample_points([rows[i] for i in keep], max_points, rng)
+    image_weights = image_weights[keep]
+    groups = [groups[i] for i in keep]
+    if len(set(groups)) < 2:
+        raise InvalidInputError(f"choosing penalties by cross-validation needs at least 2 "
+                                f"scenes with true depth, got {len(set(groups))}; give the "
+                                f"penalties instead")
+    img_fold, n_folds = _scene_folds(groups, n_folds)
+    X, row_frac, target, w, image = _pool_points(rows, image_weights)
+    pt_fold = img_fold[image]
+    err_sum = {(a, b): 0.0 for a in shared_grid for b in band_grid}
+    # one seed per fold, the same for every candidate: candidates are compared on the
+    # same subsampled points (common random numbers), not on different draws
+    fold_seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
+    for f in range(n_folds):
+        tr = pt_fold != f
+        te = ~tr
+        Z, mean, scale = standardise(X[tr])
+        wt = w[tr] * (tr.sum() / w[tr].sum())
+        Zt, _, _ = standardise(X[te], mean, scale)
+        te_img = image[te]
+        for key in err_sum:
+            theta = fit_l1_bands(Z, target[tr], row_frac[tr], n_bands=n_bands,
+                                 shared_penalty=key[0], band_penalty=key[1], weights=wt,
+                                 rng=int(fold_seeds[f]))
+            abs_err = np.abs(band_predict(Zt, theta, row_frac[te]) - target[te])
+            # mean error of each held-out image, weighted by its image weight
+            per_img = (np.bincount(te_img, abs_err, len(rows))
+                       / np.maximum(np.bincount(te_img, minlength=len(rows)), 1))
+            err_sum[key] += float(np.sum(per_img * image_weights * (img_fold == f)))
+    total = float(image_weights.sum()) * np.log(10)
+    scores = {k: v / total for k, v in err_sum.items()}
+    # least error; ties (within 1e-12) go to the larger penalties
+    best = min(scores, key=lambda k: (round(scores[k], 12), -k[0], -k[1]))
+    log.info("penalties by %d-fold leave-scene-out CV: %s", n_folds,
+             {f"{a:g}/{b:g}": round(v, 4) for (a, b), v in scores.items()})
+    return PenaltySelection(shared_penalty=best[0], band_penalty=best[1], scores=scores,
+                            n_folds=n_folds)
+
+
 def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalty=1e-3,
-                      band_penalty=1e-2, rng=0, meta=None, max_points=None, image_weights=None):
+                      band_penalty=1e-2, rng=0, meta=None, max_points=None, image_weights=None,
+                      groups=None, penalty_folds=4, nu_from="train"):
     """Fit theta_r, phi and psi on pooled training rows.
 
     Parameters
@@ -149,8 +342,13 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         Stored in the model (the pipeline settings the rows were made with).
     n_bands : int
         Row bands of theta (seed: 11).
-    shared_penalty, band_penalty : float
-        L1 penalties of :func:`make3d.core.learning.fit_l1_bands`.
+    shared_penalty, band_penalty : float or "auto"
+        L1 penalties of :func:`make3d.core.learning.fit_l1_bands`.  ``"auto"``
+        chooses it (from :data:`SHARED_PENALTY_GRID` or
+        :data:`BAND_PENALTY_GRID`; the other penalty fixed, or both grids if
+        both are ``"auto"``) by :func:`select_penalties` on these rows,
+        leave-scene-out over ``groups``; the choice and its scores go into the
+        model's ``meta["fit"]["penalty_selection"]``.
     rng : int or Generator
     meta : dict, optional
         Extra metadata (training data names, command).
@@ -162,35 +360,60 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         Weight of each row's image in the fit (default: all 1; each image
         weighs the same however many points it has).  ``make3d train
         --balance`` gives each dataset the same total weight.
+    groups : sequence of str, optional
+        Scene of each row; needed when a penalty is ``"auto"``.
+    penalty_folds : int
+        Cross-validation folds of an ``"auto"`` penalty (and of ``nu_from="held-out"``).
+    nu_from : {"train", "held-out"}
+        Residuals the confidence ``nu`` (phi) learns from: theta's own fit on
+        the training points (the seed's way), or cross-fitted predictions
+        (:func:`held_out_predictions`, folds by ``groups``), so that ``nu``
+        says how reliable a prediction is on a scene theta has not seen.
 
     Returns
     -------
     DepthModel
     """
-    if image_weights is None:
-        image_weights = np.ones(len(rows))
-    image_weights = np.asarray(image_weights, dtype=np.float64)
-    if image_weights.shape != (len(rows),) or not (np.isfinite(image_weights).all()
-                                                   and (image_weights >= 0).all()):
-        raise InvalidInputError(f"image_weights must be {len(rows)} finite weights >= 0, got "
-                                f"shape {image_weights.shape}")
+    image_weights = _check_image_weights(rows, image_weights)
+    if groups is not None and len(groups) != len(rows):
+        raise InvalidInputError(f"groups has {len(groups)} entries for {len(rows)} rows")
+    if nu_from not in ("train", "held-out"):
+        raise InvalidInputError(f"nu_from must be 'train' or 'held-out', got {nu_from!r}")
+    if nu_from == "held-out" and groups is None:
+        raise InvalidInputError("nu_from='held-out' needs the scene of each row (groups)")
+    selection = None
+    if isinstance(shared_penalty, str) or isinstance(band_penalty, str):
+        for name, value in (("shared_penalty", shared_penalty), ("band_penalty", band_penalty)):
+            if isinstance(value, str) and value != "auto":
+                raise InvalidInputError(f"{name} must be a number or 'auto', got {value!r}")
+        if groups is None:
+            raise InvalidInputError("an 'auto' penalty needs the scene of each row (groups)")
+        selection = select_penalties(
+            rows, groups, n_folds=penalty_folds, n_bands=n_bands, max_points=max_points,
+            image_weights=image_weights, rng=rng,
+            shared_grid=SHARED_PENALTY_GRID if shared_penalty == "auto" else [shared_penalty],
+            band_grid=BAND_PENALTY_GRID if band_penalty == "auto" else [band_penalty])
+        shared_penalty, band_penalty = selection.shared_penalty, selection.band_penalty
     keep = [i for i, r in enumerate(rows) if len(r.log_range)]
     rows = _subsample_points([rows[i] for i in keep], max_points, rng)
     image_weights = image_weights[keep]
     if not rows:
         raise InvalidInputError("no training point has true depth; check the dataset")
-    X = np.vstack([r.X[r.pts_sp] for r in rows])
-    row_frac = np.concatenate([r.row_frac for r in rows])
-    target = np.concatenate([r.log_range for r in rows])
-    # every image weighs the same (or its image weight), however many points it has
-    w = np.concatenate([np.full(len(r.log_range), iw / len(r.log_range))
-                        for r, iw in zip(rows, image_weights)])
+    X, row_frac, target, w, image = _pool_points(rows, image_weights)
     w *= len(target) / w.sum()
     Z, mean, scale = standardise(X)
     theta = fit_l1_bands(Z, target, row_frac, n_bands=n_bands, shared_penalty=shared_penalty,
                          band_penalty=band_penalty, weights=w, rng=rng)
     pred = band_predict(Z, theta, row_frac)
-    reliable = (np.abs(pred - target) < np.log(RELIABLE_FACTOR)).astype(float)
+    nu_pred = pred
+    if nu_from == "held-out":
+        img_fold, nu_folds = _scene_folds([groups[i] for i in keep], penalty_folds)
+        if nu_folds < 2 or len(set(groups[i] for i in keep)) < 2:
+            raise InvalidInputError("nu_from='held-out' needs at least 2 scenes with true depth")
+        nu_pred = held_out_predictions(X, row_frac, target, w, img_fold[image], n_bands=n_bands,
+                                       shared_penalty=shared_penalty,
+                                       band_penalty=band_penalty, rng=rng)
+    reliable = (np.abs(nu_pred - target) < np.log(RELIABLE_FACTOR)).astype(float)
     phi = fit_logistic(Z, reliable, l2=1e-1, sample_weight=w)
     E = np.vstack([r.E for r in rows]) if any(len(r.E) for r in rows) else np.zeros((0, 14))
     y = np.concatenate([r.y for r in rows]) if len(E) else np.zeros(0)
@@ -207,12 +430,20 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         "train_reliable_fraction": float(reliable.mean()),
         "train_edges": int(len(y)),
         "train_edge_connected_fraction": float(y.mean()) if len(y) else None,
+        "shared_penalty": float(shared_penalty),
+        "band_penalty": float(band_penalty),
     }
+    if selection is not None:
+        fit["penalty_selection"] = {
+            "method": f"{selection.n_folds}-fold leave-scene-out CV of theta's held-out mean "
+                      "|log10| error (make3d.core.training.select_penalties)",
+            "scores": {f"{a:g}/{b:g}": round(v, 5) for (a, b), v in selection.scores.items()}}
     m = dict(meta or {})
     m.setdefault("method", {
         "theta": "row-band weighted L1 regression of log range (shared + L1-penalised "
                  f"band offsets, {n_bands} bands, penalties {shared_penalty}/{band_penalty})",
-        "phi": f"logistic: P(|log d_hat - log d| < log {RELIABLE_FACTOR})",
+        "phi": f"logistic: P(|log d_hat - log d| < log {RELIABLE_FACTOR})"
+               + (", d_hat cross-fitted by scene" if nu_from == "held-out" else ""),
         "psi": "logistic on 14 boundary features; labels from true depth "
                "(occlusion: median fractional jump > 0.15; fold: plane normals > 30 deg)",
     })
