@@ -58,15 +58,13 @@ def scene_folds(scenes, n_folds):
 
 def penalty_arg(text):
     """A penalty on the command line: a number >= 0 or 'auto'."""
-    if text == "auto":
-        return text
+    from make3d.core.training import parse_penalty
+    from make3d.errors import InvalidInputError
+
     try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0 or 'auto'")
-    return value
+        return parse_penalty(text)
+    except InvalidInputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 import click
 
 from make3d.cli.options import fail, jobs_opt
-from make3d.errors import Make3DError
+from make3d.errors import InvalidInputError, Make3DError
 
 
 def _rows_of(args):
@@ -68,15 +68,12 @@ def _pointwise_rows(args):
 
 def _penalty(ctx, param, value):
     """Click callback: a penalty >= 0, or 'auto' (chosen by leave-scene-out CV)."""
-    if value == "auto":
-        return value
+    from make3d.core.training import parse_penalty
+
     try:
-        number = float(value)
-    except ValueError:
-        number = -1.0
-    if not number >= 0:
-        raise click.BadParameter(f"must be a number >= 0 or 'auto', got {value!r}")
-    return number
+        return parse_penalty(value)
+    except InvalidInputError as exc:
+        raise click.BadParameter(str(exc)) from None
 
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,

@@ -143,6 +143,38 @@ SHARED_PENALTY_GRID = (1e-3, 1e-2, 1e-1)
 BAND_PENALTY_GRID = (1e-2, 1e-1, 1.0)
 
 
+def parse_penalty(text):
+    """A penalty as given on a command line: a number >= 0, or ``"auto"``.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    float or "auto"
+
+    Raises
+    ------
+    InvalidInputError
+        For anything else.
+
+    Examples
+    --------
+    >>> parse_penalty("1e-2"), parse_penalty("auto")
+    (0.01, 'auto')
+    """
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise InvalidInputError(f"a penalty must be a number >= 0 or 'auto', got {text!r}")
+    return value
+
+
 @dataclass
 class PenaltySelection:
     """Result of :func:`select_penalties`.
