@@ -49,13 +49,6 @@ SEED_ROWS = {  # Table 2.2 (log10, rel) on Make3D's 134 outdoor test photos; Tab
 }
 
 
-def scene_folds(scenes, n_folds):
-    """Assign each scene to a fold (round robin over sorted scene names)."""
-    names = sorted(set(scenes))
-    fold_of = {s: k % n_folds for k, s in enumerate(names)}
-    return np.array([fold_of[s] for s in scenes])
-
-
 def penalty_arg(text):
     """A penalty on the command line: a number >= 0 or 'auto'."""
     from make3d.core.training import parse_penalty
@@ -74,7 +67,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS, format_setting
     from make3d.core.training import (collect_scene_data, pointwise_training_data,
-                                      train_depth_model)
+                                      scene_folds, train_depth_model)
     from make3d.io.datasets import open_dataset
 
     settings = {**DEFAULT_SETTINGS, **(overrides or {})}

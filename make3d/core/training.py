@@ -220,12 +220,33 @@ def _pool_points(rows, image_weights):
     return X, row_frac, target, w, image
 
 
-def _scene_folds(groups, n_folds):
-    """Fold of each row: round robin over the sorted scene names; and the fold count."""
+def scene_folds(groups, n_folds):
+    """Leave-scene-out fold of each item: round robin over the sorted scene names.
+
+    Parameters
+    ----------
+    groups : sequence of str
+        Scene of each item (photos of one scene always share a fold).
+    n_folds : int
+
+    Returns
+    -------
+    ndarray of shape (len(groups),), int
+
+    Examples
+    --------
+    >>> scene_folds(["b", "a", "c", "a"], 2).tolist()
+    [1, 0, 0, 0]
+    """
     names = sorted(set(groups))
-    n_folds = int(min(max(n_folds, 2), len(names)))
     fold_of = {g: k % n_folds for k, g in enumerate(names)}
-    return np.array([fold_of[g] for g in groups]), n_folds
+    return np.array([fold_of[g] for g in groups], dtype=np.int64)
+
+
+def _scene_folds(groups, n_folds):
+    """:func:`scene_folds` with the fold count clamped to 2..scenes; and that count."""
+    n_folds = int(min(max(n_folds, 2), len(set(groups))))
+    return scene_folds(groups, n_folds), n_folds
 
 
 def held_out_predictions(X, row_frac, target, weights, point_fold, *, n_bands=N_ROW_BANDS,
