@@ -126,7 +126,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
                    "leave-scene-out cross-validation on the training data "
                    "(make3d.core.training.select_penalties).")
 @click.option("--band-penalty", default="1e-2", show_default=True, callback=_penalty,
-              help="L1 penalty of theta's row-band offsets, or 'auto'.")
+              help="L1 penalty of theta's row-band offsets, or 'auto' (the shipped "
+                   "model's recipe; it picked 1 on ../shared/data).")
 @click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,
               help="Cross-validation folds (by scene) of an 'auto' penalty.")
 @click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
