@@ -2,7 +2,7 @@
 
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
                                       [--extra-train synth:DIR ...] [--max-extra N]
-                                      [--setting KEY=VALUE ...]
+                                      [--setting KEY=VALUE ...] [--pointwise-ridge R]
                                       [--shared-penalty P|auto] [--band-penalty P|auto]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
@@ -62,7 +62,8 @@ def penalty_arg(text):
 
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000,
-         extra_weight=None, overrides=None, penalty_folds=4, nu_from="train"):
+         extra_weight=None, overrides=None, penalty_folds=4, nu_from="train",
+         pointwise_ridge=10.0):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS, format_setting
@@ -138,7 +139,8 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
             pw_train = [pw[i] for i in train] + extra_pw
-            pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed)
+            pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed,
+                               ridge=pointwise_ridge)
         for i in test:
             test_order.append(i)
             s, sc = samples[i], scenes[i]
@@ -223,6 +225,9 @@ if __name__ == "__main__":
     ap.add_argument("--nu-from", choices=["train", "held-out"], default="train",
                     help="residuals nu learns from: theta's own training fit, or cross-fitted "
                          "by scene (make3d.core.training.train_depth_model)")
+    ap.add_argument("--pointwise-ridge", type=float, default=10.0,
+                    help="pull of each row band's point-wise regressor toward the shared one "
+                         "(make3d.core.pointwise.fit_pointwise ridge)")
     ap.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE",
                     help="pipeline setting (repeatable), e.g. sp_k=100; see "
                          "make3d.core.model.DEFAULT_SETTINGS")
@@ -239,4 +244,4 @@ if __name__ == "__main__":
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
          extra_weight=a.extra_weight, overrides=overrides, penalty_folds=a.penalty_folds,
-         nu_from=a.nu_from)
+         nu_from=a.nu_from, pointwise_ridge=a.pointwise_ridge)
