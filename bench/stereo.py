@@ -20,7 +20,8 @@ Leave-scene-out: the shipped model was trained on these scenes, so the monocular
 "mono" and "fused" row comes from a model trained without the test scene. The scenes (of the
 training data, --train-data, default DATA and its sibling rgbd/ folder as for the shipped
 model, and of the test pairs) are dealt round robin into --folds folds; fold k's model is
-trained on every photo with true depth outside fold k and tested on fold k's pairs. Models are
+trained on every photo with true depth outside fold k (theta's L1 penalties as the shipped
+model's recipe chose them, from its metadata) and tested on fold k's pairs. Models are
 cached in --cache (default ~/.cache/make3d/bench_stereo): the first run trains them (13 minutes
 for the 4 folds on the shared 2-core machine, 2026-12-14, the point-wise L1 fits dominating),
 later runs load them; the evaluation itself takes about 6 minutes.
@@ -112,6 +113,11 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     from make3d.io.models import load_model, save_model
 
     settings = dict(DEFAULT_SETTINGS)
+    # theta's L1 penalties as the shipped model's recipe chose them (--band-penalty auto
+    # picked 1 on ../shared/data); the fold models are that recipe without the fold
+    fit = load_model().meta.get("fit", {})
+    penalties = {"shared_penalty": float(fit.get("shared_penalty", 1e-3)),
+                 "band_penalty": float(fit.get("band_penalty", 1e-2))}
     entries = []  # (spec, index, name, scene)
     for spec in train_specs:
         ds = open_dataset(spec)
@@ -120,8 +126,10 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     fold_of = scene_folds([e[3] for e in entries], n_folds)
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
-    key = hashlib.sha1(json.dumps([sorted(e[2] for e in entries), n_folds, seed, settings,
-                                   MAX_POINTS], sort_keys=True).encode()).hexdigest()[:10]
+    key_parts = [sorted(e[2] for e in entries), n_folds, seed, settings, MAX_POINTS]
+    if penalties != {"shared_penalty": 1e-3, "band_penalty": 1e-2}:  # older caches stay valid
+        key_parts.append(penalties)
+    key = hashlib.sha1(json.dumps(key_parts, sort_keys=True).encode()).hexdigest()[:10]
     paths = [cache / f"fold{k}of{n_folds}_{key}.npz" for k in range(n_folds)]
     if all(p.is_file() for p in paths):
         return [load_model(p) for p in paths], fold_of
@@ -151,7 +159,7 @@ def fold_models(train_specs, n_folds, cache, seed=0):
         t1 = time.perf_counter()
         train = [j for j, sc in enumerate(scenes) if n_folds == 1 or fold_of[sc] != k]
         model = train_depth_model([rows[j] for j in train], settings=settings, rng=seed,
-                                  max_points=MAX_POINTS,
+                                  max_points=MAX_POINTS, **penalties,
                                   meta={"training_data": {"images": [names[j] for j in train]},
                                         "command": f"bench/stereo.py fold {k} of {n_folds}"})
         pm = fit_pointwise([pw[j][0] for j in train], [pw[j][1] for j in train], rng=seed)
