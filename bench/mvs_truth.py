@@ -36,9 +36,10 @@ import numpy as np
 
 
 def load_view(folder, name, scale):
-    """(RGB uint8 image, K, world_from_camera) of one view, shrunk by ``scale``."""
+    """(RGB uint8 image, CameraIntrinsics, world_from_camera) of one view, shrunk by ``scale``."""
     import cv2
 
+    from make3d.core.camera import CameraIntrinsics, scale_intrinsics
     from make3d.io.cameras import read_strecha_camera
 
     K, pose, (W, H) = read_strecha_camera(folder / "gt_dense_cameras" / f"{name}.camera")
@@ -51,16 +52,11 @@ def load_view(folder, name, scale):
     w, h = round(W * scale), round(H * scale)
     if (w, h) != (W, H):
         bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
-    Ks = K.copy()
-    Ks[0, 0] *= w / W
-    Ks[1, 1] *= h / H
-    Ks[0, 2] = (K[0, 2] + 0.5) * w / W - 0.5   # pixel centres at integers
-    Ks[1, 2] = (K[1, 2] + 0.5) * h / H - 0.5
-    return bgr[..., ::-1].copy(), Ks, pose
+    intr = scale_intrinsics(CameraIntrinsics.from_matrix(K, W, H), w, h)
+    return bgr[..., ::-1].copy(), intr, pose
 
 
 def main(folder, out, scale=0.25, neighbours=2, agree=0.01, min_pairs=2):
-    from make3d.core.camera import CameraIntrinsics
     from make3d.core.multiview import consensus_depth, pair_depth
     from make3d.io.datasets import write_synth_index, write_synth_sample
 
@@ -79,17 +75,17 @@ def main(folder, out, scale=0.25, neighbours=2, agree=0.01, min_pairs=2):
         partners = [j for k in range(1, neighbours + 1) for j in (i - k, i + k)
                     if 0 <= j < len(views)]
         for j in partners:
-            depths.append(pair_depth(*views[i], *views[j]))
+            (img_i, k_i, pose_i), (img_j, k_j, pose_j) = views[i], views[j]
+            depths.append(pair_depth(img_i, k_i.K, pose_i, img_j, k_j.K, pose_j))
         z, _ = consensus_depth(depths, agree=agree, min_count=min_pairs)
         for zz in depths:
             with np.errstate(invalid="ignore", divide="ignore"):
                 r = np.abs(zz - z) / z
             spread.append(r[np.isfinite(r)])
         spread = np.concatenate(spread) if spread else np.zeros(0)
-        img, K, pose = views[i]
+        img, intr, pose = views[i]
         h, w = img.shape[:2]
-        write_synth_sample(out, i, img, z.astype(np.float32),
-                           CameraIntrinsics.from_matrix(K, w, h),
+        write_synth_sample(out, i, img, z.astype(np.float32), intr,
                            meta={"scene": f"{folder.name}", "world_from_camera": pose,
                                  "source": f"{folder.name}/images/{name}",
                                  "truth": "two-view SGBM from true cameras, "
