@@ -216,3 +216,18 @@ def test_cholesky_solves_normal_equations():
     keep = np.arange(40) != 7
     N0 = (A.T @ sp.diags(d0) @ A + sp.diags(e0)).toarray()
     np.testing.assert_allclose((N0 @ y)[keep], r[keep], atol=1e-9)
+
+
+@pytest.mark.parametrize("nonneg", [False, True])
+def test_simplex_matches_interior_point_on_dense_regression(nonneg):
+    # the point-wise model's scale fits: tall, dense, a few hundred columns
+    rng = np.random.default_rng(3)
+    A = rng.random((600, 40))
+    b = A @ np.abs(rng.normal(size=40)) + rng.laplace(scale=0.1, size=600)
+    w = rng.random(600) + 0.5
+    ipm = solve_weighted_l1(A, b, w, method="highs", nonneg=nonneg)
+    spx = solve_weighted_l1(A, b, w, method="highs-simplex", nonneg=nonneg)
+    assert spx.method == "highs-simplex" and spx.iterations > 0
+    assert spx.objective == pytest.approx(ipm.objective, rel=1e-9)
+    if nonneg:
+        assert (spx.x >= 0).all()

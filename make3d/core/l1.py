@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 __all__ = ["L1Result", "METHODS", "solve_weighted_l1", "l1_objective"]
 
 #: Names of the solvers, for ``click.Choice(METHODS)``.
-METHODS = ("fast", "highs")
+METHODS = ("fast", "highs", "highs-simplex")
 
 #: Fixed random seed passed to HiGHS (reproducible runs).
 HIGHS_SEED = 12345
@@ -166,15 +166,21 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
         Targets.
     w : ndarray of shape (m,), optional
         Weights ``>= 0`` (default all 1).  Rows of weight 0 are ignored.
-    method : {"fast", "highs"}
-        ``"fast"``: sparse interior point; ``"highs"``: exact LP in HiGHS.
+    method : {"fast", "highs", "highs-simplex"}
+        ``"fast"``: sparse interior point; ``"highs"``: exact LP in HiGHS
+        (interior point with crossover, for large sparse problems such as the
+        MRFs); ``"highs-simplex"``: the same LP with HiGHS's dual simplex,
+        several times faster on small dense regressions (a few thousand rows
+        of a few hundred dense columns: measured 2.3 s against 14.5 s for the
+        point-wise model's 5000 x 647 scale fits) and much slower on the MRFs.
     x0 : ndarray of shape (n,), optional
         Initial guess (``"fast"`` starts its dual from it).  Unknowns that no
         weighted row involves keep ``x0`` (0 without it) with both methods.
     tol : float
         ``"fast"`` stops when ``objective - dual bound <= tol * objective``.
     max_iter : int
-        Limit on interior-point iterations (both methods).
+        Limit on interior-point iterations (``"fast"`` and ``"highs"``;
+        ``"highs-simplex"`` has HiGHS's own simplex limit).
     nonneg : bool
         Constrain ``x >= 0``.
     ridge : float
@@ -239,8 +245,9 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
     if used.any():
         Ar = Ar[:, used]
         x0r = x[used]
-        if method == "highs":
-            xr, iters = _solve_highs(Ar, br, wr, nonneg=nonneg, max_iter=int(max_iter))
+        if method in ("highs", "highs-simplex"):
+            xr, iters = _solve_highs(Ar, br, wr, nonneg=nonneg, max_iter=int(max_iter),
+                                     simplex=method == "highs-simplex")
         else:
             xr, iters = _solve_ipm(Ar, br, wr, x0r, nonneg=nonneg, tol=float(tol),
                                    max_iter=int(max_iter))
@@ -269,14 +276,17 @@ def _new_highs():
     return highspy, h
 
 
-def _solve_highs(A, b, w, *, nonneg, max_iter):
+def _solve_highs(A, b, w, *, nonneg, max_iter, simplex=False):
     highspy, h = _new_highs()
     m, n = A.shape
     h.setOptionValue("threads", 1)
     h.setOptionValue("random_seed", HIGHS_SEED)
-    h.setOptionValue("solver", "ipm")
-    h.setOptionValue("run_crossover", "on")
-    h.setOptionValue("ipm_iteration_limit", int(max_iter))
+    if simplex:
+        h.setOptionValue("solver", "simplex")
+    else:
+        h.setOptionValue("solver", "ipm")
+        h.setOptionValue("run_crossover", "on")
+        h.setOptionValue("ipm_iteration_limit", int(max_iter))
     E = sp.csc_matrix(A.T)                      # (n, m): one column per L1 term
     E.sort_indices()
     inf = highspy.kHighsInf
@@ -305,7 +315,7 @@ def _solve_highs(A, b, w, *, nonneg, max_iter):
     if nonneg:
         x = np.maximum(x, 0.0)
     info = h.getInfo()
-    return x, int(info.ipm_iteration_count)
+    return x, int(info.simplex_iteration_count if simplex else info.ipm_iteration_count)
 
 
 # ----------------------------------------------------------------------------- sparse Cholesky
