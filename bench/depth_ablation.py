@@ -2,7 +2,7 @@
 
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
                                       [--extra-train synth:DIR ...] [--max-extra N]
-                                      [--setting KEY=VALUE ...] [--pointwise-ridge R]
+                                      [--setting KEY=VALUE ...] [--pointwise-ridge R|auto]
                                       [--shared-penalty P|auto] [--band-penalty P|auto]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
@@ -18,6 +18,8 @@ L1 penalties (make3d.core.learning.fit_l1_bands) for every model; "auto" makes e
 them by leave-scene-out cross-validation on its own training part only
 (make3d.core.training.select_penalties, --penalty-folds inner folds), so the outer test scenes
 never take part in the choice (a nested evaluation); the choices are printed per fold.
+--pointwise-ridge auto does the same for the point-wise MRFs' ridge, per kind
+(make3d.core.training.select_pointwise_ridge).
 --nu-from held-out learns the confidences nu from cross-fitted (inner leave-scene-out)
 residuals of theta instead of its residuals on its own training points.
 
@@ -139,8 +141,19 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
             pw_train = [pw[i] for i in train] + extra_pw
+            ridge = pointwise_ridge
+            if ridge == "auto":  # chosen on this fold's training scenes only (nested)
+                from make3d.core.training import select_pointwise_ridge
+                sel = select_pointwise_ridge([a for a, _ in pw_train],
+                                             [b for _, b in pw_train],
+                                             [samples[i].scene for i in train] + extra_groups,
+                                             n_folds=penalty_folds, rng=seed)
+                ridge = sel.ridge
+                chosen[-1]["pointwise_ridge"] = {"ridge": sel.ridge, "scores": {
+                    k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
+                    for k, sc in sel.scores.items()}}
             pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed,
-                               ridge=pointwise_ridge)
+                               ridge=ridge)
         for i in test:
             test_order.append(i)
             s, sc = samples[i], scenes[i]
@@ -168,7 +181,9 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}; "
               f"penalties shared/band: full {chosen[-1]['full']['shared_penalty']:g}/"
               f"{chosen[-1]['full']['band_penalty']:g}, prior "
-              f"{chosen[-1]['prior']['band_penalty']:g}", file=sys.stderr)
+              f"{chosen[-1]['prior']['band_penalty']:g}"
+              + (f"; point-wise ridge {chosen[-1]['pointwise_ridge']['ridge']}"
+                 if "pointwise_ridge" in chosen[-1] else ""), file=sys.stderr)
     table = {m: summarise(sums[m]) for m in methods}
     groups = sorted(set(group_of.values()))
     per_set = {g: {m: summarise([x for k, x in enumerate(sums[m]) if group_of[k] == g])
@@ -225,9 +240,11 @@ if __name__ == "__main__":
     ap.add_argument("--nu-from", choices=["train", "held-out"], default="train",
                     help="residuals nu learns from: theta's own training fit, or cross-fitted "
                          "by scene (make3d.core.training.train_depth_model)")
-    ap.add_argument("--pointwise-ridge", type=float, default=10.0,
+    ap.add_argument("--pointwise-ridge", type=penalty_arg, default=10.0,
                     help="pull of each row band's point-wise regressor toward the shared one "
-                         "(make3d.core.pointwise.fit_pointwise ridge)")
+                         "(make3d.core.pointwise.fit_pointwise ridge), or 'auto': chosen per "
+                         "fold and kind by inner leave-scene-out CV "
+                         "(make3d.core.training.select_pointwise_ridge)")
     ap.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE",
                     help="pipeline setting (repeatable), e.g. sp_k=100; see "
                          "make3d.core.model.DEFAULT_SETTINGS")

@@ -384,3 +384,35 @@ def test_train_bad_penalty_is_a_usage_error(runner, synth_dir, tmp_path, value):
                             "--band-penalty", value])
     assert r.exit_code == 2, r.output
     assert "--band-penalty" in r.output and "'auto'" in r.output and not out.exists()
+
+
+@pytest.mark.slow
+def test_train_auto_pointwise_ridge_chooses_by_scene_cv_and_records_it(runner, synth_dir,
+                                                                        tmp_path, monkeypatch):
+    from make3d.core import training
+
+    monkeypatch.setattr(training, "POINTWISE_RIDGE_GRID", (10.0, 1e5))  # two candidates: faster
+    out = tmp_path / "m.npz"
+    with one_blas_thread():
+        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
+                                "--pointwise-ridge", "auto", "--penalty-folds", "2",
+                                "--max-points", "300", "--max-images", "2"])
+    assert r.exit_code == 0, r.output
+    model = load_model(out)
+    sel = model.meta["pointwise_ridge_selection"]
+    assert "2-fold leave-scene-out" in sel["method"]
+    for kind in ("gaussian", "laplacian"):
+        scores = sel["scores"][kind]
+        assert sorted(scores, key=float) == ["10", "100000"]
+        best = min(scores.values())
+        assert scores[f"{model.meta['pointwise_ridge'][kind]:g}"] == best
+    assert model.pointwise is not None
+    assert "--pointwise-ridge auto --penalty-folds 2" in model.meta["command"]
+
+
+def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path):
+    out = tmp_path / "m.npz"
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
+                            "--pointwise-ridge", "-3"])
+    assert r.exit_code == 2
+    assert "--pointwise-ridge" in r.output and not out.exists()

@@ -433,3 +433,82 @@ def test_depth_map_upsamples_and_exponentiates():
     with pytest.raises(InvalidInputError, match="out_shape"):
         pointwise_depth_map(g, (0, 10))
 
+
+
+# ----------------------------------------------------------------------------------------
+# choosing the ridge by leave-scene-out cross-validation
+# ----------------------------------------------------------------------------------------
+
+def test_ridge_per_kind_matches_separate_fits():
+    rng = np.random.default_rng(11)
+    feats, depths, _ = synthetic_training(3, (9, 9), rng)
+    both = fit_pointwise(feats, depths, kind="both", ridge={"gaussian": 1.0, "laplacian": 1e4},
+                         rng=0, n_rows=1)
+    gau = fit_pointwise(feats, depths, kind="gaussian", ridge=1.0, rng=0, n_rows=1)
+    strong = fit_pointwise(feats, depths, kind="gaussian", ridge=1e4, rng=0, n_rows=1)
+    np.testing.assert_array_equal(both.theta_gaussian, gau.theta_gaussian)
+    assert not np.allclose(gau.theta_gaussian, strong.theta_gaussian)
+    with pytest.raises(InvalidInputError, match="no value for laplacian"):
+        fit_pointwise(feats, depths, ridge={"gaussian": 1.0})
+    with pytest.raises(InvalidInputError, match="ridge must be a number"):
+        fit_pointwise(feats, depths, kind="gaussian", ridge=-1.0)
+
+
+def spurious_training(n_images, grid, rng):
+    """Features unrelated to depth; log depth = a per-band constant + noise."""
+    R, C = grid
+    M = R * C
+    band_bias = np.repeat(np.where(np.arange(R) < R // 2, 1.0, 2.0), C)
+    feats, depths = [], []
+    for _ in range(n_images):
+        X = (rng.random((M, N_ABSOLUTE)) * 3).astype(np.float32)
+        rel = [one_hot_histograms(M // 9 ** s, rng) for s in range(3)]
+        feats.append(PointFeatures(absolute=X, relative=rel, grid_shape=grid))
+        depths.append((band_bias + 0.1 * rng.normal(size=M)).reshape(R, C))
+    return feats, depths
+
+
+def test_held_out_errors_prefer_the_ridge_the_data_call_for():
+    from make3d.core.pointwise import held_out_data_term_errors
+
+    rng = np.random.default_rng(12)
+    grid = (18, 18)
+    # informative features: a weak ridge predicts held-out images best
+    feats, depths, _ = synthetic_training(5, grid, rng, scale=0.05)
+    err = held_out_data_term_errors(feats[:4], depths[:4], feats[4:], depths[4:],
+                                    [1.0, 1e6], kind="gaussian", n_rows=2, rng=0)
+    assert err.shape == (2, 1)
+    assert err[0, 0] < 0.05 < err[1, 0]
+    # features that mean nothing: 1300 patches against 646 features over-fit without a ridge
+    feats, depths = spurious_training(5, grid, rng)
+    for kind in ("gaussian", "laplacian"):
+        err = held_out_data_term_errors(feats[:4], depths[:4], feats[4:], depths[4:],
+                                        [1.0, 1e6], kind=kind, n_rows=2, rng=0)
+        assert err[1, 0] < 0.1 < err[0, 0], kind
+
+
+def test_select_pointwise_ridge():
+    from make3d.core.training import select_pointwise_ridge
+
+    rng = np.random.default_rng(13)
+    grid = (18, 18)
+    feats, depths, _ = synthetic_training(4, grid, rng, scale=0.05)
+    scenes = ["a", "a", "b", "b"]
+    sel = select_pointwise_ridge(feats, depths, scenes, grid=(1.0, 1e6), kinds=("gaussian",),
+                                 n_folds=3, n_rows=2, n_iter=1)
+    assert sel.ridge == {"gaussian": 1.0} and sel.n_folds == 2   # clamped to the scenes
+    assert sel.scores["gaussian"][1.0] < sel.scores["gaussian"][1e6]
+    sf, sd = spurious_training(4, grid, rng)
+    sel = select_pointwise_ridge(sf, sd, scenes, grid=(1.0, 1e6), kinds=("gaussian",),
+                                 n_folds=3, n_rows=2, n_iter=1)
+    assert sel.ridge == {"gaussian": 1e6}
+    # the same seed gives the same choice and scores
+    again = select_pointwise_ridge(sf, sd, scenes, grid=(1.0, 1e6), kinds=("gaussian",),
+                                   n_folds=3, n_rows=2, n_iter=1)
+    assert again.scores == sel.scores
+    with pytest.raises(InvalidInputError, match="at least 2 scenes"):
+        select_pointwise_ridge(sf, sd, ["a"] * 4)
+    with pytest.raises(InvalidInputError, match="groups has"):
+        select_pointwise_ridge(sf, sd, ["a", "b"])
+    with pytest.raises(InvalidInputError, match="at least one candidate"):
+        select_pointwise_ridge(sf, sd, scenes, grid=())

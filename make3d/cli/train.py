@@ -78,7 +78,7 @@ def _penalty(ctx, param, value):
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
                   max_points=4000, balance=False, overrides=None, penalties=(1e-3, 1e-2),
-                  penalty_folds=4):
+                  penalty_folds=4, pointwise_ridge=10.0):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
     from make3d.core.model import format_setting
 
@@ -98,7 +98,10 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
                                     (1e-3, 1e-2)):
         if value != default:
             parts += [flag, f"{value:g}" if isinstance(value, float) else value]
-    if "auto" in penalties and penalty_folds != 4:
+    if pointwise and pointwise_ridge != 10.0:
+        parts += ["--pointwise-ridge", f"{pointwise_ridge:g}" if isinstance(pointwise_ridge, float)
+                  else pointwise_ridge]
+    if ("auto" in penalties or (pointwise and pointwise_ridge == "auto")) and penalty_folds != 4:
         parts += ["--penalty-folds", str(penalty_folds)]
     for key, value in (overrides or {}).items():
         parts += ["--setting", format_setting(key, value)]
@@ -128,8 +131,13 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @click.option("--band-penalty", default="1e-2", show_default=True, callback=_penalty,
               help="L1 penalty of theta's row-band offsets, or 'auto' (the shipped "
                    "model's recipe; it picked 1 on ../shared/data).")
+@click.option("--pointwise-ridge", default="10", show_default=True, callback=_penalty,
+              help="Ridge of the point-wise MRFs' data term (pull of each row band's "
+                   "regressor toward the shared one), or 'auto': chosen for each of the "
+                   "Gaussian and the Laplacian by leave-scene-out cross-validation "
+                   "(make3d.core.training.select_pointwise_ridge; the shipped model's recipe).")
 @click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,
-              help="Cross-validation folds (by scene) of an 'auto' penalty.")
+              help="Cross-validation folds (by scene) of an 'auto' penalty or ridge.")
 @click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
               help="Change a pipeline setting (repeatable), e.g. sp_k=100; the model keeps it "
                    "and `make3d depth` uses it. Keys: make3d.core.model.DEFAULT_SETTINGS.")
@@ -137,7 +145,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @jobs_opt
 @click.pass_context
 def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, balance,
-          shared_penalty, band_penalty, penalty_folds, setting_items, overwrite, jobs):
+          shared_penalty, band_penalty, pointwise_ridge, penalty_folds, setting_items, overwrite,
+          jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
@@ -201,7 +210,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
                                      exclude_scene, jobs, max_points, balance, overrides,
-                                     (shared_penalty, band_penalty), penalty_folds)}
+                                     (shared_penalty, band_penalty), penalty_folds,
+                                     pointwise_ridge)}
     weights = None
     if balance:  # each dataset the same total weight, in units of images
         weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]
@@ -218,15 +228,37 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         sys.exit(1)
     if pointwise:
         from make3d.core.pointwise import fit_pointwise
-        from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, spread_subset
+        from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_fusion_weights, spread_subset
 
         # the same photos as the plane model: not the excluded or skipped ones
         with contextlib.ExitStack() as stack:
             mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
-            pw = [p for p in mapper(_pointwise_rows, kept) if p is not None]
-        feats = [p[0] for p in pw]
-        logd = [p[1] for p in pw]
-        pm = fit_pointwise(feats, logd, rng=seed)
+            pw = [(p, scene_of[(spec, i)])
+                  for p, (spec, i, _) in zip(mapper(_pointwise_rows, kept), kept)
+                  if p is not None]
+        feats = [p[0] for p, _ in pw]
+        logd = [p[1] for p, _ in pw]
+        ridge = pointwise_ridge
+        try:
+            if ridge == "auto":
+                from make3d.core.training import select_pointwise_ridge
+
+                click.echo("choosing the point-wise ridge by cross-validation", err=True)
+                sel = select_pointwise_ridge(feats, logd, [g for _, g in pw],
+                                             n_folds=penalty_folds, rng=seed)
+                ridge = sel.ridge
+                model.meta["pointwise_ridge_selection"] = {
+                    "method": f"{sel.n_folds}-fold leave-scene-out CV of the data term's "
+                              "held-out mean |log10| error "
+                              "(make3d.core.training.select_pointwise_ridge)",
+                    "scores": {k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
+                               for k, sc in sel.scores.items()}}
+            pm = fit_pointwise(feats, logd, rng=seed, ridge=ridge)
+        except Make3DError as exc:
+            fail(str(exc))
+            sys.exit(1)
+        model.meta["pointwise_ridge"] = ridge if isinstance(ridge, dict) else {
+            k: ridge for k in ("gaussian", "laplacian")}
         # the stereo term's weight in the fused model (Eq. 3.2), on the training pairs
         with contextlib.ExitStack() as stack:
             mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
@@ -235,14 +267,17 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in pairs])
                      if c is not None]
         if cases:
-            pm.stereo_weight, errors = fit_stereo_weight(cases, pm)
+            fw = fit_fusion_weights(cases, pm)
+            pm.stereo_weight, pm.mono_weight = fw.stereo_weight, fw.mono_weight
             model.meta["stereo_weight"] = {
-                "factor": pm.stereo_weight, "pairs": len(cases),
-                "method": "fit_stereo_weight: the factor on the stereo term of Eq. 3.2 with "
-                          "the least mean |log10| error of the fused MAP on the training pairs",
-                "log10_by_factor": {str(g): round(e, 5) for g, e in errors.items()}}
-            click.echo(f"stereo weight {pm.stereo_weight:g} learned on {len(cases)} stereo "
-                       f"pairs", err=True)
+                "factor": pm.stereo_weight, "mono_weight": pm.mono_weight, "pairs": len(cases),
+                "method": "fit_fusion_weights: the factors on the stereo and the monocular "
+                          "data terms of Eq. 3.2 with the least mean |log10| error of the "
+                          "fused MAP on the training pairs (coordinate search)",
+                "log10_by_factors": {f"{f:g}/{m:g}": round(e, 5)
+                                     for (f, m), e in fw.errors.items()}}
+            click.echo(f"stereo weight {pm.stereo_weight:g}, mono weight {pm.mono_weight:g} "
+                       f"learned on {len(cases)} stereo pairs", err=True)
         model.pointwise = pm.to_arrays()
     try:
         save_model(out_path, model)

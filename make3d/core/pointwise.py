@@ -466,8 +466,14 @@ class PointwiseModel:
         Factor on the stereo term when the Laplacian model is fused with
         stereo (Eq. 3.2, :func:`make3d.core.stereo.fuse_pointwise_grid`):
         learned on stereo training pairs by
-        :func:`make3d.core.stereo.fit_stereo_weight`; 1 (the term as the
+        :func:`make3d.core.stereo.fit_fusion_weights`; 1 (the term as the
         seed's sigma_g gives it) for a model trained without stereo pairs.
+    mono_weight : float
+        Factor (in (0, 1]) on the monocular data term in that fusion, learned
+        with ``stereo_weight``: below 1, the smoothness terms rather than the
+        monocular estimate fill what stereo does not match; 1 for a model
+        trained without stereo pairs (and in models from before it was
+        learned).
     """
 
     grid_shape: tuple
@@ -481,6 +487,7 @@ class PointwiseModel:
     u_laplacian: np.ndarray = None
     floor_laplacian: np.ndarray = None
     stereo_weight: float = 1.0
+    mono_weight: float = 1.0
 
     def __post_init__(self):
         self.grid_shape = _check_grid(self.grid_shape)
@@ -488,6 +495,9 @@ class PointwiseModel:
         if not (math.isfinite(self.stereo_weight) and self.stereo_weight > 0):
             raise InvalidInputError(f"stereo_weight must be a positive number, got "
                                     f"{self.stereo_weight}")
+        self.mono_weight = float(self.mono_weight)
+        if not 0 < self.mono_weight <= 1:
+            raise InvalidInputError(f"mono_weight must be in (0, 1], got {self.mono_weight}")
         self.n_rows = int(self.n_rows)
         if not 1 <= self.n_rows <= self.grid_shape[0]:
             raise InvalidInputError(
@@ -523,7 +533,7 @@ class PointwiseModel:
         -------
         dict of str to ndarray
             Keys ``format_version``, ``grid_shape``, ``n_rows``, ``hist_edges``,
-            ``feature_eps``, ``stereo_weight`` and
+            ``feature_eps``, ``stereo_weight``, ``mono_weight`` and
             ``{theta,v,u,floor}_{gaussian,laplacian}`` for the fitted kinds.
         """
         out = {"format_version": np.array(FORMAT_VERSION, dtype=np.int64),
@@ -531,7 +541,8 @@ class PointwiseModel:
                "n_rows": np.array(self.n_rows, dtype=np.int64),
                "hist_edges": np.array(HIST_EDGES),
                "feature_eps": np.array(FEATURE_EPS, dtype=np.float64),
-               "stereo_weight": np.array(self.stereo_weight, dtype=np.float64)}
+               "stereo_weight": np.array(self.stereo_weight, dtype=np.float64),
+               "mono_weight": np.array(self.mono_weight, dtype=np.float64)}
         for kind in self.kinds:
             for p in ("theta", "v", "u", "floor"):
                 out[f"{p}_{kind}"] = np.array(getattr(self, f"{p}_{kind}"))
@@ -572,12 +583,13 @@ class PointwiseModel:
             raise ModelError("the point-wise model was trained with other feature settings "
                              "(histogram edges or eps); retrain with `make3d train`")
         kw = {}
-        if "stereo_weight" in d:             # absent in models from before it was learned
-            try:
-                kw["stereo_weight"] = float(np.asarray(d["stereo_weight"]))
-            except (TypeError, ValueError) as exc:
-                raise ModelError(f"point-wise model stereo_weight is corrupt ({exc!r}); "
-                                 f"retrain with `make3d train`") from None
+        for key in ("stereo_weight", "mono_weight"):  # absent in models from before they
+            if key in d:                              # were learned
+                try:
+                    kw[key] = float(np.asarray(d[key]))
+                except (TypeError, ValueError) as exc:
+                    raise ModelError(f"point-wise model {key} is corrupt ({exc!r}); "
+                                     f"retrain with `make3d train`") from None
         for kind in _KINDS:
             for p in ("theta", "v", "u", "floor"):
                 key = f"{p}_{kind}"
@@ -746,8 +758,104 @@ def _subsample(groups, n_groups, cap, rng):
     return np.sort(np.concatenate(keep)) if keep else np.zeros(0, np.int64)
 
 
+def _training_depths(features_list, log_depth_list, grid):
+    """The log-depth maps as flat float64 arrays, checked against the features' grid."""
+    R, C = grid
+    M = R * C
+    depths = []
+    for i, (f, d) in enumerate(zip(features_list, log_depth_list)):
+        if tuple(f.grid_shape) != grid:
+            raise InvalidInputError(
+                f"all features must be on the {grid} grid, image {i} is on {f.grid_shape}")
+        check_shape(f.absolute, (M, N_ABSOLUTE), f"features_list[{i}].absolute")
+        d = np.asarray(d, dtype=np.float64)
+        if d.size != M:
+            raise InvalidInputError(
+                f"log_depth_list[{i}] must have {M} values (grid {R}x{C}), got shape {d.shape}")
+        depths.append(d.reshape(M))
+    return depths
+
+
+def _ridges(ridge, kinds):
+    """``{kind: ridge}`` from a number or a dict, checked."""
+    if isinstance(ridge, dict):
+        missing = [k for k in kinds if k not in ridge]
+        if missing:
+            raise InvalidInputError(f"ridge has no value for {', '.join(missing)}")
+        out = {k: ridge[k] for k in kinds}
+    else:
+        out = {k: ridge for k in kinds}
+    for k, r in out.items():
+        try:
+            r = float(r)
+        except (TypeError, ValueError):
+            r = -1.0
+        if not (np.isfinite(r) and r >= 0):
+            raise InvalidInputError(f"ridge must be a number >= 0, got {out[k]!r} ({k})")
+        out[k] = r
+    return out
+
+
+def _data_samples(features_list, depths, st, n_rows, max_samples, rng):
+    """Data-term samples: features, log depth and row band of known patches, capped per band."""
+    M = depths[0].size
+    img_id = np.concatenate([np.full(M, i) for i in range(len(depths))])
+    patch = np.tile(np.arange(M), len(depths))
+    y_all = np.concatenate(depths)
+    ok = np.isfinite(y_all)
+    if not ok.any():
+        raise InvalidInputError("no patch has a known depth; check the training depth maps")
+    img_id, patch, y_all = img_id[ok], patch[ok], y_all[ok]
+    sel = _subsample(st.patch_band[patch], n_rows, max_samples, rng)
+    img_id, patch, y = img_id[sel], patch[sel], y_all[sel]
+    X = np.empty((sel.size, N_ABSOLUTE), dtype=np.float32)
+    for i in np.unique(img_id):
+        m = img_id == i
+        X[m] = features_list[i].absolute[patch[m]]
+    return X, y, st.patch_band[patch]
+
+
+def _standardiser(X):
+    mean = X.mean(axis=0, dtype=np.float64)
+    scale = X.std(axis=0, dtype=np.float64)
+    scale[scale < 1e-6] = 1.0
+    return mean, scale
+
+
+def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solver, rng,
+                   scales=True):
+    """theta (on standardised features) and the data-term scales v of one kind.
+
+    The Gaussian alternates ``n_iter`` rounds of (theta, variance) fits, each
+    weighting the samples by ``1 / s1^2`` of the previous round; the Laplacian
+    is fitted in one pass (seed §2.5).  ``scales=False`` skips the last
+    round's scale fit (returns ``None, None`` for v and its floor).
+    """
+    loss = "l2" if kind == "gaussian" else "l1"
+    power = 2 if kind == "gaussian" else 1
+    w = np.ones(y.size)
+    v_fitter = _ScaleFitter(X, band, n_rows, loss, solver)
+    # least squares is cheap on every sample; an L1 fit of 647 dense columns is not
+    global_idx = (np.arange(y.size) if loss == "l2" or y.size <= max_samples
+                  else np.sort(rng.choice(y.size, max_samples, replace=False)))
+    rounds = n_iter if kind == "gaussian" else 1
+    v = floor1 = None
+    for it in range(rounds):
+        theta = _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx)
+        if not scales and it == rounds - 1:
+            break
+        res = y - _band_dot(Z, theta, band)
+        target = np.abs(res) ** power
+        v = v_fitter(target)
+        floor1 = _VAR_FLOOR_FRACTION * max(target.mean(), 1e-12)
+        var = np.maximum(_band_dot(X, v, band), floor1)
+        w = 1.0 / var
+        log.debug("%s fit round %d: mean |residual|^%d = %.4g", kind, it, power, target.mean())
+    return theta, v, floor1
+
+
 def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, ridge=10.0,
-                  n_iter=2, max_samples=5000, solver="highs", rng=None):
+                  n_iter=2, max_samples=5000, solver="highs-simplex", rng=None):
     """Learn the point-wise MRF from images with known log depth (seed §2.5).
 
     Parameters
@@ -762,10 +870,12 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         Which model(s) to fit.
     n_rows : int, optional
         Row bands with their own parameters, 1 <= n_rows <= R.
-    ridge : float, optional
+    ridge : float or dict, optional
         Strength of the penalty pulling each band's regressor towards the shared
         one (and the shared one towards 0), in units of training patches, on
-        standardised features. Raise it for very few training images.
+        standardised features; a dict gives one per kind (``{"gaussian": 1000,
+        "laplacian": 100}``). Raise it for few training scenes:
+        :func:`select_pointwise_ridge` chooses it by cross-validation.
     n_iter : int, optional
         Rounds of (theta, data-term variance) fits of the Gaussian, each
         weighting the patches by ``1 / s1^2`` of the previous round (the seed
@@ -774,9 +884,11 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         At most this many random patches per band (and edges per band and
         scale, and patches in the shared L1 regressor's fit) enter each fit,
         to bound time and memory on big training sets.
-    solver : {"highs", "fast"}
-        L1 solver for the Laplacian fits (:func:`make3d.core.l1.solve_weighted_l1`);
-        HiGHS is the faster one on these tall problems with 647 dense columns.
+    solver : {"highs-simplex", "highs", "fast"}
+        L1 solver for the Laplacian's nonnegative scale fits
+        (:func:`make3d.core.l1.solve_weighted_l1`); HiGHS's dual simplex is the
+        fastest on these tall problems with 647 dense columns (a whole fit on
+        24 photos: 27 s against 154 s with its interior point).
     rng : int or numpy.random.Generator, optional
         For the subsampling.
 
@@ -808,43 +920,18 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
     if not 1 <= int(n_rows) <= R:
         raise InvalidInputError(f"n_rows must be in [1, {R}] (the grid rows), got {n_rows}")
     n_rows = int(n_rows)
-    if ridge < 0 or n_iter < 1 or max_samples < 1:
-        raise InvalidInputError(
-            f"need ridge >= 0, n_iter >= 1 and max_samples >= 1, got ridge={ridge}, "
-            f"n_iter={n_iter}, max_samples={max_samples}")
+    ridges = _ridges(ridge, kinds)
+    if n_iter < 1 or max_samples < 1:
+        raise InvalidInputError(f"need n_iter >= 1 and max_samples >= 1, got n_iter={n_iter}, "
+                                f"max_samples={max_samples}")
     rng = np.random.default_rng(rng)
     st = _structure(grid, n_rows)
 
-    depths = []
-    for i, (f, d) in enumerate(zip(features_list, log_depth_list)):
-        if tuple(f.grid_shape) != grid:
-            raise InvalidInputError(
-                f"all features must be on the {grid} grid, image {i} is on {f.grid_shape}")
-        check_shape(f.absolute, (M, N_ABSOLUTE), f"features_list[{i}].absolute")
-        d = np.asarray(d, dtype=np.float64)
-        if d.size != M:
-            raise InvalidInputError(
-                f"log_depth_list[{i}] must have {M} values (grid {R}x{C}), got shape {d.shape}")
-        depths.append(d.reshape(M))
+    depths = _training_depths(features_list, log_depth_list, grid)
 
     # --- data-term samples: (image, patch) pairs with known depth, capped per band
-    img_id = np.concatenate([np.full(M, i) for i in range(len(depths))])
-    patch = np.tile(np.arange(M), len(depths))
-    y_all = np.concatenate(depths)
-    ok = np.isfinite(y_all)
-    if not ok.any():
-        raise InvalidInputError("no patch has a known depth; check the training depth maps")
-    img_id, patch, y_all = img_id[ok], patch[ok], y_all[ok]
-    sel = _subsample(st.patch_band[patch], n_rows, max_samples, rng)
-    img_id, patch, y = img_id[sel], patch[sel], y_all[sel]
-    X = np.empty((sel.size, N_ABSOLUTE), dtype=np.float32)
-    for i in np.unique(img_id):
-        m = img_id == i
-        X[m] = features_list[i].absolute[patch[m]]
-    band = st.patch_band[patch]
-    mean = X.mean(axis=0, dtype=np.float64)
-    scale = X.std(axis=0, dtype=np.float64)
-    scale[scale < 1e-6] = 1.0
+    X, y, band = _data_samples(features_list, depths, st, n_rows, max_samples, rng)
+    mean, scale = _standardiser(X)
     Z = (X - mean) / scale
 
     # --- pairwise samples: true depth differences at every scale, capped per (band, scale)
@@ -876,20 +963,8 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
     for k in kinds:
         loss = "l2" if k == "gaussian" else "l1"
         power = 2 if k == "gaussian" else 1
-        w = np.ones(y.size)
-        v_fitter = _ScaleFitter(X, band, n_rows, loss, solver)
-        # least squares is cheap on every sample; an L1 fit of 647 dense columns is not
-        global_idx = (np.arange(y.size) if loss == "l2" or y.size <= max_samples
-                      else np.sort(rng.choice(y.size, max_samples, replace=False)))
-        for it in range(n_iter if k == "gaussian" else 1):
-            theta = _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx)
-            res = y - _band_dot(Z, theta, band)
-            target = np.abs(res) ** power
-            v = v_fitter(target)
-            floor1 = _VAR_FLOOR_FRACTION * max(target.mean(), 1e-12)
-            var = np.maximum(_band_dot(X, v, band), floor1)
-            w = 1.0 / var
-            log.debug("%s fit round %d: mean |residual|^%d = %.4g", k, it, power, target.mean())
+        theta, v, floor1 = _fit_data_term(X, Z, y, band, n_rows, ridges[k], k, n_iter,
+                                          max_samples, solver, rng)
         u = np.zeros((n_rows, N_SCALES, N_RELATIVE + 1))
         floors = [floor1]
         for s in range(N_SCALES):
@@ -904,6 +979,62 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         out[f"u_{k}"] = u
         out[f"floor_{k}"] = np.array(floors)
     return PointwiseModel(grid_shape=grid, n_rows=n_rows, **out)
+
+
+def held_out_data_term_errors(train_features, train_log_depth, test_features, test_log_depth,
+                              ridges, *, kind="laplacian", n_rows=N_ROWS, n_iter=2,
+                              max_samples=5000, solver="highs-simplex", rng=None):
+    """Held-out error of the point-wise data term for several ridge strengths.
+
+    Fits theta as :func:`fit_pointwise` does (same samples, standardisation
+    and, for the Gaussian, the same reweighting rounds) on the training
+    images, once per ridge on the same samples, and scores the prediction
+    ``x_i . theta_r`` on every known patch of the test images.
+
+    Parameters
+    ----------
+    train_features, train_log_depth : list
+        As ``features_list`` and ``log_depth_list`` of :func:`fit_pointwise`.
+    test_features, test_log_depth : list
+        Held-out images, same grid.
+    ridges : sequence of float
+    kind : {"gaussian", "laplacian"}
+    n_rows, n_iter, max_samples, solver, rng
+        As for :func:`fit_pointwise`.
+
+    Returns
+    -------
+    ndarray of shape (len(ridges), len(test_features)), float64
+        Mean absolute error of natural log depth over each test image's known
+        patches (NaN for an image with none).
+    """
+    if kind not in _KINDS:
+        raise InvalidInputError(f"kind must be 'gaussian' or 'laplacian', got {kind!r}")
+    if not train_features or len(train_features) != len(train_log_depth) \
+            or len(test_features) != len(test_log_depth):
+        raise InvalidInputError("need training images, and as many depth maps as feature sets")
+    grid = _check_grid(train_features[0].grid_shape)
+    ridge_list = [_ridges(r, (kind,))[kind] for r in ridges]
+    st = _structure(grid, int(n_rows))
+    depths = _training_depths(train_features, train_log_depth, grid)
+    seed = np.random.default_rng(rng).integers(2**32)
+    X, y, band = _data_samples(train_features, depths, st, int(n_rows), max_samples,
+                               np.random.default_rng(seed))
+    mean, scale = _standardiser(X)
+    Z = (X - mean) / scale
+    tests = _training_depths(test_features, test_log_depth, grid)
+    out = np.full((len(ridge_list), len(tests)), np.nan)
+    for k, ridge in enumerate(ridge_list):
+        theta, _, _ = _fit_data_term(X, Z, y, band, int(n_rows), ridge, kind, n_iter,
+                                     max_samples, solver, np.random.default_rng(seed + 1),
+                                     scales=False)
+        for j, (f, d) in enumerate(zip(test_features, tests)):
+            known = np.isfinite(d)
+            if known.any():
+                Zt = (f.absolute[known] - mean) / scale
+                out[k, j] = np.mean(np.abs(_band_dot(Zt, theta, st.patch_band[known])
+                                           - d[known]))
+    return out
 
 
 # ----------------------------------------------------------------------------------------

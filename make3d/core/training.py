@@ -530,3 +530,104 @@ def pointwise_training_data(sample, settings=None):
     feats = pointwise_features(filter_bank(work))
     truth = truth_range(sample, s["max_depth"])
     return feats, patch_log_depth(truth, feats.grid_shape)
+
+
+#: Ridge strengths of the point-wise data term that :func:`select_pointwise_ridge` tries.
+POINTWISE_RIDGE_GRID = (10.0, 100.0, 1000.0, 1e4, 1e5)
+
+
+@dataclass
+class RidgeSelection:
+    """Result of :func:`select_pointwise_ridge`.
+
+    Attributes
+    ----------
+    ridge : dict
+        ``kind -> chosen ridge`` (``"gaussian"``, ``"laplacian"``), for
+        :func:`make3d.core.pointwise.fit_pointwise`.
+    scores : dict
+        ``kind -> {ridge: held-out error}``: mean absolute log10 error of the
+        data term's prediction on the held-out images' known patches, each
+        image weighing the same.
+    n_folds : int
+    """
+
+    ridge: dict
+    scores: dict
+    n_folds: int
+
+
+def select_pointwise_ridge(features_list, log_depth_list, groups, *,
+                           grid=None, kinds=("gaussian", "laplacian"),
+                           n_folds=4, rng=0, **fit_options):
+    """Choose the point-wise MRF's ridge by leave-scene-out cross-validation.
+
+    As :func:`select_penalties` for theta of the plane model: the images are
+    split into ``n_folds`` folds by scene (:func:`scene_folds`), each
+    candidate's data term is fitted on the other folds and scored on the
+    held-out fold
+    (:func:`make3d.core.pointwise.held_out_data_term_errors`).  The least
+    error wins; ties go to the larger ridge (the simpler model).
+
+    Parameters
+    ----------
+    features_list, log_depth_list : list
+        As for :func:`make3d.core.pointwise.fit_pointwise`.
+    groups : sequence of str
+        Scene of each image.
+    grid : sequence of float, optional
+        Candidate ridges (default :data:`POINTWISE_RIDGE_GRID`).
+    kinds : sequence of {"gaussian", "laplacian"}
+    n_folds : int
+        Folds (clamped to the number of scenes; at least 2 scenes are needed).
+    rng : int
+        Seeds each fold's sampling, the same for every candidate.
+    **fit_options
+        ``n_rows``, ``n_iter``, ``max_samples``, ``solver`` of ``fit_pointwise``.
+
+    Returns
+    -------
+    RidgeSelection
+
+    Raises
+    ------
+    InvalidInputError
+        If ``groups`` does not match, fewer than 2 scenes are given, or the
+        grid is empty.
+
+    Notes
+    -----
+    The score is the data term's own loss, not the error after the MRF's MAP
+    (which would need the smoothness fits and a MAP solve per image and
+    candidate); ``bench/depth_ablation.py --pointwise-ridge auto`` measures
+    the MAP that results, choosing on each outer fold's training scenes.
+    """
+    from make3d.core.pointwise import held_out_data_term_errors
+
+    groups = list(groups)
+    if len(groups) != len(features_list) or len(groups) != len(log_depth_list):
+        raise InvalidInputError(f"groups has {len(groups)} entries for {len(features_list)} "
+                                f"images")
+    grid = [float(v) for v in (POINTWISE_RIDGE_GRID if grid is None else grid)]
+    if not grid:
+        raise InvalidInputError("select_pointwise_ridge needs at least one candidate ridge")
+    if len(set(groups)) < 2:
+        raise InvalidInputError(f"choosing the ridge by cross-validation needs at least 2 "
+                                f"scenes, got {len(set(groups))}; give the ridge instead")
+    fold, n_folds = _scene_folds(groups, n_folds)
+    seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
+    scores = {}
+    for kind in kinds:
+        err = np.full((len(grid), len(groups)), np.nan)
+        for f in range(n_folds):
+            tr = np.flatnonzero(fold != f)
+            te = np.flatnonzero(fold == f)
+            err[:, te] = held_out_data_term_errors(
+                [features_list[i] for i in tr], [log_depth_list[i] for i in tr],
+                [features_list[i] for i in te], [log_depth_list[i] for i in te], grid,
+                kind=kind, rng=int(seeds[f]), **fit_options)
+        scores[kind] = {r: float(np.nanmean(e) / np.log(10)) for r, e in zip(grid, err)}
+    ridge = {k: min(sc, key=lambda r: (round(sc[r], 12), -r)) for k, sc in scores.items()}
+    log.info("point-wise ridge by %d-fold leave-scene-out CV: %s", n_folds,
+             {k: {f"{r:g}": round(v, 4) for r, v in sc.items()} for k, sc in scores.items()})
+    return RidgeSelection(ridge=ridge, scores=scores, n_folds=n_folds)
