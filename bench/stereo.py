@@ -54,8 +54,8 @@ Table 3.1 rows (seed order), point-wise models on the 54 x 72 patch grid, log10 
 depths at 100 % density: Baseline (mean training log depth), Stereo (raw SAD stereo, holes
 set to the baseline), Stereo (smooth) (Laplacian MRF with the stereo term and constant
 smoothing, no mono term), Mono (Gaussian), Mono (Laplacian), Stereo+Mono (Laplacian, Eq. 3.2,
-with the stereo and monocular data terms' weights learned per fold on the fold's training
-pairs, as `make3d train` does: make3d.core.stereo.fit_fusion_weights).
+with the stereo term's weight learned per fold on the fold's training pairs, as `make3d
+train` does: make3d.core.stereo.fit_stereo_weight).
 """
 
 import argparse
@@ -179,13 +179,12 @@ def fold_models(train_specs, n_folds, cache, seed=0):
 def fold_stereo_weights(train_specs, fold_of, models, n_folds):
     """Learn each fold model's stereo weight (Eq. 3.2) on its own training pairs.
 
-    As ``make3d train`` does (``fit_fusion_weights``), on the training photos that are
+    As ``make3d train`` does (``fit_stereo_weight``), on the training photos that are
     metric stereo pairs and outside the fold (all of them with one fold). Sets
-    ``model.pointwise["stereo_weight"]`` and ``["mono_weight"]``; returns one dict per fold
-    (factor, mono_weight, pairs, errors).
+    ``model.pointwise["stereo_weight"]``; returns one dict per fold (factor, pairs, errors).
     """
     from make3d.core.pointwise import PointwiseModel
-    from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_fusion_weights, spread_subset
+    from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, spread_subset
     from make3d.io.datasets import open_dataset, stereo_training_case
 
     t0 = time.perf_counter()
@@ -210,14 +209,11 @@ def fold_stereo_weights(train_specs, fold_of, models, n_folds):
         if not mine:
             out.append({"factor": pm.stereo_weight, "pairs": 0})
             continue
-        fw = fit_fusion_weights(mine, pm)
-        model.pointwise = dict(model.pointwise, stereo_weight=np.array(fw.stereo_weight),
-                               mono_weight=np.array(fw.mono_weight))
-        out.append({"factor": fw.stereo_weight, "mono_weight": fw.mono_weight,
-                    "pairs": len(mine),
-                    "errors": {f"{f:g}/{m:g}": e for (f, m), e in fw.errors.items()}})
-    log(f"stereo / mono weights {[(o['factor'], o.get('mono_weight')) for o in out]} learned "
-        f"on the folds' training pairs ({time.perf_counter() - t0:.0f} s)")
+        f, errors = fit_stereo_weight(mine, pm)
+        model.pointwise = dict(model.pointwise, stereo_weight=np.array(f))
+        out.append({"factor": f, "pairs": len(mine), "errors": errors})
+    log(f"stereo weights {[o['factor'] for o in out]} learned on the folds' training pairs "
+        f"({time.perf_counter() - t0:.0f} s)")
     return out
 
 
@@ -534,10 +530,9 @@ def print_report(results, folds, speed=None, weights=None):
         v = np.mean([r["table31"][k] for r in cal]) if cal else float("nan")
         print(f"{k:<18} {f(v, 6, 3)}   {SEED_T31[k]}")
     if weights:
-        print("Stereo+Mono's stereo / mono data term weights, learned per fold on its "
-              "training pairs (fit_fusion_weights): "
-              + ", ".join(f"{w['factor']:g}/{w.get('mono_weight', 1.0):g} ({w['pairs']} pairs)"
-                          for w in weights))
+        print("Stereo+Mono's stereo weight, learned per fold on its training pairs "
+              "(fit_stereo_weight): " + ", ".join(f"{w['factor']:g} ({w['pairs']} pairs)"
+                                                  for w in weights))
     print("\n[bad-2 by region (% of the region's pixels), average over pairs: where OpenCV "
           "SGBM left holes at the left border, other holes, and the pixels it matched]")
     print(f"{'region':<14} {'share%':>6} {'sgbm-filled':>11} {'fused':>6}")

@@ -490,48 +490,15 @@ def test_fit_stereo_weight_trusts_stereo_when_it_is_right():
         st.fit_stereo_weight([st.FusionCase(feats, truth, np.zeros((9, 9)), truth)], pm)
 
 
-def test_fit_fusion_weights_lets_smoothness_fill_holes_when_mono_is_wrong():
-    from make3d.core.pointwise import pointwise_features
-
-    rng = np.random.default_rng(4)
-    pm = _constant_pointwise_model()
-    feats = pointwise_features(rng.uniform(0, 1, (90, 90, 17)).astype(np.float32), (9, 9))
-    # a steep ramp across the columns; stereo right where it matched, missing in a band
-    # of columns, where the (flat) monocular estimate is far off and the ramp's own
-    # continuation is right
-    truth = np.log(np.geomspace(1.0, 20.0, 9))[None, :].repeat(9, 0)
-    weight = np.full((9, 9), 0.5)
-    weight[:, 5:8] = 0.0
-    case = st.FusionCase(feats, np.where(weight > 0, truth, np.nan), weight, truth)
-    fw = st.fit_fusion_weights([case], pm, stereo_grid=(1.0, 8.0, 64.0))
-    assert fw.mono_weight < 1.0
-    assert fw.errors[(fw.stereo_weight, fw.mono_weight)] < min(
-        e for (f, m), e in fw.errors.items() if m == 1.0)
-    # the model's weights are used unless overridden
-    pm.stereo_weight, pm.mono_weight = fw.stereo_weight, fw.mono_weight
-    a, _ = st.fuse_pointwise_grid(pm, feats, case.target, weight)
-    b, _ = st.fuse_pointwise_grid(pm, feats, case.target, weight,
-                                  stereo_weight=fw.stereo_weight, mono_weight=fw.mono_weight)
-    np.testing.assert_array_equal(a, b)
-    with pytest.raises(InvalidInputError, match="mono weights"):
-        st.fit_fusion_weights([case], pm, mono_grid=(2.0,))
-
-
 def test_stereo_weight_is_saved_with_the_pointwise_model():
     from make3d.core.pointwise import PointwiseModel
 
     pm = _constant_pointwise_model()
     pm.stereo_weight = 16.0
-    pm.mono_weight = 0.25
     arrays = pm.to_arrays()
-    back = PointwiseModel.from_arrays(arrays)
-    assert back.stereo_weight == 16.0 and back.mono_weight == 0.25
-    del arrays["stereo_weight"], arrays["mono_weight"]   # a model from before they were learned
-    back = PointwiseModel.from_arrays(arrays)
-    assert back.stereo_weight == 1.0 and back.mono_weight == 1.0
-    for bad in (0.0, 1.5):
-        with pytest.raises(InvalidInputError, match="mono_weight"):
-            PointwiseModel(grid_shape=(9, 9), n_rows=1, mono_weight=bad)
+    assert PointwiseModel.from_arrays(arrays).stereo_weight == 16.0
+    del arrays["stereo_weight"]                   # a model from before it was learned
+    assert PointwiseModel.from_arrays(arrays).stereo_weight == 1.0
     with pytest.raises(InvalidInputError, match="stereo_weight"):
         _constant_pointwise_model().__class__(grid_shape=(9, 9), n_rows=1, stereo_weight=-1,
                                               theta_laplacian=pm.theta_laplacian,

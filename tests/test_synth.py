@@ -226,7 +226,7 @@ def test_stereo_weight_learned_on_synthetic_pairs(tmp_path):
 
 def test_train_learns_the_stereo_weight_from_stereo_pairs(tmp_path, runner):
     from make3d.core.pointwise import PointwiseModel
-    from make3d.core.stereo import MONO_WEIGHT_GRID, STEREO_WEIGHT_GRID
+    from make3d.core.stereo import STEREO_WEIGHT_GRID
     from make3d.io.models import load_model
 
     data = tmp_path / "pairs"
@@ -240,9 +240,5 @@ def test_train_learns_the_stereo_weight_from_stereo_pairs(tmp_path, runner):
     m = load_model(out)
     sw = m.meta["stereo_weight"]
     assert sw["pairs"] == 2 and sw["factor"] in STEREO_WEIGHT_GRID
-    assert sw["mono_weight"] in MONO_WEIGHT_GRID
-    # every stereo factor at mono weight 1, every mono weight at the first choice
-    assert {f"{g:g}/1" for g in STEREO_WEIGHT_GRID} <= set(sw["log10_by_factors"])
-    assert len({k.split("/")[1] for k in sw["log10_by_factors"]}) == len(MONO_WEIGHT_GRID)
-    back = PointwiseModel.from_arrays(m.pointwise)
-    assert back.stereo_weight == sw["factor"] and back.mono_weight == sw["mono_weight"]
+    assert set(sw["log10_by_factor"]) == {str(g) for g in STEREO_WEIGHT_GRID}
+    assert PointwiseModel.from_arrays(m.pointwise).stereo_weight == sw["factor"]

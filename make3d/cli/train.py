@@ -228,7 +228,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         sys.exit(1)
     if pointwise:
         from make3d.core.pointwise import fit_pointwise
-        from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_fusion_weights, spread_subset
+        from make3d.core.stereo import STEREO_WEIGHT_MAX_PAIRS, fit_stereo_weight, spread_subset
 
         # the same photos as the plane model: not the excluded or skipped ones
         with contextlib.ExitStack() as stack:
@@ -267,17 +267,14 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in pairs])
                      if c is not None]
         if cases:
-            fw = fit_fusion_weights(cases, pm)
-            pm.stereo_weight, pm.mono_weight = fw.stereo_weight, fw.mono_weight
+            pm.stereo_weight, errors = fit_stereo_weight(cases, pm)
             model.meta["stereo_weight"] = {
-                "factor": pm.stereo_weight, "mono_weight": pm.mono_weight, "pairs": len(cases),
-                "method": "fit_fusion_weights: the factors on the stereo and the monocular "
-                          "data terms of Eq. 3.2 with the least mean |log10| error of the "
-                          "fused MAP on the training pairs (coordinate search)",
-                "log10_by_factors": {f"{f:g}/{m:g}": round(e, 5)
-                                     for (f, m), e in fw.errors.items()}}
-            click.echo(f"stereo weight {pm.stereo_weight:g}, mono weight {pm.mono_weight:g} "
-                       f"learned on {len(cases)} stereo pairs", err=True)
+                "factor": pm.stereo_weight, "pairs": len(cases),
+                "method": "fit_stereo_weight: the factor on the stereo term of Eq. 3.2 with "
+                          "the least mean |log10| error of the fused MAP on the training pairs",
+                "log10_by_factor": {str(g): round(e, 5) for g, e in errors.items()}}
+            click.echo(f"stereo weight {pm.stereo_weight:g} learned on {len(cases)} stereo "
+                       f"pairs", err=True)
         model.pointwise = pm.to_arrays()
     try:
         save_model(out_path, model)

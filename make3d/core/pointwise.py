@@ -466,14 +466,8 @@ class PointwiseModel:
         Factor on the stereo term when the Laplacian model is fused with
         stereo (Eq. 3.2, :func:`make3d.core.stereo.fuse_pointwise_grid`):
         learned on stereo training pairs by
-        :func:`make3d.core.stereo.fit_fusion_weights`; 1 (the term as the
+        :func:`make3d.core.stereo.fit_stereo_weight`; 1 (the term as the
         seed's sigma_g gives it) for a model trained without stereo pairs.
-    mono_weight : float
-        Factor (in (0, 1]) on the monocular data term in that fusion, learned
-        with ``stereo_weight``: below 1, the smoothness terms rather than the
-        monocular estimate fill what stereo does not match; 1 for a model
-        trained without stereo pairs (and in models from before it was
-        learned).
     """
 
     grid_shape: tuple
@@ -487,7 +481,6 @@ class PointwiseModel:
     u_laplacian: np.ndarray = None
     floor_laplacian: np.ndarray = None
     stereo_weight: float = 1.0
-    mono_weight: float = 1.0
 
     def __post_init__(self):
         self.grid_shape = _check_grid(self.grid_shape)
@@ -495,9 +488,6 @@ class PointwiseModel:
         if not (math.isfinite(self.stereo_weight) and self.stereo_weight > 0):
             raise InvalidInputError(f"stereo_weight must be a positive number, got "
                                     f"{self.stereo_weight}")
-        self.mono_weight = float(self.mono_weight)
-        if not 0 < self.mono_weight <= 1:
-            raise InvalidInputError(f"mono_weight must be in (0, 1], got {self.mono_weight}")
         self.n_rows = int(self.n_rows)
         if not 1 <= self.n_rows <= self.grid_shape[0]:
             raise InvalidInputError(
@@ -533,7 +523,7 @@ class PointwiseModel:
         -------
         dict of str to ndarray
             Keys ``format_version``, ``grid_shape``, ``n_rows``, ``hist_edges``,
-            ``feature_eps``, ``stereo_weight``, ``mono_weight`` and
+            ``feature_eps``, ``stereo_weight`` and
             ``{theta,v,u,floor}_{gaussian,laplacian}`` for the fitted kinds.
         """
         out = {"format_version": np.array(FORMAT_VERSION, dtype=np.int64),
@@ -541,8 +531,7 @@ class PointwiseModel:
                "n_rows": np.array(self.n_rows, dtype=np.int64),
                "hist_edges": np.array(HIST_EDGES),
                "feature_eps": np.array(FEATURE_EPS, dtype=np.float64),
-               "stereo_weight": np.array(self.stereo_weight, dtype=np.float64),
-               "mono_weight": np.array(self.mono_weight, dtype=np.float64)}
+               "stereo_weight": np.array(self.stereo_weight, dtype=np.float64)}
         for kind in self.kinds:
             for p in ("theta", "v", "u", "floor"):
                 out[f"{p}_{kind}"] = np.array(getattr(self, f"{p}_{kind}"))
@@ -583,13 +572,12 @@ class PointwiseModel:
             raise ModelError("the point-wise model was trained with other feature settings "
                              "(histogram edges or eps); retrain with `make3d train`")
         kw = {}
-        for key in ("stereo_weight", "mono_weight"):  # absent in models from before they
-            if key in d:                              # were learned
-                try:
-                    kw[key] = float(np.asarray(d[key]))
-                except (TypeError, ValueError) as exc:
-                    raise ModelError(f"point-wise model {key} is corrupt ({exc!r}); "
-                                     f"retrain with `make3d train`") from None
+        if "stereo_weight" in d:             # absent in models from before it was learned
+            try:
+                kw["stereo_weight"] = float(np.asarray(d["stereo_weight"]))
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"point-wise model stereo_weight is corrupt ({exc!r}); "
+                                 f"retrain with `make3d train`") from None
         for kind in _KINDS:
             for p in ("theta", "v", "u", "floor"):
                 key = f"{p}_{kind}"

@@ -78,7 +78,7 @@ __all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "
            "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
            "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth",
            "STEREO_WEIGHT_GRID", "STEREO_WEIGHT_MAX_PAIRS", "FusionCase", "fusion_case",
-           "fit_stereo_weight", "fit_fusion_weights", "FusionWeights"]
+           "fit_stereo_weight"]
 
 #: Standard deviation of the disparity, pixels (seed §3.2.2: "0.2 pixels").
 SIGMA_G = 0.2
@@ -1407,15 +1407,13 @@ def smooth_stereo_grid(target, weight, *, smoothness=10.0, solver="fast"):
 
 
 def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fast",
-                        stereo_weight=None, mono_weight=None):
+                        stereo_weight=None):
     """MAP log depth of Eq. 3.2: the point-wise Laplacian MRF plus the stereo term.
 
     The monocular prediction is first shifted (in log depth) by the median
     difference to the stereo target over the patches that have one.  The
     stereo term's weights are multiplied by the model's learned
-    ``stereo_weight``, the monocular data term's by its ``mono_weight``
-    (both from :func:`fit_fusion_weights`); the smoothness terms keep the
-    weights the monocular model learned.
+    ``stereo_weight`` (:func:`fit_stereo_weight`).
 
     Parameters
     ----------
@@ -1424,8 +1422,8 @@ def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fa
     target, weight : ndarray of shape (R, C)
         From :func:`stereo_grid_terms` (log range and ``1 / lambda``).
     solver : {"fast", "highs"}
-    stereo_weight, mono_weight : float, optional
-        Override ``pointwise_model.stereo_weight`` and ``.mono_weight``.
+    stereo_weight : float, optional
+        Overrides ``pointwise_model.stereo_weight``.
 
     Returns
     -------
@@ -1442,22 +1440,15 @@ def fuse_pointwise_grid(pointwise_model, features, target, weight, *, solver="fa
                                   smoothness=0.0)
         offset = float(np.median(target[has] - d_hat[has]))
     f = pointwise_model.stereo_weight if stereo_weight is None else float(stereo_weight)
-    m = pointwise_model.mono_weight if mono_weight is None else float(mono_weight)
-    if not 0 < m <= 1:
-        raise InvalidInputError(f"mono_weight must be in (0, 1], got {m}")
-    # energy  m * mono + smoothness + f * stereo, divided by m (the same minimiser)
     lr = predict_pointwise(pointwise_model, features, method="laplacian", solver=solver,
-                           smoothness=1.0 / m,
-                           extra_data=(np.where(has, target - offset, 0.0), f / m * weight))
+                           extra_data=(np.where(has, target - offset, 0.0), f * weight))
     return (lr + offset).astype(np.float32), offset
 
 
 #: Factors on the stereo term of the point-wise fusion that :func:`fit_stereo_weight` tries.
 STEREO_WEIGHT_GRID = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0)
-#: Factors on the monocular data term of the fusion that :func:`fit_fusion_weights` tries.
-MONO_WEIGHT_GRID = (1.0, 0.5, 0.25, 0.125, 0.0625)
 #: Training pairs :func:`fit_stereo_weight` needs at most (callers pick evenly spaced ones:
-#: a few scalars are learned, and each pair costs a MAP solve per candidate, ~0.3 s each).
+#: one scalar is learned, and each pair costs a MAP solve per factor, ~0.3 s each).
 STEREO_WEIGHT_MAX_PAIRS = 40
 
 
@@ -1532,33 +1523,7 @@ def fusion_case(left, right, calib, true_depth, grid_shape, *, settings, backend
     return FusionCase(feats, target, weight, truth)
 
 
-def _fusion_errors(cases, pointwise_model, candidates, solver):
-    """Pooled mean |log10| error of the fused MAP for each (stereo, mono) weight pair."""
-    sums = dict.fromkeys(candidates, 0.0)
-    n = 0
-    for c in cases:
-        known = np.isfinite(c.truth)
-        if not (known & (c.weight > 0)).any():
-            continue
-        n += int(known.sum())
-        for f, m in candidates:
-            fused, _ = fuse_pointwise_grid(pointwise_model, c.features, c.target, c.weight,
-                                           solver=solver, stereo_weight=f, mono_weight=m)
-            sums[(f, m)] += float(np.abs(fused[known] - c.truth[known]).sum())
-    if n == 0:
-        raise InvalidInputError("no training pair has patches with both true depth and "
-                                "stereo matches: cannot learn the stereo weight")
-    return {k: v / n / math.log(10) for k, v in sums.items()}
-
-
-def _least(errors, prefer):
-    """The key with the least error; within 0.1 % of it, the one ``prefer`` ranks first."""
-    low = min(errors.values())
-    return min((k for k in errors if errors[k] <= low * (1 + 1e-3)), key=prefer)
-
-
-def fit_stereo_weight(cases, pointwise_model, *, grid=STEREO_WEIGHT_GRID, solver="fast",
-                      mono_weight=None):
+def fit_stereo_weight(cases, pointwise_model, *, grid=STEREO_WEIGHT_GRID, solver="fast"):
     """Learn the factor on the stereo term of Eq. 3.2 from training pairs.
 
     The seed derives the stereo term's weight from ``sigma_g ~ 0.2 px``
@@ -1581,9 +1546,6 @@ def fit_stereo_weight(cases, pointwise_model, *, grid=STEREO_WEIGHT_GRID, solver
     grid : sequence of float
         Factors to try (> 0).
     solver : {"fast", "highs"}
-    mono_weight : float, optional
-        The monocular data term's factor during the search (default the
-        model's).
 
     Returns
     -------
@@ -1600,78 +1562,24 @@ def fit_stereo_weight(cases, pointwise_model, *, grid=STEREO_WEIGHT_GRID, solver
     grid = sorted(float(g) for g in grid)
     if not grid or grid[0] <= 0:
         raise InvalidInputError(f"stereo weight factors must be positive, got {grid}")
-    m = pointwise_model.mono_weight if mono_weight is None else float(mono_weight)
-    errors = _fusion_errors(cases, pointwise_model, [(g, m) for g in grid], solver)
-    errors = {f: e for (f, _), e in errors.items()}
-    return _least(errors, lambda f: f), errors
-
-
-@dataclass
-class FusionWeights:
-    """Result of :func:`fit_fusion_weights`.
-
-    Attributes
-    ----------
-    stereo_weight, mono_weight : float
-        For :class:`make3d.core.pointwise.PointwiseModel`.
-    errors : dict
-        ``(stereo_weight, mono_weight) -> mean |log10| error`` of every pair tried.
-    """
-
-    stereo_weight: float
-    mono_weight: float
-    errors: dict
-
-
-def fit_fusion_weights(cases, pointwise_model, *, stereo_grid=STEREO_WEIGHT_GRID,
-                       mono_grid=MONO_WEIGHT_GRID, solver="fast"):
-    """Learn the stereo and monocular data terms' factors of Eq. 3.2 from training pairs.
-
-    By coordinate search: the stereo factor at mono weight 1
-    (:func:`fit_stereo_weight`), then the mono weight at that factor, then
-    the stereo factor again at the chosen mono weight.  A mono weight below
-    1 lets the learned smoothness, rather than the monocular estimate, fill
-    the patches stereo does not match: on Middlebury the monocular depth is
-    far less accurate than stereo (log10 0.1 against 0.006), and filling
-    holes from their borders serves better there.  Ties (within 0.1 %) go to
-    the smaller stereo factor and the larger mono weight.
-
-    Parameters
-    ----------
-    cases : sequence of FusionCase
-        Training pairs, never test pairs.
-    pointwise_model : make3d.core.pointwise.PointwiseModel
-    stereo_grid : sequence of float
-        Stereo factors (> 0).
-    mono_grid : sequence of float
-        Mono weights, in (0, 1].
-    solver : {"fast", "highs"}
-
-    Returns
-    -------
-    FusionWeights
-
-    Raises
-    ------
-    InvalidInputError
-        If no case has a patch with both truth and stereo, or a grid is empty
-        or out of range.
-    """
-    mono_grid = sorted((float(m) for m in mono_grid), reverse=True)
-    if not mono_grid or not all(0 < m <= 1 for m in mono_grid):
-        raise InvalidInputError(f"mono weights must be in (0, 1], got {mono_grid}")
-    errors = {}
-    f, e = fit_stereo_weight(cases, pointwise_model, grid=stereo_grid, solver=solver,
-                             mono_weight=1.0)
-    errors.update({(g, 1.0): v for g, v in e.items()})
-    todo = [(f, m) for m in mono_grid if (f, m) not in errors]
-    errors.update(_fusion_errors(cases, pointwise_model, todo, solver))
-    m = _least({mm: errors[(f, mm)] for mm in mono_grid}, lambda mm: -mm)
-    if m != 1.0:
-        todo = [(g, m) for g in sorted(float(g) for g in stereo_grid) if (g, m) not in errors]
-        errors.update(_fusion_errors(cases, pointwise_model, todo, solver))
-        f = _least({g: errors[(g, m)] for g in stereo_grid}, lambda g: g)
-    return FusionWeights(stereo_weight=f, mono_weight=m, errors=errors)
+    sums = dict.fromkeys(grid, 0.0)
+    n = 0
+    for c in cases:
+        known = np.isfinite(c.truth)
+        if not (known & (c.weight > 0)).any():
+            continue
+        n += int(known.sum())
+        for g in grid:
+            fused, _ = fuse_pointwise_grid(pointwise_model, c.features, c.target, c.weight,
+                                           solver=solver, stereo_weight=g)
+            sums[g] += float(np.abs(fused[known] - c.truth[known]).sum())
+    if n == 0:
+        raise InvalidInputError("no training pair has patches with both true depth and "
+                                "stereo matches: cannot learn the stereo weight")
+    errors = {g: sums[g] / n / math.log(10) for g in grid}
+    low = min(errors.values())
+    best = min(g for g in grid if errors[g] <= low * (1 + 1e-3))
+    return best, errors
 
 
 def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None,
