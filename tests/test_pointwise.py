@@ -494,8 +494,11 @@ def test_select_pointwise_ridge():
     grid = (18, 18)
     feats, depths, _ = synthetic_training(4, grid, rng, scale=0.05)
     scenes = ["a", "a", "b", "b"]
+    calls = []
     sel = select_pointwise_ridge(feats, depths, scenes, grid=(1.0, 1e6), kinds=("gaussian",),
-                                 n_folds=3, n_rows=2, n_iter=1)
+                                 n_folds=3, n_rows=2, n_iter=1,
+                                 callback=lambda done, total: calls.append((done, total)))
+    assert calls == [(1, 2), (2, 2)]
     assert sel.ridge == {"gaussian": 1.0} and sel.n_folds == 2   # clamped to the scenes
     assert sel.scores["gaussian"][1.0] < sel.scores["gaussian"][1e6]
     sf, sd = spurious_training(4, grid, rng)

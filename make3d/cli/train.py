@@ -243,9 +243,15 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             if ridge == "auto":
                 from make3d.core.training import select_pointwise_ridge
 
-                click.echo("choosing the point-wise ridge by cross-validation", err=True)
-                sel = select_pointwise_ridge(feats, logd, [g for _, g in pw],
-                                             n_folds=penalty_folds, rng=seed)
+                with click.progressbar(length=1, label="point-wise ridge (CV)",
+                                       file=sys.stderr) as bar:
+                    def progress(done, total):
+                        bar.length = total
+                        bar.update(1)
+
+                    sel = select_pointwise_ridge(feats, logd, [g for _, g in pw],
+                                                 n_folds=penalty_folds, rng=seed,
+                                                 callback=progress)
                 ridge = sel.ridge
                 model.meta["pointwise_ridge_selection"] = {
                     "method": f"{sel.n_folds}-fold leave-scene-out CV of the data term's "

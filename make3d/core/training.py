@@ -559,7 +559,7 @@ class RidgeSelection:
 
 def select_pointwise_ridge(features_list, log_depth_list, groups, *,
                            grid=None, kinds=("gaussian", "laplacian"),
-                           n_folds=4, rng=0, **fit_options):
+                           n_folds=4, rng=0, callback=None, **fit_options):
     """Choose the point-wise MRF's ridge by leave-scene-out cross-validation.
 
     As :func:`select_penalties` for theta of the plane model: the images are
@@ -582,6 +582,9 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
         Folds (clamped to the number of scenes; at least 2 scenes are needed).
     rng : int
         Seeds each fold's sampling, the same for every candidate.
+    callback : callable, optional
+        Called as ``callback(done, total)`` after each (kind, fold) fit, for
+        a progress bar.
     **fit_options
         ``n_rows``, ``n_iter``, ``max_samples``, ``solver`` of ``fit_pointwise``.
 
@@ -617,6 +620,7 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
     fold, n_folds = _scene_folds(groups, n_folds)
     seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
     scores = {}
+    done = 0
     for kind in kinds:
         err = np.full((len(grid), len(groups)), np.nan)
         for f in range(n_folds):
@@ -626,6 +630,9 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
                 [features_list[i] for i in tr], [log_depth_list[i] for i in tr],
                 [features_list[i] for i in te], [log_depth_list[i] for i in te], grid,
                 kind=kind, rng=int(seeds[f]), **fit_options)
+            done += 1
+            if callback is not None:
+                callback(done, len(kinds) * n_folds)
         scores[kind] = {r: float(np.nanmean(e) / np.log(10)) for r, e in zip(grid, err)}
     ridge = {k: min(sc, key=lambda r: (round(sc[r], 12), -r)) for k, sc in scores.items()}
     log.info("point-wise ridge by %d-fold leave-scene-out CV: %s", n_folds,
