@@ -863,7 +863,8 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         one (and the shared one towards 0), in units of training patches, on
         standardised features; a dict gives one per kind (``{"gaussian": 1000,
         "laplacian": 100}``). Raise it for few training scenes:
-        :func:`select_pointwise_ridge` chooses it by cross-validation.
+        :func:`make3d.core.training.select_pointwise_ridge` chooses it by
+        cross-validation.
     n_iter : int, optional
         Rounds of (theta, data-term variance) fits of the Gaussian, each
         weighting the patches by ``1 / s1^2`` of the previous round (the seed
@@ -876,7 +877,7 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         L1 solver for the Laplacian's nonnegative scale fits
         (:func:`make3d.core.l1.solve_weighted_l1`); HiGHS's dual simplex is the
         fastest on these tall problems with 647 dense columns (a whole fit on
-        24 photos: 27 s against 154 s with its interior point).
+        24 photos: 45 s against 134 s with its interior point, measured side by side).
     rng : int or numpy.random.Generator, optional
         For the subsampling.
 
