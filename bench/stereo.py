@@ -115,11 +115,12 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     settings = dict(DEFAULT_SETTINGS)
     # theta's L1 penalties as the shipped model's recipe chose them (--band-penalty auto
     # picked 1 on ../shared/data); the fold models are that recipe without the fold
-    fit = load_model().meta.get("fit", {})
+    shipped = load_model().meta
+    fit = shipped.get("fit", {})
     penalties = {"shared_penalty": float(fit.get("shared_penalty", 1e-3)),
                  "band_penalty": float(fit.get("band_penalty", 1e-2))}
     # and the point-wise ridge it chose (--pointwise-ridge auto), per kind
-    ridge = load_model().meta.get("pointwise_ridge", 10.0)
+    ridge = shipped.get("pointwise_ridge", 10.0)
     entries = []  # (spec, index, name, scene)
     for spec in train_specs:
         ds = open_dataset(spec)

@@ -30,6 +30,12 @@ def one_blas_thread():
     return threadpool_limits(1)
 
 
+def run_train(runner, synth_dir, out, *args):
+    """``make3d train synth:DIR --out OUT ARGS...`` with one BLAS thread; the click result."""
+    with one_blas_thread():
+        return runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), *args])
+
+
 def planar_sample(cam_height, wall_z, seed):
     """A textured ground plane and a fronto-parallel wall with their exact z-depth."""
     rng = np.random.default_rng(seed)
@@ -162,10 +168,8 @@ def test_train_excluding_every_scene_fails_cleanly(runner, synth_dir, tmp_path):
 def test_train_exclude_scene(runner, synth_dir, tmp_path):
     """--exclude-scene matches the samples' scene, and the model records what it used."""
     out = tmp_path / "m.npz"
-    with one_blas_thread():
-        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
-                                "--no-pointwise", "--max-images", "2", "--exclude-scene",
-                                "yard"])
+    r = run_train(runner, synth_dir, out, "--no-pointwise", "--max-images", "2",
+                  "--exclude-scene", "yard")
     assert r.exit_code == 0, r.output
     assert "excluded" in r.stderr
     meta = load_model(out).meta
@@ -301,11 +305,9 @@ def test_train_setting_goes_into_the_model_and_depth_uses_it(runner, synth_dir, 
     from make3d.io.depthmaps import read_planes
 
     out = tmp_path / "m.npz"
-    with one_blas_thread():
-        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
-                                "--no-pointwise", "--setting", "sp_k=100", "--setting",
-                                "sp_min_size=50", "--setting", "work_long=128",
-                                "--setting", "work_short=96"])
+    r = run_train(runner, synth_dir, out, "--no-pointwise", "--setting", "sp_k=100",
+                  "--setting", "sp_min_size=50", "--setting", "work_long=128",
+                  "--setting", "work_short=96")
     assert r.exit_code == 0, r.output
     model = load_model(out)
     s = model.settings
@@ -363,10 +365,8 @@ def test_ablation_bench_uses_the_settings(synth_dir, capsys):
 @pytest.mark.slow
 def test_train_auto_penalty_chooses_by_scene_cv_and_records_it(runner, synth_dir, tmp_path):
     out = tmp_path / "m.npz"
-    with one_blas_thread():
-        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
-                                "--no-pointwise", "--shared-penalty", "auto", "--band-penalty",
-                                "1", "--penalty-folds", "2", "--max-points", "300"])
+    r = run_train(runner, synth_dir, out, "--no-pointwise", "--shared-penalty", "auto",
+                  "--band-penalty", "1", "--penalty-folds", "2", "--max-points", "300")
     assert r.exit_code == 0, r.output
     model = load_model(out)
     fit = model.meta["fit"]
@@ -393,10 +393,8 @@ def test_train_auto_pointwise_ridge_chooses_by_scene_cv_and_records_it(runner, s
 
     monkeypatch.setattr(training, "POINTWISE_RIDGE_GRID", (10.0, 1e5))  # two candidates: faster
     out = tmp_path / "m.npz"
-    with one_blas_thread():
-        r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
-                                "--pointwise-ridge", "auto", "--penalty-folds", "2",
-                                "--max-points", "300", "--max-images", "2"])
+    r = run_train(runner, synth_dir, out, "--pointwise-ridge", "auto", "--penalty-folds", "2",
+                  "--max-points", "300", "--max-images", "2")
     assert r.exit_code == 0, r.output
     model = load_model(out)
     sel = model.meta["pointwise_ridge_selection"]
