@@ -21,10 +21,17 @@ def _files(folder):
     return {n: (folder / n).read_bytes() for n in sorted(os.listdir(folder))}
 
 
-def test_same_seed_byte_identical_any_jobs(tmp_path):
+def test_same_seed_byte_identical_any_jobs(tmp_path, monkeypatch):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.setenv("TMPDIR", str(scratch))  # the spawned workers' default too
     generate(a, 4, SMALL, seed=3)
     generate(b, 4, SMALL, seed=3, jobs=2)
+    # the pool's workers are terminated without World.close: no texture folder is left over
+    assert os.listdir(scratch) == []
     generate(c, 4, SMALL, seed=4)
     fa, fb = _files(a), _files(b)
     assert fa == fb

@@ -13,6 +13,7 @@ import logging
 import os
 from pathlib import Path
 import re
+import tempfile
 import time
 
 import numpy as np
@@ -171,9 +172,10 @@ def write_sample(folder, index, main, extras, info, options, seed):
 _WORKER = {}
 
 
-def _init_worker(options):
+def _init_worker(options, texture_root=None):
+    folder = None if texture_root is None else tempfile.mkdtemp(dir=texture_root)
     _WORKER["world"] = make_world(options.world, width=options.width, height=options.height,
-                                  detail=options.detail)
+                                  detail=options.detail, texture_folder=folder)
     _WORKER["options"] = options
 
 
@@ -319,7 +321,11 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # pybullet clients do not survive fork
-        with ctx.Pool(min(jobs, len(todo)), initializer=_init_worker, initargs=(options,)) as pool:
+        # the pool terminates its workers without World.close: their texture files go into
+        # one folder of ours, removed however the run ends
+        with tempfile.TemporaryDirectory(prefix="make3d-tex-") as texture_root, \
+                ctx.Pool(min(jobs, len(todo)), initializer=_init_worker,
+                         initargs=(options, texture_root)) as pool:
             for res in pool.imap_unordered(_work, jobs_list, chunksize=4):
                 done += 1
                 if "error" in res:

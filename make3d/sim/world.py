@@ -136,6 +136,11 @@ class SimWorld:
         Rendering does not need them.
     near, far : float
         Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet.  By default a
+        private temporary folder, removed by :meth:`close`; a given folder
+        is the caller's to remove (so a process pool whose workers may be
+        terminated without ``close`` leaves nothing behind).
     """
 
     metadata = {"render_modes": ["rgbd"]}
@@ -143,7 +148,7 @@ class SimWorld:
     name = "world"
 
     def __init__(self, width=320, height=240, *, detail=8, render_mode="rgbd", collision=False,
-                 near=0.05, far=200.0):
+                 near=0.05, far=200.0, texture_folder=None):
         if render_mode not in self.metadata["render_modes"]:
             raise InvalidInputError(f"render_mode must be one of {self.metadata['render_modes']}, "
                                     f"got {render_mode!r}")
@@ -154,7 +159,7 @@ class SimWorld:
         self.collision = bool(collision)
         self.near, self.far = float(near), float(far)
         self.client = connect()
-        self.textures = TextureBank(self.client)
+        self.textures = TextureBank(self.client, texture_folder)
         self.np_random = np.random.default_rng()
         self.np_random_seed = None
         self.world_from_camera = np.eye(4)
