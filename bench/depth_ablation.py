@@ -3,6 +3,7 @@
 Usage: python bench/depth_ablation.py DATA [DATA...] [--folds 4] [--max-images N] [--json]
                                       [--extra-train synth:DIR ...] [--max-extra N]
                                       [--setting KEY=VALUE ...] [--pointwise-ridge R|auto]
+                                      [--pointwise-smoothness S|auto]
                                       [--shared-penalty P|auto] [--band-penalty P|auto]
 
 DATA is anything `make3d eval` takes (e.g. ../shared/data, rgbd:DIR, synth:DIR). Samples are
@@ -18,8 +19,8 @@ L1 penalties (make3d.core.learning.fit_l1_bands) for every model; "auto" makes e
 them by leave-scene-out cross-validation on its own training part only
 (make3d.core.training.select_penalties, --penalty-folds inner folds), so the outer test scenes
 never take part in the choice (a nested evaluation); the choices are printed per fold.
---pointwise-ridge auto does the same for the point-wise MRFs' ridge, per kind
-(make3d.core.training.select_pointwise_ridge).
+--pointwise-ridge auto and --pointwise-smoothness auto do the same for the point-wise MRFs'
+ridge and smoothness, per kind (make3d.core.training.select_pointwise_regularisation).
 --nu-from held-out learns the confidences nu from cross-fitted (inner leave-scene-out)
 residuals of theta instead of its residuals on its own training points.
 
@@ -65,7 +66,7 @@ def penalty_arg(text):
 def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=0,
          shared_penalty=1e-3, band_penalty=1e-2, extra_train=(), max_extra=None, max_points=4000,
          extra_weight=None, overrides=None, penalty_folds=4, nu_from="train",
-         pointwise_ridge=10.0):
+         pointwise_ridge=10.0, pointwise_smoothness=1.0):
     from make3d.core.depth import TERMS, analyse_image, planes_to_depth, solve_scene
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.core.model import DEFAULT_SETTINGS, format_setting
@@ -141,19 +142,20 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
         if pointwise:
             from make3d.core.pointwise import fit_pointwise
             pw_train = [pw[i] for i in train] + extra_pw
-            ridge = pointwise_ridge
-            if ridge == "auto":  # chosen on this fold's training scenes only (nested)
-                from make3d.core.training import select_pointwise_ridge
-                sel = select_pointwise_ridge([a for a, _ in pw_train],
-                                             [b for _, b in pw_train],
-                                             [samples[i].scene for i in train] + extra_groups,
-                                             n_folds=penalty_folds, rng=seed)
-                ridge = sel.ridge
-                chosen[-1]["pointwise_ridge"] = {"ridge": sel.ridge, "scores": {
+            ridge, smooth = pointwise_ridge, pointwise_smoothness
+            if "auto" in (ridge, smooth):  # chosen on this fold's training scenes only (nested)
+                from make3d.core.training import select_pointwise_regularisation
+                sel = select_pointwise_regularisation(
+                    [a for a, _ in pw_train], [b for _, b in pw_train],
+                    [samples[i].scene for i in train] + extra_groups, ridge=ridge,
+                    smoothness=smooth, n_folds=penalty_folds, rng=seed)
+                ridge, smooth = sel.ridge, sel.smoothness
+                chosen[-1]["pointwise_ridge"] = {"ridge": sel.ridge, "smoothness": sel.smoothness,
+                                                 "scores": {
                     k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
-                    for k, sc in sel.scores.items()}}
+                    for k, sc in sel.ridge_scores.items()}}
             pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed,
-                               ridge=ridge)
+                               ridge=ridge, smoothness=smooth)
         for i in test:
             test_order.append(i)
             s, sc = samples[i], scenes[i]
@@ -182,7 +184,8 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
               f"penalties shared/band: full {chosen[-1]['full']['shared_penalty']:g}/"
               f"{chosen[-1]['full']['band_penalty']:g}, prior "
               f"{chosen[-1]['prior']['band_penalty']:g}"
-              + (f"; point-wise ridge {chosen[-1]['pointwise_ridge']['ridge']}"
+              + (f"; point-wise ridge {chosen[-1]['pointwise_ridge']['ridge']}, smoothness "
+                 f"{chosen[-1]['pointwise_ridge']['smoothness']}"
                  if "pointwise_ridge" in chosen[-1] else ""), file=sys.stderr)
     table = {m: summarise(sums[m]) for m in methods}
     groups = sorted(set(group_of.values()))
@@ -244,7 +247,10 @@ if __name__ == "__main__":
                     help="pull of each row band's point-wise regressor toward the shared one "
                          "(make3d.core.pointwise.fit_pointwise ridge), or 'auto': chosen per "
                          "fold and kind by inner leave-scene-out CV "
-                         "(make3d.core.training.select_pointwise_ridge)")
+                         "(make3d.core.training.select_pointwise_regularisation)")
+    ap.add_argument("--pointwise-smoothness", type=penalty_arg, default=1.0,
+                    help="factor on the point-wise MRFs' pairwise weights, or 'auto': chosen "
+                         "per fold and kind by the inner CV's held-out MAP error")
     ap.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE",
                     help="pipeline setting (repeatable), e.g. sp_k=100; see "
                          "make3d.core.model.DEFAULT_SETTINGS")
@@ -261,4 +267,5 @@ if __name__ == "__main__":
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
          extra_weight=a.extra_weight, overrides=overrides, penalty_folds=a.penalty_folds,
-         nu_from=a.nu_from, pointwise_ridge=a.pointwise_ridge)
+         nu_from=a.nu_from, pointwise_ridge=a.pointwise_ridge,
+         pointwise_smoothness=a.pointwise_smoothness)

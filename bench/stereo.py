@@ -119,8 +119,9 @@ def fold_models(train_specs, n_folds, cache, seed=0):
     fit = shipped.get("fit", {})
     penalties = {"shared_penalty": float(fit.get("shared_penalty", 1e-3)),
                  "band_penalty": float(fit.get("band_penalty", 1e-2))}
-    # and the point-wise ridge it chose (--pointwise-ridge auto), per kind
+    # and the point-wise ridge and smoothness it chose (--pointwise-ridge/-smoothness auto)
     ridge = shipped.get("pointwise_ridge", 10.0)
+    smoothness = shipped.get("pointwise_smoothness", 1.0)
     entries = []  # (spec, index, name, scene)
     for spec in train_specs:
         ds = open_dataset(spec)
@@ -134,6 +135,8 @@ def fold_models(train_specs, n_folds, cache, seed=0):
         key_parts.append(penalties)
     if ridge != 10.0:
         key_parts.append({"pointwise_ridge": ridge})
+    if smoothness != 1.0:
+        key_parts.append({"pointwise_smoothness": smoothness})
     key = hashlib.sha1(json.dumps(key_parts, sort_keys=True).encode()).hexdigest()[:10]
     paths = [cache / f"fold{k}of{n_folds}_{key}.npz" for k in range(n_folds)]
     if all(p.is_file() for p in paths):
@@ -168,7 +171,7 @@ def fold_models(train_specs, n_folds, cache, seed=0):
                                   meta={"training_data": {"images": [names[j] for j in train]},
                                         "command": f"bench/stereo.py fold {k} of {n_folds}"})
         pm = fit_pointwise([pw[j][0] for j in train], [pw[j][1] for j in train], rng=seed,
-                           ridge=ridge)
+                           ridge=ridge, smoothness=smoothness)
         model.pointwise = pm.to_arrays()
         save_model(path, model)
         models.append(model)

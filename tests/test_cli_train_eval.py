@@ -11,6 +11,7 @@ from PIL import Image
 from conftest import synthetic_photo
 from make3d.cli.main import cli
 from make3d.core.camera import CameraIntrinsics
+from make3d.core.pointwise import PointwiseModel
 from make3d.io.datasets import open_dataset, write_synth_index, write_synth_sample
 from make3d.io.models import load_model
 
@@ -387,30 +388,45 @@ def test_train_bad_penalty_is_a_usage_error(runner, synth_dir, tmp_path, value):
 
 
 @pytest.mark.slow
-def test_train_auto_pointwise_ridge_chooses_by_scene_cv_and_records_it(runner, synth_dir,
-                                                                        tmp_path, monkeypatch):
+def test_train_auto_pointwise_ridge_and_smoothness_by_scene_cv_and_records_them(
+        runner, synth_dir, tmp_path, monkeypatch):
     from make3d.core import training
 
     monkeypatch.setattr(training, "POINTWISE_RIDGE_GRID", (10.0, 1e5))  # two candidates: faster
+    monkeypatch.setattr(training, "POINTWISE_SMOOTHNESS_GRID", (1.0, 8.0))
     out = tmp_path / "m.npz"
-    r = run_train(runner, synth_dir, out, "--pointwise-ridge", "auto", "--penalty-folds", "2",
-                  "--max-points", "300", "--max-images", "2")
+    r = run_train(runner, synth_dir, out, "--pointwise-ridge", "auto", "--pointwise-smoothness",
+                  "auto", "--penalty-folds", "2", "--max-points", "300", "--max-images", "2")
     assert r.exit_code == 0, r.output
     model = load_model(out)
-    sel = model.meta["pointwise_ridge_selection"]
-    assert "2-fold leave-scene-out" in sel["method"]
+    sel = model.meta["pointwise_selection"]
+    chosen_r, chosen_s = model.meta["pointwise_ridge"], model.meta["pointwise_smoothness"]
+    assert all("2-fold leave-scene-out" in m for m in sel["method"].values())
+    # the Laplacian's ridge by its data term, then its smoothness at that ridge
+    scores = sel["ridge_scores"]["laplacian"]
+    assert sorted(scores, key=float) == ["10", "100000"]
+    assert scores[f"{chosen_r['laplacian']:g}"] == min(scores.values())
+    assert list(sel["map_scores"]["laplacian"]) == [f"{chosen_r['laplacian']:g}"]
+    # the Gaussian's ridge and smoothness together, by the MAP's held-out error
+    assert "gaussian" not in sel["ridge_scores"]
+    grid = sel["map_scores"]["gaussian"]
+    assert sorted(grid, key=float) == ["10", "100000"]
+    best = min(v for row in grid.values() for v in row.values())
     for kind in ("gaussian", "laplacian"):
-        scores = sel["scores"][kind]
-        assert sorted(scores, key=float) == ["10", "100000"]
-        best = min(scores.values())
-        assert scores[f"{model.meta['pointwise_ridge'][kind]:g}"] == best
-    assert model.pointwise is not None
-    assert "--pointwise-ridge auto --penalty-folds 2" in model.meta["command"]
+        row = sel["map_scores"][kind][f"{chosen_r[kind]:g}"]
+        assert sorted(row, key=float) == ["1", "8"]
+        assert row[f"{chosen_s[kind]:g}"] == min(row.values())
+    assert grid[f"{chosen_r['gaussian']:g}"][f"{chosen_s['gaussian']:g}"] == best
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    assert (pm.smoothness_gaussian, pm.smoothness_laplacian) == (chosen_s["gaussian"],
+                                                                  chosen_s["laplacian"])
+    assert ("--pointwise-ridge auto --pointwise-smoothness auto --penalty-folds 2"
+            in model.meta["command"])
 
 
-def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path):
+@pytest.mark.parametrize("flag", ["--pointwise-ridge", "--pointwise-smoothness"])
+def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path, flag):
     out = tmp_path / "m.npz"
-    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out),
-                            "--pointwise-ridge", "-3"])
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), flag, "-3"])
     assert r.exit_code == 2
-    assert "--pointwise-ridge" in r.output and not out.exists()
+    assert flag in r.output and not out.exists()

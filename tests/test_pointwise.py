@@ -515,3 +515,133 @@ def test_select_pointwise_ridge():
         select_pointwise_ridge(sf, sd, ["a", "b"])
     with pytest.raises(InvalidInputError, match="at least one candidate"):
         select_pointwise_ridge(sf, sd, scenes, grid=())
+
+
+# ----------------------------------------------------------------------------------------
+# the smoothness factor, chosen by the held-out error of the MAP
+# ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["gaussian", "laplacian"])
+def test_model_smoothness_multiplies_the_pairwise_weights(method):
+    grid = (9, 18)
+    d_hat = np.random.default_rng(3).normal(size=grid)
+    f = make_features(d_hat, rng=3)
+    plain = make_model(grid, s1=0.05, s2=0.5)
+    tuned = make_model(grid, s1=0.05, s2=0.5)
+    setattr(tuned, f"smoothness_{method}", 4.0)
+    kw = dict(method=method, solver="highs")
+    a = predict_pointwise(tuned, f, **kw)
+    np.testing.assert_allclose(a, predict_pointwise(plain, f, smoothness=4.0, **kw), atol=1e-6)
+    assert not np.allclose(a, predict_pointwise(plain, f, **kw), atol=1e-3)
+    # the caller's factor multiplies the model's: 0 is still the data term alone
+    np.testing.assert_allclose(predict_pointwise(tuned, f, smoothness=0.0, **kw), d_hat,
+                               atol=1e-5)
+    assert pointwise_energy(tuned, f, a, method=method) == pytest.approx(
+        pointwise_energy(plain, f, a, method=method, smoothness=4.0))
+
+
+def test_model_smoothness_round_trip_and_older_models():
+    model = make_model((9, 9))
+    model.smoothness_gaussian, model.smoothness_laplacian = 16.0, 0.5
+    back = PointwiseModel.from_arrays(model.to_arrays())
+    assert (back.smoothness_gaussian, back.smoothness_laplacian) == (16.0, 0.5)
+    old = {k: v for k, v in model.to_arrays().items() if not k.startswith("smoothness")}
+    back = PointwiseModel.from_arrays(old)               # a model from before: factor 1
+    assert (back.smoothness_gaussian, back.smoothness_laplacian) == (1.0, 1.0)
+    bad = dict(model.to_arrays(), smoothness_gaussian=np.array(-1.0))
+    with pytest.raises(ModelError, match="smoothness_gaussian must be"):
+        PointwiseModel.from_arrays(bad)
+    with pytest.raises(InvalidInputError, match="smoothness_laplacian"):
+        make_model((9, 9)).__class__(grid_shape=(9, 9), n_rows=1, smoothness_laplacian=np.nan,
+                                     **{k: getattr(model, k) for k in (
+                                         "theta_gaussian", "v_gaussian", "u_gaussian",
+                                         "floor_gaussian")})
+
+
+def test_fit_stores_the_smoothness_and_fits_the_same():
+    rng = np.random.default_rng(21)
+    feats, depths, _ = synthetic_training(3, (9, 9), rng)
+    a = fit_pointwise(feats, depths, rng=0, n_rows=1)
+    b = fit_pointwise(feats, depths, rng=0, n_rows=1,
+                      smoothness={"gaussian": 8.0, "laplacian": 0.5})
+    assert (b.smoothness_gaussian, b.smoothness_laplacian) == (8.0, 0.5)
+    assert (a.smoothness_gaussian, a.smoothness_laplacian) == (1.0, 1.0)
+    for key, value in a.to_arrays().items():
+        if not key.startswith("smoothness"):
+            np.testing.assert_array_equal(value, b.to_arrays()[key])
+    with pytest.raises(InvalidInputError, match="smoothness must be a number"):
+        fit_pointwise(feats, depths, rng=0, smoothness=-2.0)
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "laplacian"])
+def test_held_out_map_errors(kind):
+    from make3d.core.pointwise import held_out_data_term_errors, held_out_map_errors
+
+    rng = np.random.default_rng(14)
+    grid = (18, 18)
+    feats, depths = spurious_training(5, grid, rng)
+    kw = dict(kind=kind, n_rows=2, n_iter=1, rng=0)
+    err = held_out_map_errors(feats[:4], depths[:4], feats[4:], depths[4:], [1.0, 1e6],
+                              [0.0, 64.0], **kw)
+    assert err.shape == (2, 2, 1)
+    # smoothness 0 is the data term alone, fitted on the same samples
+    np.testing.assert_allclose(err[:, 0], held_out_data_term_errors(
+        feats[:4], depths[:4], feats[4:], depths[4:], [1.0, 1e6], **kw), rtol=1e-5)
+    if kind == "gaussian":
+        # a weak ridge over-fits features that mean nothing: smoothing its noisy prediction
+        # helps (the Laplacian's over-fit data term, with residuals 0, has the least scale
+        # and outweighs any smoothness)
+        assert err[0, 1, 0] < 0.8 * err[0, 0, 0]
+    else:
+        # the strong ridge's prediction is the two bands' depths: smoothed into one, it is worse
+        assert err[1, 1, 0] > 2 * err[1, 0, 0]
+    with pytest.raises(InvalidInputError, match="smoothness must be"):
+        held_out_map_errors(feats[:4], depths[:4], feats[4:], depths[4:], [1.0], [-1.0], **kw)
+
+
+def test_select_pointwise_regularisation():
+    from make3d.core.training import select_pointwise_regularisation, select_pointwise_ridge
+
+    rng = np.random.default_rng(15)
+    grid = (18, 18)
+    feats, depths = spurious_training(4, grid, rng)
+    scenes = ["a", "a", "b", "b"]
+    opts = dict(n_folds=2, n_rows=2, n_iter=1, ridge_grid=(1.0, 1e6),
+                smoothness_grid=(0.5, 8.0, 64.0))
+    calls = []
+    sel = select_pointwise_regularisation(feats, depths, scenes,
+                                          callback=lambda *a: calls.append(a), **opts)
+    # data term for the Laplacian's ridge (2 folds), the MAP for both kinds (2 folds each)
+    assert calls == [(i, 6) for i in range(1, 7)]
+    assert list(sel.ridge_scores) == ["laplacian"] and sel.n_folds == 2
+    assert set(sel.map_scores["gaussian"]) == {1.0, 1e6}              # joint
+    assert list(sel.map_scores["laplacian"]) == [sel.ridge["laplacian"]]
+    lap = sel.ridge_scores["laplacian"]
+    assert sel.ridge["laplacian"] == min(lap, key=lap.get)
+    for kind, grid_scores in sel.map_scores.items():
+        best = min((v, r, s) for r, row in grid_scores.items() for s, v in row.items())
+        assert (sel.ridge[kind], sel.smoothness[kind]) == best[1:], kind
+    assert "jointly" in sel.methods["gaussian"] and "data term" in sel.methods["laplacian"]
+    # an auto ridge with a given smoothness: the data term's choice, as select_pointwise_ridge
+    only_r = select_pointwise_regularisation(feats, depths, scenes, smoothness=2.0, **opts)
+    ref = select_pointwise_ridge(feats, depths, scenes, grid=(1.0, 1e6), n_folds=2, n_rows=2,
+                                 n_iter=1)
+    assert only_r.ridge == ref.ridge and only_r.ridge_scores == ref.scores
+    assert only_r.smoothness == {"gaussian": 2.0, "laplacian": 2.0} and not only_r.map_scores
+    # a given ridge with an auto smoothness: the MAP at that ridge only
+    only_s = select_pointwise_regularisation(feats, depths, scenes, ridge=1.0,
+                                             kinds=("gaussian",), **opts)
+    assert only_s.ridge == {"gaussian": 1.0} and list(only_s.map_scores["gaussian"]) == [1.0]
+    assert only_s.map_scores["gaussian"][1.0] == sel.map_scores["gaussian"][1.0]
+    # both given: no fits, returned as given
+    given = select_pointwise_regularisation(feats, depths, ["a"] * 4, ridge=3.0, smoothness=4.0,
+                                            callback=lambda *a: calls.append(a))
+    assert (given.ridge, given.smoothness) == ({"gaussian": 3.0, "laplacian": 3.0},
+                                               {"gaussian": 4.0, "laplacian": 4.0})
+    assert len(calls) == 6 and given.methods == {"gaussian": "given", "laplacian": "given"}
+    with pytest.raises(InvalidInputError, match="at least 2 scenes"):
+        select_pointwise_regularisation(feats, depths, ["a"] * 4)
+    with pytest.raises(InvalidInputError, match="smoothness must be"):
+        select_pointwise_regularisation(feats, depths, scenes, smoothness_grid=(1.0, -1.0))
+    with pytest.raises(InvalidInputError, match="at least one value"):
+        select_pointwise_regularisation(feats, depths, scenes, ridge_grid=())

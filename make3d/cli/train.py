@@ -78,7 +78,7 @@ def _penalty(ctx, param, value):
 
 def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
                   max_points=4000, balance=False, overrides=None, penalties=(1e-3, 1e-2),
-                  penalty_folds=4, pointwise_ridge=10.0):
+                  penalty_folds=4, pointwise_ridge=10.0, pointwise_smoothness=1.0):
     """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
     from make3d.core.model import format_setting
 
@@ -98,10 +98,12 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
                                     (1e-3, 1e-2)):
         if value != default:
             parts += [flag, f"{value:g}" if isinstance(value, float) else value]
-    if pointwise and pointwise_ridge != 10.0:
-        parts += ["--pointwise-ridge", f"{pointwise_ridge:g}" if isinstance(pointwise_ridge, float)
-                  else pointwise_ridge]
-    if ("auto" in penalties or (pointwise and pointwise_ridge == "auto")) and penalty_folds != 4:
+    for flag, value, default in (("--pointwise-ridge", pointwise_ridge, 10.0),
+                                 ("--pointwise-smoothness", pointwise_smoothness, 1.0)):
+        if pointwise and value != default:
+            parts += [flag, f"{value:g}" if isinstance(value, float) else value]
+    if ("auto" in penalties or (pointwise and "auto" in (pointwise_ridge, pointwise_smoothness))) \
+            and penalty_folds != 4:
         parts += ["--penalty-folds", str(penalty_folds)]
     for key, value in (overrides or {}).items():
         parts += ["--setting", format_setting(key, value)]
@@ -135,7 +137,14 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Ridge of the point-wise MRFs' data term (pull of each row band's "
                    "regressor toward the shared one), or 'auto': chosen for each of the "
                    "Gaussian and the Laplacian by leave-scene-out cross-validation "
-                   "(make3d.core.training.select_pointwise_ridge; the shipped model's recipe).")
+                   "(make3d.core.training.select_pointwise_regularisation; the shipped "
+                   "model's recipe).")
+@click.option("--pointwise-smoothness", default="1", metavar="NUMBER|auto", show_default=True,
+              callback=_penalty,
+              help="Factor on the point-wise MRFs' pairwise weights, or 'auto': chosen by the "
+                   "held-out error of the MAP, for the Gaussian together with an 'auto' ridge "
+                   "(make3d.core.training.select_pointwise_regularisation; the shipped "
+                   "model's recipe).")
 @click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,
               help="Cross-validation folds (by scene) of an 'auto' penalty or ridge.")
 @click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
@@ -145,8 +154,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @jobs_opt
 @click.pass_context
 def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_points, balance,
-          shared_penalty, band_penalty, pointwise_ridge, penalty_folds, setting_items, overwrite,
-          jobs):
+          shared_penalty, band_penalty, pointwise_ridge, pointwise_smoothness, penalty_folds,
+          setting_items, overwrite, jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
     \b
@@ -211,7 +220,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
                                      exclude_scene, jobs, max_points, balance, overrides,
                                      (shared_penalty, band_penalty), penalty_folds,
-                                     pointwise_ridge)}
+                                     pointwise_ridge, pointwise_smoothness)}
     weights = None
     if balance:  # each dataset the same total weight, in units of images
         weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]
@@ -238,33 +247,38 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                   if p is not None]
         feats = [p[0] for p, _ in pw]
         logd = [p[1] for p, _ in pw]
-        ridge = pointwise_ridge
         try:
-            if ridge == "auto":
-                from make3d.core.training import select_pointwise_ridge
+            ridge, smooth = pointwise_ridge, pointwise_smoothness
+            if "auto" in (ridge, smooth):
+                from make3d.core.training import select_pointwise_regularisation
 
-                with click.progressbar(length=1, label="point-wise ridge (CV)",
+                with click.progressbar(length=1, label="point-wise ridge/smoothness (CV)",
                                        file=sys.stderr) as bar:
                     def progress(done, total):
                         bar.length = total
                         bar.update(1)
 
-                    sel = select_pointwise_ridge(feats, logd, [g for _, g in pw],
-                                                 n_folds=penalty_folds, rng=seed,
-                                                 callback=progress)
-                ridge = sel.ridge
-                model.meta["pointwise_ridge_selection"] = {
-                    "method": f"{sel.n_folds}-fold leave-scene-out CV of the data term's "
-                              "held-out mean |log10| error "
-                              "(make3d.core.training.select_pointwise_ridge)",
-                    "scores": {k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
-                               for k, sc in sel.scores.items()}}
-            pm = fit_pointwise(feats, logd, rng=seed, ridge=ridge)
+                    sel = select_pointwise_regularisation(
+                        feats, logd, [g for _, g in pw], ridge=ridge, smoothness=smooth,
+                        n_folds=penalty_folds, rng=seed, callback=progress)
+                ridge, smooth = sel.ridge, sel.smoothness
+                model.meta["pointwise_selection"] = {
+                    "method": {k: f"{sel.n_folds}-fold leave-scene-out CV, {how} (mean |log10| "
+                                  "error on held-out patches; "
+                                  "make3d.core.training.select_pointwise_regularisation)"
+                               for k, how in sel.methods.items()},
+                    "ridge_scores": {k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
+                                     for k, sc in sel.ridge_scores.items()},
+                    "map_scores": {k: {f"{r:g}": {f"{m:g}": round(v, 5) for m, v in row.items()}
+                                       for r, row in sc.items()}
+                                   for k, sc in sel.map_scores.items()}}
+            pm = fit_pointwise(feats, logd, rng=seed, ridge=ridge, smoothness=smooth)
         except Make3DError as exc:
             fail(str(exc))
             sys.exit(1)
-        model.meta["pointwise_ridge"] = ridge if isinstance(ridge, dict) else {
-            k: ridge for k in ("gaussian", "laplacian")}
+        model.meta["pointwise_ridge"] = {k: float(ridge[k] if isinstance(ridge, dict) else ridge)
+                                         for k in pm.kinds}
+        model.meta["pointwise_smoothness"] = {k: getattr(pm, f"smoothness_{k}") for k in pm.kinds}
         # the stereo term's weight in the fused model (Eq. 3.2), on the training pairs
         with contextlib.ExitStack() as stack:
             mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map

@@ -78,6 +78,14 @@ Learning
     at 1 % of its training mean.  For the Gaussian, ``theta`` and ``v`` are
     refitted ``n_iter`` times, weighting the patches by ``1 / s1^2``; the
     Laplacian is one pass (L1 regression, then the scale fits), as in the seed.
+Smoothness
+    The scale fits treat every patch's data error as independent, but the
+    errors of neighbouring patches are strongly correlated, so the MRF as
+    fitted can smooth too little.  The model keeps one factor per kind on
+    every pairwise weight (``smoothness_<kind>``, 1 = as fitted), chosen with
+    the ridge by the held-out error of the MAP itself
+    (:func:`make3d.core.training.select_pointwise_regularisation`; on the 24
+    real photos the Gaussian gains most, 0.107 -> 0.103 log10 held out).
 """
 
 from dataclasses import dataclass
@@ -99,7 +107,8 @@ log = logging.getLogger(__name__)
 __all__ = ["GRID_SHAPE", "GROUP", "N_SCALES", "N_ROWS", "N_ABSOLUTE", "N_RELATIVE",
            "HIST_EDGES", "FEATURE_EPS", "PointFeatures", "PointwiseModel",
            "pointwise_features", "patch_log_depth", "fit_pointwise", "predict_pointwise",
-           "pointwise_energy", "pointwise_depth_map"]
+           "pointwise_energy", "pointwise_depth_map", "held_out_data_term_errors",
+           "held_out_map_errors"]
 
 #: Default finest patch grid (rows, cols): 8.9 x 8.9 px patches at 640 x 480.
 GRID_SHAPE = (54, 72)
@@ -468,6 +477,13 @@ class PointwiseModel:
         learned on stereo training pairs by
         :func:`make3d.core.stereo.fit_stereo_weight`; 1 (the term as the
         seed's sigma_g gives it) for a model trained without stereo pairs.
+    smoothness_gaussian, smoothness_laplacian : float
+        Factor on every pairwise weight of that kind's MRF (>= 0): 1 is the
+        MRF as its scale fits give it; chosen by held-out MAP error
+        (:func:`make3d.core.training.select_pointwise_regularisation`),
+        because the data term's scales, fitted on training residuals, do not
+        know that neighbouring patches' errors are correlated.  1 in models
+        from before it was learned.
     """
 
     grid_shape: tuple
@@ -481,6 +497,8 @@ class PointwiseModel:
     u_laplacian: np.ndarray = None
     floor_laplacian: np.ndarray = None
     stereo_weight: float = 1.0
+    smoothness_gaussian: float = 1.0
+    smoothness_laplacian: float = 1.0
 
     def __post_init__(self):
         self.grid_shape = _check_grid(self.grid_shape)
@@ -488,6 +506,11 @@ class PointwiseModel:
         if not (math.isfinite(self.stereo_weight) and self.stereo_weight > 0):
             raise InvalidInputError(f"stereo_weight must be a positive number, got "
                                     f"{self.stereo_weight}")
+        for kind in _KINDS:
+            v = float(getattr(self, f"smoothness_{kind}"))
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"smoothness_{kind} must be a number >= 0, got {v}")
+            setattr(self, f"smoothness_{kind}", v)
         self.n_rows = int(self.n_rows)
         if not 1 <= self.n_rows <= self.grid_shape[0]:
             raise InvalidInputError(
@@ -524,7 +547,7 @@ class PointwiseModel:
         dict of str to ndarray
             Keys ``format_version``, ``grid_shape``, ``n_rows``, ``hist_edges``,
             ``feature_eps``, ``stereo_weight`` and
-            ``{theta,v,u,floor}_{gaussian,laplacian}`` for the fitted kinds.
+            ``{theta,v,u,floor,smoothness}_{gaussian,laplacian}`` for the fitted kinds.
         """
         out = {"format_version": np.array(FORMAT_VERSION, dtype=np.int64),
                "grid_shape": np.array(self.grid_shape, dtype=np.int64),
@@ -535,6 +558,8 @@ class PointwiseModel:
         for kind in self.kinds:
             for p in ("theta", "v", "u", "floor"):
                 out[f"{p}_{kind}"] = np.array(getattr(self, f"{p}_{kind}"))
+            out[f"smoothness_{kind}"] = np.array(getattr(self, f"smoothness_{kind}"),
+                                                 dtype=np.float64)
         return out
 
     @classmethod
@@ -572,12 +597,14 @@ class PointwiseModel:
             raise ModelError("the point-wise model was trained with other feature settings "
                              "(histogram edges or eps); retrain with `make3d train`")
         kw = {}
-        if "stereo_weight" in d:             # absent in models from before it was learned
-            try:
-                kw["stereo_weight"] = float(np.asarray(d["stereo_weight"]))
-            except (TypeError, ValueError) as exc:
-                raise ModelError(f"point-wise model stereo_weight is corrupt ({exc!r}); "
-                                 f"retrain with `make3d train`") from None
+        # absent in models from before they were learned: the defaults (1)
+        for key in ("stereo_weight",) + tuple(f"smoothness_{k}" for k in _KINDS):
+            if key in d:
+                try:
+                    kw[key] = float(np.asarray(d[key]))
+                except (TypeError, ValueError) as exc:
+                    raise ModelError(f"point-wise model {key} is corrupt ({exc!r}); "
+                                     f"retrain with `make3d train`") from None
         for kind in _KINDS:
             for p in ("theta", "v", "u", "floor"):
                 key = f"{p}_{kind}"
@@ -764,12 +791,12 @@ def _training_depths(features_list, log_depth_list, grid):
     return depths
 
 
-def _ridges(ridge, kinds):
-    """``{kind: ridge}`` from a number or a dict, checked."""
+def _ridges(ridge, kinds, name="ridge"):
+    """``{kind: ridge}`` from a number or a dict, checked (``name`` for messages)."""
     if isinstance(ridge, dict):
         missing = [k for k in kinds if k not in ridge]
         if missing:
-            raise InvalidInputError(f"ridge has no value for {', '.join(missing)}")
+            raise InvalidInputError(f"{name} has no value for {', '.join(missing)}")
         out = {k: ridge[k] for k in kinds}
     else:
         out = {k: ridge for k in kinds}
@@ -779,7 +806,7 @@ def _ridges(ridge, kinds):
         except (TypeError, ValueError):
             r = -1.0
         if not (np.isfinite(r) and r >= 0):
-            raise InvalidInputError(f"ridge must be a number >= 0, got {out[k]!r} ({k})")
+            raise InvalidInputError(f"{name} must be a number >= 0, got {out[k]!r} ({k})")
         out[k] = r
     return out
 
@@ -808,6 +835,56 @@ def _standardiser(X):
     scale = X.std(axis=0, dtype=np.float64)
     scale[scale < 1e-6] = 1.0
     return mean, scale
+
+
+def _pairwise_samples(features_list, depths, st, n_rows, max_samples, rng):
+    """True |log-depth differences| of MRF edges at every scale, with their features.
+
+    Edges touching an unknown patch are left out; at most ``max_samples``
+    random edges per (band, scale).  Returns ``(diffs, feats, groups)`` with
+    ``groups = band * N_SCALES + scale``.
+    """
+    diffs, feats, groups = [], [], []
+    for f, d in zip(features_list, depths):
+        known = np.isfinite(d)
+        d0 = np.where(known, d, 0.0)
+        edge_y = f.edge_features()
+        for s in range(N_SCALES):
+            ds = st.lifts[s] @ d0
+            bad = (st.lifts[s] @ (~known).astype(np.float64)) > 0
+            a, b = st.edge_a[s], st.edge_b[s]
+            m = ~(bad[a] | bad[b])
+            diffs.append(np.abs(ds[a] - ds[b])[m])
+            feats.append(edge_y[s][m])
+            groups.append(st.edge_band[s][m] * N_SCALES + s)
+    diffs = np.concatenate(diffs)
+    groups = np.concatenate(groups)
+    sel = _subsample(groups, n_rows * N_SCALES, max_samples, rng)
+    return diffs[sel], np.concatenate(feats)[sel].astype(np.float64), groups[sel]
+
+
+def _fit_pairwise_scales(pairs, n_rows, kind, solver):
+    """u (n_rows, N_SCALES, N_RELATIVE + 1) and the pairwise floors of one kind."""
+    diffs, feats, groups = pairs
+    loss = "l2" if kind == "gaussian" else "l1"
+    power = 2 if kind == "gaussian" else 1
+    edge_scale = groups % N_SCALES
+    u = np.zeros((n_rows, N_SCALES, N_RELATIVE + 1))
+    floors = []
+    for s in range(N_SCALES):
+        ms = edge_scale == s
+        t = diffs[ms] ** power
+        u[:, s] = _ScaleFitter(feats[ms], groups[ms] // N_SCALES, n_rows, loss, solver)(t)
+        floors.append(_VAR_FLOOR_FRACTION * max(t.mean(), 1e-12) if t.size else 1e-12)
+        if not t.size:
+            u[:, s, -1] = 1.0
+    return u, floors
+
+
+def _raw_theta(theta, mean, scale):
+    """Regressors on standardised features -> on the raw features (bias last)."""
+    w = theta[:, :-1] / scale
+    return np.hstack([w, (theta[:, -1] - w @ mean)[:, None]])
 
 
 def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solver, rng,
@@ -843,7 +920,7 @@ def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solv
 
 
 def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, ridge=10.0,
-                  n_iter=2, max_samples=5000, solver="highs-simplex", rng=None):
+                  n_iter=2, max_samples=5000, solver="highs-simplex", smoothness=1.0, rng=None):
     """Learn the point-wise MRF from images with known log depth (seed §2.5).
 
     Parameters
@@ -878,6 +955,11 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         (:func:`make3d.core.l1.solve_weighted_l1`); HiGHS's dual simplex is the
         fastest on these tall problems with 647 dense columns (a whole fit on
         24 photos: 45 s against 134 s with its interior point, measured side by side).
+    smoothness : float or dict, optional
+        The model's factor on its pairwise weights (``smoothness_<kind>`` of
+        the result), one number or one per kind as for ``ridge``; it does
+        not change the fits. :func:`make3d.core.training.select_pointwise_regularisation`
+        chooses it by held-out MAP error.
     rng : int or numpy.random.Generator, optional
         For the subsampling.
 
@@ -910,6 +992,7 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         raise InvalidInputError(f"n_rows must be in [1, {R}] (the grid rows), got {n_rows}")
     n_rows = int(n_rows)
     ridges = _ridges(ridge, kinds)
+    smooth = _ridges(smoothness, kinds, "smoothness")
     if n_iter < 1 or max_samples < 1:
         raise InvalidInputError(f"need n_iter >= 1 and max_samples >= 1, got n_iter={n_iter}, "
                                 f"max_samples={max_samples}")
@@ -924,49 +1007,18 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
     Z = (X - mean) / scale
 
     # --- pairwise samples: true depth differences at every scale, capped per (band, scale)
-    diffs, feats, groups = [], [], []
-    for f, d in zip(features_list, depths):
-        known = np.isfinite(d)
-        d0 = np.where(known, d, 0.0)
-        edge_y = f.edge_features()
-        for s in range(N_SCALES):
-            ds = st.lifts[s] @ d0
-            bad = (st.lifts[s] @ (~known).astype(np.float64)) > 0
-            a, b = st.edge_a[s], st.edge_b[s]
-            m = ~(bad[a] | bad[b])
-            diffs.append(np.abs(ds[a] - ds[b])[m])
-            feats.append(edge_y[s][m])
-            groups.append(st.edge_band[s][m] * N_SCALES + s)
-    diffs = np.concatenate(diffs)
-    groups = np.concatenate(groups)
-    sel = _subsample(groups, n_rows * N_SCALES, max_samples, rng)
-    diffs, groups = diffs[sel], groups[sel]
-    feats = np.concatenate(feats)[sel].astype(np.float64)
-    edge_scale = groups % N_SCALES
-
-    def to_raw(theta):
-        w = theta[:, :-1] / scale
-        return np.hstack([w, (theta[:, -1] - w @ mean)[:, None]])
+    pairs = _pairwise_samples(features_list, depths, st, n_rows, max_samples, rng)
 
     out = {}
     for k in kinds:
-        loss = "l2" if k == "gaussian" else "l1"
-        power = 2 if k == "gaussian" else 1
         theta, v, floor1 = _fit_data_term(X, Z, y, band, n_rows, ridges[k], k, n_iter,
                                           max_samples, solver, rng)
-        u = np.zeros((n_rows, N_SCALES, N_RELATIVE + 1))
-        floors = [floor1]
-        for s in range(N_SCALES):
-            ms = edge_scale == s
-            t = diffs[ms] ** power
-            u[:, s] = _ScaleFitter(feats[ms], groups[ms] // N_SCALES, n_rows, loss, solver)(t)
-            floors.append(_VAR_FLOOR_FRACTION * max(t.mean(), 1e-12) if t.size else 1e-12)
-            if not t.size:
-                u[:, s, -1] = 1.0
-        out[f"theta_{k}"] = to_raw(theta)
+        u, floors = _fit_pairwise_scales(pairs, n_rows, k, solver)
+        out[f"theta_{k}"] = _raw_theta(theta, mean, scale)
         out[f"v_{k}"] = v
         out[f"u_{k}"] = u
-        out[f"floor_{k}"] = np.array(floors)
+        out[f"floor_{k}"] = np.array([floor1, *floors])
+        out[f"smoothness_{k}"] = smooth[k]
     return PointwiseModel(grid_shape=grid, n_rows=n_rows, **out)
 
 
@@ -1026,6 +1078,84 @@ def held_out_data_term_errors(train_features, train_log_depth, test_features, te
     return out
 
 
+def held_out_map_errors(train_features, train_log_depth, test_features, test_log_depth,
+                        ridges, smoothness, *, kind="gaussian", n_rows=N_ROWS, n_iter=2,
+                        max_samples=5000, solver="highs-simplex", map_solver="fast",
+                        rng=None):
+    """Held-out error of the point-wise MAP for several ridges and smoothness factors.
+
+    Fits the model of one kind as :func:`fit_pointwise` does on the training
+    images, once per ridge (the same samples for every ridge; the pairwise
+    scales, which do not depend on the ridge, once), and scores the MAP
+    (:func:`predict_pointwise` with each smoothness factor) on every known
+    patch of the test images.
+
+    Parameters
+    ----------
+    train_features, train_log_depth : list
+        As ``features_list`` and ``log_depth_list`` of :func:`fit_pointwise`.
+    test_features, test_log_depth : list
+        Held-out images, same grid.
+    ridges : sequence of float
+    smoothness : sequence of float
+        Factors on the pairwise weights (0: the data term alone).
+    kind : {"gaussian", "laplacian"}
+    n_rows, n_iter, max_samples, solver, rng
+        As for :func:`fit_pointwise`.
+    map_solver : {"fast", "highs"}
+        The Laplacian MAP's solver.
+
+    Returns
+    -------
+    ndarray of shape (len(ridges), len(smoothness), len(test_features)), float64
+        Mean absolute error of natural log depth over each test image's known
+        patches (NaN for an image with none).
+
+    Raises
+    ------
+    InvalidInputError
+        As :func:`held_out_data_term_errors`, or for a negative smoothness.
+    SolverError
+        If a fit or a MAP solve fails.
+    """
+    if kind not in _KINDS:
+        raise InvalidInputError(f"kind must be 'gaussian' or 'laplacian', got {kind!r}")
+    if not train_features or len(train_features) != len(train_log_depth) \
+            or len(test_features) != len(test_log_depth):
+        raise InvalidInputError("need training images, and as many depth maps as feature sets")
+    grid = _check_grid(train_features[0].grid_shape)
+    ridge_list = [_ridges(r, (kind,))[kind] for r in ridges]
+    smooth_list = [_ridges(v, (kind,), "smoothness")[kind] for v in smoothness]
+    n_rows = int(n_rows)
+    st = _structure(grid, n_rows)
+    depths = _training_depths(train_features, train_log_depth, grid)
+    seed = np.random.default_rng(rng).integers(2**32)
+    sample_rng = np.random.default_rng(seed)
+    X, y, band = _data_samples(train_features, depths, st, n_rows, max_samples, sample_rng)
+    mean, scale = _standardiser(X)
+    Z = (X - mean) / scale
+    u, floors = _fit_pairwise_scales(
+        _pairwise_samples(train_features, depths, st, n_rows, max_samples, sample_rng),
+        n_rows, kind, solver)
+    tests = _training_depths(test_features, test_log_depth, grid)
+    out = np.full((len(ridge_list), len(smooth_list), len(tests)), np.nan)
+    for k, ridge in enumerate(ridge_list):
+        theta, v, floor1 = _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter,
+                                          max_samples, solver, np.random.default_rng(seed + 1))
+        model = PointwiseModel(grid_shape=grid, n_rows=n_rows, **{
+            f"theta_{kind}": _raw_theta(theta, mean, scale), f"v_{kind}": v,
+            f"u_{kind}": u, f"floor_{kind}": np.array([floor1, *floors])})
+        for j, (f, d) in enumerate(zip(test_features, tests)):
+            known = np.isfinite(d)
+            if not known.any():
+                continue
+            for i, sm in enumerate(smooth_list):
+                pred = predict_pointwise(model, f, method=kind, smoothness=sm,
+                                         solver=map_solver).reshape(-1)
+                out[k, i, j] = np.mean(np.abs(pred[known] - d[known]))
+    return out
+
+
 # ----------------------------------------------------------------------------------------
 # MAP inference
 # ----------------------------------------------------------------------------------------
@@ -1056,10 +1186,11 @@ def _terms(model, features, method, smoothness):
     band = st.patch_band
     d_hat = _band_dot(X, theta, band)
     s1 = np.maximum(_band_dot(X, v, band), floor[0])
+    factor = smoothness * getattr(model, f"smoothness_{method}")
     c2 = []
     for s, ys in enumerate(features.edge_features()):
         s2 = np.maximum(_band_dot(ys, u[:, s], st.edge_band[s]), floor[s + 1])
-        c2.append(smoothness / s2)
+        c2.append(factor / s2)
     return d_hat, 1.0 / s1, st.Q, np.concatenate(c2)
 
 
@@ -1082,8 +1213,9 @@ def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoo
         L1 method for the Laplacian MAP ("highs" is the exact LP); ignored for
         the Gaussian.
     smoothness : float, optional
-        Multiplies every pairwise weight (1 = the learned model, 0 = no MRF:
-        the per-patch prediction ``X theta``).
+        Multiplies every pairwise weight, on top of the model's own factor
+        (``model.smoothness_<method>``): 1 = the model as trained, 0 = no
+        MRF (the per-patch prediction ``X theta``).
     extra_data : tuple of two ndarray of shape (R, C) or (M,), optional
         ``(target, weight)``: one more data term per finest patch, on the same
         log depth, ``weight * |d - target|`` (Laplacian) or
@@ -1168,6 +1300,7 @@ def pointwise_energy(model, features, log_depth, *, method="gaussian", smoothnes
         Natural log depth.
     method : {"gaussian", "laplacian"}
     smoothness : float, optional
+        As for :func:`predict_pointwise`.
 
     Returns
     -------

@@ -7,6 +7,7 @@ training rows; ``train_depth_model`` pools them and fits theta, phi and psi
 
 from dataclasses import dataclass, replace
 import logging
+import math
 import time
 
 import numpy as np
@@ -638,3 +639,181 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
     log.info("point-wise ridge by %d-fold leave-scene-out CV: %s", n_folds,
              {k: {f"{r:g}": round(v, 4) for r, v in sc.items()} for k, sc in scores.items()})
     return RidgeSelection(ridge=ridge, scores=scores, n_folds=n_folds)
+
+
+#: Factors on the point-wise MRFs' pairwise weights that
+#: :func:`select_pointwise_regularisation` tries (powers of 2 around 1).
+POINTWISE_SMOOTHNESS_GRID = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+
+
+@dataclass
+class PointwiseRegularisation:
+    """Result of :func:`select_pointwise_regularisation`.
+
+    Attributes
+    ----------
+    ridge, smoothness : dict
+        ``kind -> value`` for :func:`make3d.core.pointwise.fit_pointwise`.
+    ridge_scores : dict
+        ``kind -> {ridge: held-out error of the data term}`` for the kinds
+        whose ridge was chosen by the data term alone (mean absolute log10
+        error on the held-out images' known patches).
+    map_scores : dict
+        ``kind -> {ridge: {smoothness: held-out error of the MAP}}`` for the
+        kinds whose smoothness was chosen (same units).
+    methods : dict
+        ``kind -> how its ridge and smoothness were chosen`` (for metadata).
+    n_folds : int
+    """
+
+    ridge: dict
+    smoothness: dict
+    ridge_scores: dict
+    map_scores: dict
+    methods: dict
+    n_folds: int
+
+
+def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ridge="auto",
+                                    smoothness="auto", ridge_grid=None, smoothness_grid=None,
+                                    joint=("gaussian",), kinds=("gaussian", "laplacian"),
+                                    n_folds=4, rng=0, callback=None, **fit_options):
+    """Choose the point-wise MRFs' ridge and smoothness by leave-scene-out CV.
+
+    The smoothness is a factor on every pairwise weight: the data term's
+    scales are fitted on training residuals, as if neighbouring patches'
+    errors were independent, which they are not, so the MRF as fitted can
+    smooth too little (the Gaussian on the 24 real photos: held-out log10
+    0.107 at 1, 0.103 at 16).  It is chosen by the held-out error of the MAP
+    itself (:func:`make3d.core.pointwise.held_out_map_errors`).
+
+    * ``ridge="auto"``, ``smoothness="auto"``: the kinds in ``joint`` choose
+      both together over ``ridge_grid`` x ``smoothness_grid`` (a strong ridge
+      and a strong smoothness do partly the same work); the others choose the
+      ridge by the data term's held-out error (:func:`select_pointwise_ridge`)
+      and then the smoothness at that ridge.  The Laplacian is not joint by
+      default: its scale fits are L1 regressions, about 40 s per candidate
+      ridge and fold on the 24 photos, against 1 s for the Gaussian's NNLS.
+    * ``ridge="auto"``, fixed smoothness: the ridge by the data term.
+    * fixed ridge, ``smoothness="auto"``: the smoothness at that ridge.
+    * both fixed: returned as given (no fits).
+
+    The least error wins; ties go to the larger ridge, then to the
+    smoothness nearest 1.
+
+    Parameters
+    ----------
+    features_list, log_depth_list : list
+        As for :func:`make3d.core.pointwise.fit_pointwise`.
+    groups : sequence of str
+        Scene of each image.
+    ridge, smoothness : "auto", float or dict
+        ``"auto"``, one number, or one per kind.
+    ridge_grid : sequence of float, optional
+        Candidate ridges (default :data:`POINTWISE_RIDGE_GRID`).
+    smoothness_grid : sequence of float, optional
+        Candidate factors (default :data:`POINTWISE_SMOOTHNESS_GRID`).
+    joint : sequence of str
+        Kinds whose ridge and smoothness are chosen together.
+    kinds : sequence of {"gaussian", "laplacian"}
+    n_folds : int
+        Folds (clamped to the number of scenes; at least 2 scenes are needed
+        for anything "auto").
+    rng : int
+        Seeds each fold's sampling, the same for every candidate.
+    callback : callable, optional
+        ``callback(done, total)`` after each (kind, fold) fit, for a progress bar.
+    **fit_options
+        ``n_rows``, ``n_iter``, ``max_samples``, ``solver`` of ``fit_pointwise``.
+
+    Returns
+    -------
+    PointwiseRegularisation
+
+    Raises
+    ------
+    InvalidInputError
+        If a value is out of range, ``groups`` does not match, a grid is
+        empty, or fewer than 2 scenes are given for a choice.
+    """
+    from make3d.core.pointwise import _ridges, held_out_map_errors
+
+    kinds = tuple(kinds)
+    groups = list(groups)
+    auto_r, auto_s = _is_auto(ridge), _is_auto(smoothness)
+    fixed_r = None if auto_r else _ridges(ridge, kinds)
+    fixed_s = None if auto_s else _ridges(smoothness, kinds, "smoothness")
+    r_grid = [float(v) for v in (POINTWISE_RIDGE_GRID if ridge_grid is None else ridge_grid)]
+    s_grid = [float(v) for v in (POINTWISE_SMOOTHNESS_GRID if smoothness_grid is None
+                                 else smoothness_grid)]
+    if not r_grid or not s_grid:
+        raise InvalidInputError("the ridge and smoothness grids need at least one value each")
+    for name, values in (("ridge", r_grid), ("smoothness", s_grid)):
+        for v in values:                                          # each >= 0 and finite
+            _ridges(v, kinds[:1] or ("gaussian",), name)
+    joint_kinds = [k for k in kinds if auto_r and auto_s and k in joint]
+    by_data = [k for k in kinds if auto_r and k not in joint_kinds]
+    by_map = [k for k in kinds if auto_s]
+    methods = {}
+    out = PointwiseRegularisation(ridge=dict(fixed_r or {}), smoothness=dict(fixed_s or {}),
+                                  ridge_scores={}, map_scores={}, methods=methods,
+                                  n_folds=int(n_folds))
+    if not by_data and not by_map:
+        methods.update(dict.fromkeys(kinds, "given"))
+        return out
+    if len(groups) != len(features_list) or len(groups) != len(log_depth_list):
+        raise InvalidInputError(f"groups has {len(groups)} entries for {len(features_list)} "
+                                f"images")
+    if len(set(groups)) < 2:
+        raise InvalidInputError(f"choosing the point-wise ridge or smoothness by "
+                                f"cross-validation needs at least 2 scenes, got "
+                                f"{len(set(groups))}; give them instead")
+    total = (len(by_data) + len(by_map)) * _scene_folds(groups, n_folds)[1]
+    progress = [0]
+
+    def step(*_):
+        progress[0] += 1
+        if callback is not None:
+            callback(progress[0], total)
+
+    if by_data:
+        sel = select_pointwise_ridge(features_list, log_depth_list, groups, grid=r_grid,
+                                     kinds=by_data, n_folds=n_folds, rng=rng, callback=step,
+                                     **fit_options)
+        out.ridge.update(sel.ridge)
+        out.ridge_scores.update(sel.scores)
+    fold, n_folds = _scene_folds(groups, n_folds)
+    out.n_folds = n_folds
+    seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
+    for kind in by_map:
+        cands = r_grid if kind in joint_kinds else [out.ridge[kind]]
+        err = np.full((len(cands), len(s_grid), len(groups)), np.nan)
+        for f in range(n_folds):
+            tr = np.flatnonzero(fold != f)
+            te = np.flatnonzero(fold == f)
+            err[:, :, te] = held_out_map_errors(
+                [features_list[i] for i in tr], [log_depth_list[i] for i in tr],
+                [features_list[i] for i in te], [log_depth_list[i] for i in te], cands, s_grid,
+                kind=kind, rng=int(seeds[f]), **fit_options)
+            step()
+        score = np.nanmean(err, axis=2) / np.log(10)
+        out.map_scores[kind] = {r: {s: float(score[i, j]) for j, s in enumerate(s_grid)}
+                                for i, r in enumerate(cands)}
+        best = min(((i, j) for i in range(len(cands)) for j in range(len(s_grid))),
+                   key=lambda ij: (round(float(score[ij]), 12), -cands[ij[0]],
+                                   abs(math.log(s_grid[ij[1]])) if s_grid[ij[1]] > 0
+                                   else math.inf))
+        out.ridge[kind], out.smoothness[kind] = cands[best[0]], s_grid[best[1]]
+    for k in kinds:
+        how_r = ("jointly with the smoothness, by the MAP's held-out error" if k in joint_kinds
+                 else "by the data term's held-out error" if k in by_data else "given")
+        how_s = ("jointly with the ridge" if k in joint_kinds
+                 else "by the MAP's held-out error at that ridge" if k in by_map else "given")
+        methods[k] = f"ridge {how_r}; smoothness {how_s}"
+    log.info("point-wise regularisation by %d-fold leave-scene-out CV: ridge %s, smoothness %s",
+             n_folds, out.ridge, out.smoothness)
+    return out
+
+
+def _is_auto(value):
+    return isinstance(value, str) and value == "auto"
