@@ -1049,33 +1049,49 @@ def held_out_data_term_errors(train_features, train_log_depth, test_features, te
         Mean absolute error of natural log depth over each test image's known
         patches (NaN for an image with none).
     """
-    if kind not in _KINDS:
-        raise InvalidInputError(f"kind must be 'gaussian' or 'laplacian', got {kind!r}")
-    if not train_features or len(train_features) != len(train_log_depth) \
-            or len(test_features) != len(test_log_depth):
-        raise InvalidInputError("need training images, and as many depth maps as feature sets")
-    grid = _check_grid(train_features[0].grid_shape)
+    h = _HeldOut(train_features, train_log_depth, test_features, test_log_depth, kind,
+                 n_rows, max_samples, rng)
     ridge_list = [_ridges(r, (kind,))[kind] for r in ridges]
-    st = _structure(grid, int(n_rows))
-    depths = _training_depths(train_features, train_log_depth, grid)
-    seed = np.random.default_rng(rng).integers(2**32)
-    X, y, band = _data_samples(train_features, depths, st, int(n_rows), max_samples,
-                               np.random.default_rng(seed))
-    mean, scale = _standardiser(X)
-    Z = (X - mean) / scale
-    tests = _training_depths(test_features, test_log_depth, grid)
-    out = np.full((len(ridge_list), len(tests)), np.nan)
+    out = np.full((len(ridge_list), len(h.tests)), np.nan)
     for k, ridge in enumerate(ridge_list):
-        theta, _, _ = _fit_data_term(X, Z, y, band, int(n_rows), ridge, kind, n_iter,
-                                     max_samples, solver, np.random.default_rng(seed + 1),
-                                     scales=False)
-        for j, (f, d) in enumerate(zip(test_features, tests)):
+        theta, _, _ = h.fit(ridge, n_iter, solver, scales=False)
+        for j, (f, d) in enumerate(zip(test_features, h.tests)):
             known = np.isfinite(d)
             if known.any():
-                Zt = (f.absolute[known] - mean) / scale
-                out[k, j] = np.mean(np.abs(_band_dot(Zt, theta, st.patch_band[known])
+                Zt = (f.absolute[known] - h.mean) / h.scale
+                out[k, j] = np.mean(np.abs(_band_dot(Zt, theta, h.st.patch_band[known])
                                            - d[known]))
     return out
+
+
+class _HeldOut:
+    """The training samples of a held-out evaluation, drawn as :func:`fit_pointwise` does."""
+
+    def __init__(self, train_features, train_log_depth, test_features, test_log_depth, kind,
+                 n_rows, max_samples, rng):
+        if kind not in _KINDS:
+            raise InvalidInputError(f"kind must be 'gaussian' or 'laplacian', got {kind!r}")
+        if not train_features or len(train_features) != len(train_log_depth) \
+                or len(test_features) != len(test_log_depth):
+            raise InvalidInputError("need training images, and as many depth maps as feature "
+                                    "sets")
+        self.kind, self.n_rows, self.max_samples = kind, int(n_rows), max_samples
+        self.grid = _check_grid(train_features[0].grid_shape)
+        self.st = _structure(self.grid, self.n_rows)
+        self.depths = _training_depths(train_features, train_log_depth, self.grid)
+        self.seed = np.random.default_rng(rng).integers(2**32)
+        self.sample_rng = np.random.default_rng(self.seed)
+        self.X, self.y, self.band = _data_samples(train_features, self.depths, self.st,
+                                                  self.n_rows, max_samples, self.sample_rng)
+        self.mean, self.scale = _standardiser(self.X)
+        self.Z = (self.X - self.mean) / self.scale
+        self.tests = _training_depths(test_features, test_log_depth, self.grid)
+
+    def fit(self, ridge, n_iter, solver, scales=True):
+        """theta, v and floor1 of the data term at ``ridge`` (the same draws for every ridge)."""
+        return _fit_data_term(self.X, self.Z, self.y, self.band, self.n_rows, ridge, self.kind,
+                              n_iter, self.max_samples, solver,
+                              np.random.default_rng(self.seed + 1), scales=scales)
 
 
 def held_out_map_errors(train_features, train_log_depth, test_features, test_log_depth,
@@ -1118,34 +1134,20 @@ def held_out_map_errors(train_features, train_log_depth, test_features, test_log
     SolverError
         If a fit or a MAP solve fails.
     """
-    if kind not in _KINDS:
-        raise InvalidInputError(f"kind must be 'gaussian' or 'laplacian', got {kind!r}")
-    if not train_features or len(train_features) != len(train_log_depth) \
-            or len(test_features) != len(test_log_depth):
-        raise InvalidInputError("need training images, and as many depth maps as feature sets")
-    grid = _check_grid(train_features[0].grid_shape)
+    h = _HeldOut(train_features, train_log_depth, test_features, test_log_depth, kind,
+                 n_rows, max_samples, rng)
     ridge_list = [_ridges(r, (kind,))[kind] for r in ridges]
     smooth_list = [_ridges(v, (kind,), "smoothness")[kind] for v in smoothness]
-    n_rows = int(n_rows)
-    st = _structure(grid, n_rows)
-    depths = _training_depths(train_features, train_log_depth, grid)
-    seed = np.random.default_rng(rng).integers(2**32)
-    sample_rng = np.random.default_rng(seed)
-    X, y, band = _data_samples(train_features, depths, st, n_rows, max_samples, sample_rng)
-    mean, scale = _standardiser(X)
-    Z = (X - mean) / scale
     u, floors = _fit_pairwise_scales(
-        _pairwise_samples(train_features, depths, st, n_rows, max_samples, sample_rng),
-        n_rows, kind, solver)
-    tests = _training_depths(test_features, test_log_depth, grid)
-    out = np.full((len(ridge_list), len(smooth_list), len(tests)), np.nan)
+        _pairwise_samples(train_features, h.depths, h.st, h.n_rows, max_samples, h.sample_rng),
+        h.n_rows, kind, solver)
+    out = np.full((len(ridge_list), len(smooth_list), len(h.tests)), np.nan)
     for k, ridge in enumerate(ridge_list):
-        theta, v, floor1 = _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter,
-                                          max_samples, solver, np.random.default_rng(seed + 1))
-        model = PointwiseModel(grid_shape=grid, n_rows=n_rows, **{
-            f"theta_{kind}": _raw_theta(theta, mean, scale), f"v_{kind}": v,
+        theta, v, floor1 = h.fit(ridge, n_iter, solver)
+        model = PointwiseModel(grid_shape=h.grid, n_rows=h.n_rows, **{
+            f"theta_{kind}": _raw_theta(theta, h.mean, h.scale), f"v_{kind}": v,
             f"u_{kind}": u, f"floor_{kind}": np.array([floor1, *floors])})
-        for j, (f, d) in enumerate(zip(test_features, tests)):
+        for j, (f, d) in enumerate(zip(test_features, h.tests)):
             known = np.isfinite(d)
             if not known.any():
                 continue
