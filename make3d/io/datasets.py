@@ -623,10 +623,11 @@ def read_middlebury_calib(path):
     Examples
     --------
     >>> import tempfile
-    >>> p = Path(tempfile.mkdtemp()) / "calib.txt"
-    >>> _ = p.write_text("cam0=[100 0 50; 0 100 40; 0 0 1]\\n"
-    ...                  "cam1=[100 0 60; 0 100 40; 0 0 1]\\ndoffs=10\\nbaseline=200.5\\n")
-    >>> c = read_middlebury_calib(p)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     p = Path(tmp) / "calib.txt"
+    ...     _ = p.write_text("cam0=[100 0 50; 0 100 40; 0 0 1]\\n"
+    ...                      "cam1=[100 0 60; 0 100 40; 0 0 1]\\ndoffs=10\\nbaseline=200.5\\n")
+    ...     c = read_middlebury_calib(p)
     >>> c["cam0"][0, 0], c["doffs"], c["baseline"]
     (np.float64(100.0), 10.0, 200.5)
     """

@@ -50,9 +50,9 @@ def read_pfm(path):
     Examples
     --------
     >>> import tempfile, os
-    >>> p = os.path.join(tempfile.mkdtemp(), "d.pfm")
-    >>> write_pfm(p, np.array([[1.0, np.inf]], dtype=np.float32))
-    >>> read_pfm(p)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     write_pfm(os.path.join(tmp, "d.pfm"), np.array([[1.0, np.inf]], dtype=np.float32))
+    ...     read_pfm(os.path.join(tmp, "d.pfm"))
     array([[ 1., inf]], dtype=float32)
     """
     try:
