@@ -84,8 +84,10 @@ Smoothness
     fitted can smooth too little.  The model keeps one factor per kind on
     every pairwise weight (``smoothness_<kind>``, 1 = as fitted), chosen with
     the ridge by the held-out error of the MAP itself
-    (:func:`make3d.core.training.select_pointwise_regularisation`; on the 24
-    real photos the Gaussian gains most, 0.107 -> 0.103 log10 held out).
+    (:func:`make3d.core.training.select_pointwise_regularisation`).  On the
+    24 real photos, leave-scene-out at ridge 1e5, the Gaussian's log10 is
+    0.1074 at factor 1 and 0.1053 at 8; chosen by inner CV in a nested
+    evaluation the gain does not show (0.108 against 0.107).
 """
 
 from dataclasses import dataclass

@@ -683,9 +683,10 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
     The smoothness is a factor on every pairwise weight: the data term's
     scales are fitted on training residuals, as if neighbouring patches'
     errors were independent, which they are not, so the MRF as fitted can
-    smooth too little (the Gaussian on the 24 real photos: held-out log10
-    0.107 at 1, 0.103 at 16).  It is chosen by the held-out error of the MAP
-    itself (:func:`make3d.core.pointwise.held_out_map_errors`).
+    smooth too little (the Gaussian on the 24 real photos, leave-scene-out:
+    log10 0.1104 at ridge 1e4 and factor 1, 0.1031 at 16).  It is chosen by
+    the held-out error of the MAP itself
+    (:func:`make3d.core.pointwise.held_out_map_errors`).
 
     * ``ridge="auto"``, ``smoothness="auto"``: the kinds in ``joint`` choose
       both together over ``ridge_grid`` x ``smoothness_grid`` (a strong ridge
