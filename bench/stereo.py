@@ -1,8 +1,8 @@
 """make3d stereo against OpenCV on real pairs with true disparity (issue 5, seed Table 3.1).
 
 Usage: python bench/stereo.py DATA [--cache DIR] [--folds 4] [--train-data SPEC ...]
-                              [--disjoint] [--max-scenes N] [--no-skimage] [--train-only]
-                              [--json]
+                              [--disjoint] [--pointwise-cv] [--max-scenes N] [--no-skimage]
+                              [--train-only] [--json]
 
 DATA is a folder of Middlebury scenes (e.g. ../shared/data/stereo with middlebury2014Q/ and
 middlebury2001_2003/) or a `make3d synth --stereo B` folder (synth:DIR; exact calibration,
@@ -21,7 +21,10 @@ Leave-scene-out: the shipped model was trained on these scenes, so the monocular
 training data, --train-data, default DATA and its sibling rgbd/ folder as for the shipped
 model, and of the test pairs) are dealt round robin into --folds folds; fold k's model is
 trained on every photo with true depth outside fold k (theta's L1 penalties as the shipped
-model's recipe chose them, from its metadata) and tested on fold k's pairs. Models are
+model's recipe chose them, from its metadata; the point-wise ridge and smoothness too, or,
+with --pointwise-cv, chosen by each fold on its own training photos as `make3d train
+--pointwise-ridge auto --pointwise-smoothness auto` does: the values chosen on the real photos
+do not suit another training set) and tested on fold k's pairs. Models are
 cached in --cache (default ~/.cache/make3d/bench_stereo): the first run trains them (13 minutes
 for the 4 folds on the shared 2-core machine, 2026-12-14, the point-wise L1 fits dominating),
 later runs load them; the evaluation itself takes about 6 minutes.
@@ -97,7 +100,7 @@ def default_train_specs(data):
     return specs
 
 
-def fold_models(train_specs, n_folds, cache, seed=0):
+def fold_models(train_specs, n_folds, cache, seed=0, pointwise_cv=False):
     """One DepthModel (plane + point-wise) per fold, trained without that fold's scenes.
 
     ``n_folds=1`` trains one model on all the training data (for test pairs that are not
@@ -135,7 +138,9 @@ def fold_models(train_specs, n_folds, cache, seed=0):
         key_parts.append(penalties)
     if ridge != 10.0:
         key_parts.append({"pointwise_ridge": ridge})
-    if smoothness != 1.0:
+    if pointwise_cv:
+        key_parts.append("pointwise_cv")
+    elif smoothness != 1.0:
         key_parts.append({"pointwise_smoothness": smoothness})
     key = hashlib.sha1(json.dumps(key_parts, sort_keys=True).encode()).hexdigest()[:10]
     paths = [cache / f"fold{k}of{n_folds}_{key}.npz" for k in range(n_folds)]
@@ -170,8 +175,19 @@ def fold_models(train_specs, n_folds, cache, seed=0):
                                   max_points=MAX_POINTS, **penalties,
                                   meta={"training_data": {"images": [names[j] for j in train]},
                                         "command": f"bench/stereo.py fold {k} of {n_folds}"})
+        fold_ridge, fold_smooth = ridge, smoothness
+        if pointwise_cv:  # chosen on this fold's training photos only
+            from make3d.core.training import select_pointwise_regularisation
+            sel = select_pointwise_regularisation(
+                [pw[j][0] for j in train], [pw[j][1] for j in train],
+                [scenes[j] for j in train], rng=seed)
+            fold_ridge, fold_smooth = sel.ridge, sel.smoothness
+            model.meta["pointwise_ridge"], model.meta["pointwise_smoothness"] = \
+                fold_ridge, fold_smooth
+            log(f"fold {k + 1}/{n_folds}: point-wise ridge {fold_ridge}, smoothness "
+                f"{fold_smooth} by CV")
         pm = fit_pointwise([pw[j][0] for j in train], [pw[j][1] for j in train], rng=seed,
-                           ridge=ridge, smoothness=smoothness)
+                           ridge=fold_ridge, smoothness=fold_smooth)
         model.pointwise = pm.to_arrays()
         save_model(path, model)
         models.append(model)
@@ -224,7 +240,7 @@ def fold_stereo_weights(train_specs, fold_of, models, n_folds):
 def main_train_only(a):
     t0 = time.perf_counter()
     specs = a.train_data or default_train_specs(a.data)
-    fold_models(specs, 1 if a.disjoint else a.folds, a.cache, a.seed)
+    fold_models(specs, 1 if a.disjoint else a.folds, a.cache, a.seed, a.pointwise_cv)
     log(f"fold models ready in {time.perf_counter() - t0:.0f} s")
 
 
@@ -565,7 +581,7 @@ def main(a):
             sys.exit("--disjoint needs --train-data: the training data the test pairs are "
                      "not part of")
         a.folds = 1
-    models, fold_of = fold_models(specs, a.folds, a.cache, a.seed)
+    models, fold_of = fold_models(specs, a.folds, a.cache, a.seed, a.pointwise_cv)
     baselines = fold_baselines(specs, fold_of, a.folds)
     weights = fold_stereo_weights(specs, fold_of, models, a.folds)
     pairs = test_pairs(a.data, not a.no_skimage, a.max_scenes)
@@ -602,6 +618,10 @@ if __name__ == "__main__":
     ap.add_argument("--disjoint", action="store_true",
                     help="the test pairs are not in --train-data (e.g. make3d synth folders "
                          "of other seeds): one model trained on all of it, no folds")
+    ap.add_argument("--pointwise-cv", action="store_true",
+                    help="each fold model chooses its point-wise ridge and smoothness by "
+                         "inner leave-scene-out CV on its own training photos (instead of the "
+                         "shipped model's values)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     if a.train_only:
