@@ -146,7 +146,7 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
                    "(make3d.core.training.select_pointwise_regularisation; the shipped "
                    "model's recipe).")
 @click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,
-              help="Cross-validation folds (by scene) of an 'auto' penalty or ridge.")
+              help="Cross-validation folds (by scene) of an 'auto' penalty, ridge or smoothness.")
 @click.option("--setting", "setting_items", multiple=True, metavar="KEY=VALUE",
               help="Change a pipeline setting (repeatable), e.g. sp_k=100; the model keeps it "
                    "and `make3d depth` uses it. Keys: make3d.core.model.DEFAULT_SETTINGS.")
