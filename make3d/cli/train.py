@@ -126,14 +126,17 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
               help="Training points drawn per image (memory: about 4 kB a point).")
 @click.option("--balance", is_flag=True,
               help="Give each DATASET the same total weight, however many images it has.")
-@click.option("--shared-penalty", default="1e-3", metavar="NUMBER|auto", show_default=True, callback=_penalty,
+@click.option("--shared-penalty", default="1e-3", metavar="NUMBER|auto", show_default=True,
+              callback=_penalty,
               help="L1 penalty of theta's shared regressor, or 'auto': chosen by "
                    "leave-scene-out cross-validation on the training data "
                    "(make3d.core.training.select_penalties).")
-@click.option("--band-penalty", default="1e-2", metavar="NUMBER|auto", show_default=True, callback=_penalty,
+@click.option("--band-penalty", default="1e-2", metavar="NUMBER|auto", show_default=True,
+              callback=_penalty,
               help="L1 penalty of theta's row-band offsets, or 'auto' (the shipped "
                    "model's recipe; it picked 1 on ../shared/data).")
-@click.option("--pointwise-ridge", default="10", metavar="NUMBER|auto", show_default=True, callback=_penalty,
+@click.option("--pointwise-ridge", default="10", metavar="NUMBER|auto", show_default=True,
+              callback=_penalty,
               help="Ridge of the point-wise MRFs' data term (pull of each row band's "
                    "regressor toward the shared one), or 'auto': chosen for each of the "
                    "Gaussian and the Laplacian by leave-scene-out cross-validation "
