@@ -250,6 +250,17 @@ def _scene_folds(groups, n_folds):
     return scene_folds(groups, n_folds), n_folds
 
 
+def _cv_splits(groups, n_folds, rng):
+    """Leave-scene-out folds as ``[(train indices, test indices, seed), ...]``.
+
+    One seed per fold from ``rng``, so every candidate of a fold sees the same draws.
+    """
+    fold, n_folds = _scene_folds(groups, n_folds)
+    seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
+    return [(np.flatnonzero(fold != f), np.flatnonzero(fold == f), int(seeds[f]))
+            for f in range(n_folds)]
+
+
 def held_out_predictions(X, row_frac, target, weights, point_fold, *, n_bands=N_ROW_BANDS,
                          shared_penalty=1e-3, band_penalty=1e-2, rng=0):
     """Cross-fitted theta predictions: each fold's points predicted by a fit on the others.
@@ -618,19 +629,17 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
     if len(set(groups)) < 2:
         raise InvalidInputError(f"choosing the ridge by cross-validation needs at least 2 "
                                 f"scenes, got {len(set(groups))}; give the ridge instead")
-    fold, n_folds = _scene_folds(groups, n_folds)
-    seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
+    splits = _cv_splits(groups, n_folds, rng)
+    n_folds = len(splits)
     scores = {}
     done = 0
     for kind in kinds:
         err = np.full((len(grid), len(groups)), np.nan)
-        for f in range(n_folds):
-            tr = np.flatnonzero(fold != f)
-            te = np.flatnonzero(fold == f)
+        for tr, te, seed in splits:
             err[:, te] = held_out_data_term_errors(
                 [features_list[i] for i in tr], [log_depth_list[i] for i in tr],
                 [features_list[i] for i in te], [log_depth_list[i] for i in te], grid,
-                kind=kind, rng=int(seeds[f]), **fit_options)
+                kind=kind, rng=seed, **fit_options)
             done += 1
             if callback is not None:
                 callback(done, len(kinds) * n_folds)
@@ -769,7 +778,9 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
         raise InvalidInputError(f"choosing the point-wise ridge or smoothness by "
                                 f"cross-validation needs at least 2 scenes, got "
                                 f"{len(set(groups))}; give them instead")
-    total = (len(by_data) + len(by_map)) * _scene_folds(groups, n_folds)[1]
+    splits = _cv_splits(groups, n_folds, rng)
+    out.n_folds = len(splits)
+    total = (len(by_data) + len(by_map)) * len(splits)
     progress = [0]
 
     def step(*_):
@@ -783,19 +794,14 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
                                      **fit_options)
         out.ridge.update(sel.ridge)
         out.ridge_scores.update(sel.scores)
-    fold, n_folds = _scene_folds(groups, n_folds)
-    out.n_folds = n_folds
-    seeds = np.random.default_rng(rng).integers(2**32, size=n_folds)
     for kind in by_map:
         cands = r_grid if kind in joint_kinds else [out.ridge[kind]]
         err = np.full((len(cands), len(s_grid), len(groups)), np.nan)
-        for f in range(n_folds):
-            tr = np.flatnonzero(fold != f)
-            te = np.flatnonzero(fold == f)
+        for tr, te, seed in splits:
             err[:, :, te] = held_out_map_errors(
                 [features_list[i] for i in tr], [log_depth_list[i] for i in tr],
                 [features_list[i] for i in te], [log_depth_list[i] for i in te], cands, s_grid,
-                kind=kind, rng=int(seeds[f]), **fit_options)
+                kind=kind, rng=seed, **fit_options)
             step()
         score = np.nanmean(err, axis=2) / np.log(10)
         out.map_scores[kind] = {r: {s: float(score[i, j]) for j, s in enumerate(s_grid)}
