@@ -2,7 +2,7 @@
 
 Usage: python bench/stereo.py DATA [--cache DIR] [--folds 4] [--train-data SPEC ...]
                               [--disjoint] [--pointwise-cv] [--max-scenes N] [--no-skimage]
-                              [--train-only] [--json]
+                              [--train-only] [--fusion-size WxH] [--json]
 
 DATA is a folder of Middlebury scenes (e.g. ../shared/data/stereo with middlebury2014Q/ and
 middlebury2001_2003/) or a `make3d synth --stereo B` folder (synth:DIR; exact calibration,
@@ -622,8 +622,19 @@ if __name__ == "__main__":
                     help="each fold model chooses its point-wise ridge and smoothness by "
                          "inner leave-scene-out CV on its own training photos (instead of the "
                          "shipped model's values)")
+    ap.add_argument("--fusion-size", default=None, metavar="WxH",
+                    help="working copy of the plane fusion's monocular part (default: "
+                         "make3d.core.stereo.FUSION_SETTINGS, 320x240)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    if a.fusion_size:
+        from make3d.core.stereo import FUSION_SETTINGS
+
+        try:
+            w, h = (int(v) for v in a.fusion_size.lower().split("x"))
+        except ValueError:
+            sys.exit(f"--fusion-size: expected WxH, e.g. 160x120, got {a.fusion_size!r}")
+        FUSION_SETTINGS.update(work_long=max(w, h), work_short=min(w, h))
     if a.train_only:
         main_train_only(a)
     else:

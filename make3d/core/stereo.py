@@ -52,8 +52,11 @@ Choices where the seed is silent (digest, Chapter 3 open points 1-3)
 * OpenCV's SGBM leaves the first ``num_disparities`` columns empty; the
   ``sgbm`` backend pads both images on the left so the left border is
   matched where its match lies inside the right image.
-* The monocular part runs on a 320 x 240 working copy
-  (:data:`FUSION_SETTINGS`): stereo carries the detail.
+* The monocular part runs on a small working copy: stereo carries the
+  detail.  320 x 240 (:data:`FUSION_SETTINGS`) for the point-wise fusion;
+  for the plane fusion 0.45 times the pair's size, between 160 and 320
+  pixels on the long side (:func:`fusion_settings`), so that small pairs are
+  not slowed by a working copy nearly as large as themselves.
 """
 
 from dataclasses import dataclass, field, replace
@@ -70,7 +73,8 @@ from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "BACKENDS", "FUSIONS", "StereoCalib",
+__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_SCALE", "FUSION_MIN_LONG",
+           "fusion_settings", "BACKENDS", "FUSIONS", "StereoCalib",
            "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
            "feature_disparities", "disparity_range", "calib_search_limits", "match_sad",
            "match_sgbm", "opencv_sgbm", "match", "fill_holes", "occlusion_holes",
@@ -92,8 +96,14 @@ BACKENDS = ("sgbm", "sad")
 FUSIONS = ("plane", "point-laplacian", "none")
 #: Pipeline settings of the monocular part of a fusion: a 320 x 240 working copy
 #: (stereo carries the detail; on Middlebury this is as accurate as 640 x 480
-#: and twice as fast).
+#: and twice as fast).  The plane fusion shrinks it further for small pairs
+#: (:func:`fusion_settings`); the point-wise fusion always uses it (its stereo
+#: weight is learned on it).
 FUSION_SETTINGS = {"work_long": 320, "work_short": 240}
+#: The plane fusion's monocular working copy as a fraction of the pair's size
+#: (:func:`fusion_settings`), and the smallest long side it is given.
+FUSION_SCALE = 0.45
+FUSION_MIN_LONG = 160
 #: Reference fractional error of the confidence map: confidence = 1 / (1 + sigma / this).
 CONFIDENCE_SIGMA = 0.05
 
@@ -1141,6 +1151,43 @@ def _robust_planes(sp_, rays, z, w, K, iters=5, min_points=6):
     return alpha, good
 
 
+def fusion_settings(width, height):
+    """Working copy of the plane fusion's monocular part for a ``width`` x ``height`` pair.
+
+    The monocular analysis runs on a copy :data:`FUSION_SCALE` times the
+    pair's size, its long side between :data:`FUSION_MIN_LONG` and
+    :data:`FUSION_SETTINGS`' 320 pixels, so that its superpixels cover the
+    same share of the scene whatever the pair's resolution, and its cost
+    grows with the pair's as the matcher's does.  Measured with
+    ``bench/stereo.py --fusion-size`` (2026-12-18): on the 2001/2003
+    Middlebury pairs (284-450 px wide) a 160 x 120 copy is as accurate as
+    320 x 240 (fused bad-2 within 0.1 points on eight of nine pairs, one
+    3.6 points better) at 2-3 times the speed; on the 2014 quarter-size
+    pairs (about 700 px) 320 x 240 fills stereo's holes better (bad-2 there
+    38.9 % against 40.4 % over all pairs).
+
+    Parameters
+    ----------
+    width, height : int
+        Size of the pair, pixels.
+
+    Returns
+    -------
+    dict
+        ``work_long`` and ``work_short`` (pipeline settings, pixels).
+
+    Examples
+    --------
+    >>> fusion_settings(741, 497), fusion_settings(450, 375), fusion_settings(284, 216)
+    ({'work_long': 320, 'work_short': 240}, {'work_long': 202, 'work_short': 152}, \
+{'work_long': 160, 'work_short': 120})
+    """
+    top = FUSION_SETTINGS["work_long"]
+    long_side = int(min(top, max(FUSION_MIN_LONG, round(FUSION_SCALE * max(width, height)))))
+    short = FUSION_SETTINGS["work_short"] * long_side / top
+    return {"work_long": long_side, "work_short": int(round(short))}
+
+
 def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, stride=3,
                max_points=None, aggregate=False, mono_weight=1.0, occlusion_fill=True,
                solver="fast", tol=1e-3, settings=None, scene=None, mono_mrf=None,
@@ -1191,7 +1238,8 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
         Relative duality-gap tolerance of the MAP solve.
     solver : {"fast", "highs"}
     settings : dict, optional
-        Overrides of ``model.settings``; default :data:`FUSION_SETTINGS`.
+        Overrides of ``model.settings``; default :func:`fusion_settings` of
+        the image's size.
     scene : make3d.core.depth.SceneData, optional
         ``analyse_image(image, calib.intrinsics, settings)`` if already
         computed (e.g. in parallel with the matching).
@@ -1210,7 +1258,7 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
 
     intr = calib.intrinsics
     s = dict(model.settings)
-    s.update(FUSION_SETTINGS if settings is None else settings)
+    s.update(fusion_settings(image.shape[1], image.shape[0]) if settings is None else settings)
     if scene is None:
         scene = analyse_image(image, intr, s, callback=callback)
     timings = dict(scene.timings)
@@ -1683,9 +1731,11 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         the disparity range against them).
     solver : {"fast", "highs"}
     settings : dict, optional
-        Overrides of the model's pipeline settings; default
-        :data:`FUSION_SETTINGS` (the monocular part on a 320 x 240 working
-        copy: stereo carries the detail).
+        Overrides of the model's pipeline settings; default, the monocular
+        part on a small working copy (stereo carries the detail):
+        :func:`fusion_settings` of the pair's size with the plane fusion (at
+        most 320 x 240, 0.45 times the pair), :data:`FUSION_SETTINGS`
+        (320 x 240) with the point-wise one.
     matcher_options : dict, optional
         Extra keywords of :func:`match_sad` / :func:`match_sgbm`.
     fusion_options : dict, optional
@@ -1786,7 +1836,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         from make3d.core.depth import analyse_image, build_plane_mrf
 
         s = dict(model.settings)
-        s.update(FUSION_SETTINGS if settings is None else settings)
+        s.update(fusion_settings(W, H) if settings is None else settings)
         checks = _OnceJob(check_rectified, L, R) if defer else None
 
         def match_then_check():
