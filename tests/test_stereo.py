@@ -119,6 +119,11 @@ def test_fused_beats_filled_sgbm_on_motorcycle(motorcycle):
     assert 0.5 < res.mono_scale < 2.0
     assert ((res.confidence >= 0) & (res.confidence <= 1)).all()
     assert res.rectification["row_offset_px"] < 1
+    # the fused surface stays within the searched disparities (a plane extrapolated past
+    # them gave -11.8 px here, 37 pixels)
+    lo = res.stereo.min_disparity
+    assert (res.disparity >= lo).all()
+    assert (res.disparity <= lo + res.stereo.num_disparities).all()
 
 
 def test_pointwise_fusion_is_dense(motorcycle):

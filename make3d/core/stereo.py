@@ -48,7 +48,11 @@ Choices where the seed is silent (digest, Chapter 3 open points 1-3)
   pixel that geometry explains as occluded (just left of a nearer surface,
   :func:`occlusion_holes`) takes the background's disparity; every other
   pixel takes the fused MRF surface, so mono fills textureless areas, the
-  left border and what stereo rejected.
+  left border and what stereo rejected.  The fused surface's disparities are
+  clipped to the searched range (from the calibration's ``ndisp``, the matched
+  features or the caller): a small superpixel's plane extrapolated past it
+  (seen on Middlebury Motorcycle: -30 px, 80 m, in a scene of 2-6 m) is no
+  evidence of anything outside the range the pair was searched over.
 * OpenCV's SGBM leaves the first ``num_disparities`` columns empty; the
   ``sgbm`` backend pads both images on the left so the left border is
   matched where its match lies inside the right image.
@@ -1052,7 +1056,7 @@ def _merge(stereo_disp, stereo_sigma, fused_disp, fused_sigma, keep_px, occlusio
 
 
 def _merge_holes(stereo_disp, stereo_sigma, full_labels, alpha, sp_sigma, calib, settings,
-                 occlusion=True):
+                 occlusion=True, disparity_range=None):
     """:func:`_merge` (``keep_px=None``) of the plane MRF's surface, and the depth.
 
     Every stereo match is kept, so the planes' depth and disparity are computed
@@ -1060,6 +1064,8 @@ def _merge_holes(stereo_disp, stereo_sigma, full_labels, alpha, sp_sigma, calib,
     pixels whose merged disparity has no depth), with the arithmetic of
     :func:`make3d.core.depth.planes_to_depth` and :func:`depth_to_disparity`:
     the result is the same as evaluating them on the whole image.
+    ``disparity_range`` ``(lo, hi)`` clips the planes' disparities (see
+    :func:`fuse_plane`).
 
     Returns
     -------
@@ -1078,6 +1084,8 @@ def _merge_holes(stereo_disp, stereo_sigma, full_labels, alpha, sp_sigma, calib,
     lab = full_labels.ravel()
     fill = hole[~occ_h]
     g_fill = depth_to_disparity(_plane_depth_at(fill, lab, alpha, calib, settings), calib)
+    if disparity_range is not None:
+        g_fill = np.clip(g_fill, *disparity_range)
     flat = disp.reshape(-1)
     flat[hole[occ_h]] = bg.ravel()[hole[occ_h]]
     flat[fill] = g_fill
@@ -1339,14 +1347,19 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     mean_sig = np.bincount(sp_, lam * math.sqrt(2.0), minlength=K) / n1
     sp_sigma = np.where(n_sp >= 3, np.maximum(resid, mean_sig), MONO_LAMBDA)
     full_labels = upsample_labels(labels, intr.width, intr.height)
+    # the fused surface stays within the searched disparities (the range the calibration,
+    # the features or the caller give the scene): a plane extrapolated past it is not
+    # evidence of anything nearer or farther
+    g_range = (np.float32(match_.min_disparity),
+               np.float32(match_.min_disparity + match_.num_disparities))
     if keep_px is None and len(res.alpha):
         # every stereo match is kept: the planes are needed only in the holes
         disp, sigma, source, depth = _merge_holes(match_.disparity, stereo_sigma, full_labels,
                                                   res.alpha, sp_sigma, calib, s,
-                                                  occlusion_fill)
+                                                  occlusion_fill, g_range)
     else:
         z_plane = planes_to_depth(labels, res.alpha, wk, intr, s)
-        g_plane = depth_to_disparity(z_plane, calib)
+        g_plane = np.clip(depth_to_disparity(z_plane, calib), *g_range)
         fused_sigma = sp_sigma[full_labels].astype(np.float32)
         disp, sigma, source = _merge(match_.disparity, stereo_sigma, g_plane, fused_sigma,
                                      keep_px, occlusion_fill)
