@@ -82,6 +82,21 @@ def test_reader_and_truth(tmp_path):
     assert np.isnan(truth_range(s)[sky]).all()
 
 
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_no_view_repeats_the_main_one(n):
+    from make3d.sim import make_world
+
+    with make_world("outdoor", width=32, height=24) as world:
+        world.reset(seed=4)
+        poses = world.view_poses(n)
+        assert len(poses) == n
+        for T in poses:   # each view is moved (an arc of +-20 degrees)
+            assert np.linalg.norm(T[:3, 3] - world.world_from_camera[:3, 3]) > 0.05
+        if n == 2:        # symmetric about the main view
+            assert np.allclose(np.linalg.norm(poses[0][:3, 3] - world.world_from_camera[:3, 3]),
+                               np.linalg.norm(poses[1][:3, 3] - world.world_from_camera[:3, 3]))
+
+
 def test_stereo_and_views_files(tmp_path):
     generate(tmp_path, 1, SynthOptions("outdoor", 48, 36, stereo_baseline_m=0.12, views=2))
     rec = json.loads((tmp_path / "000000.json").read_text())
@@ -181,8 +196,11 @@ def test_cli_synth(runner, tmp_path):
 
 
 @pytest.mark.parametrize("args, code, match", [
-    (["synth", "moon", "--count", "1"], 1, "unknown world"),
-    (["synth", "outdoor", "--count", "-3"], 1, "count"),
+    # usage errors exit 2 (click), failures of a valid request 1
+    (["synth", "moon", "--count", "1"], 2, "'moon' is not one of"),
+    (["synth", "outdoor", "--count", "-3"], 2, "count"),
+    (["synth", "outdoor", "--count", "1", "--stereo", "-1"], 2, "--stereo"),
+    (["synth", "outdoor", "--count", "1", "--stereo", "nan"], 2, "--stereo"),
     (["synth", "outdoor", "--count", "1", "--size", "big"], 2, "WIDTHxHEIGHT"),
     (["synth", "outdoor", "--count", "1", "--size", "90000x90000"], 1, "too large"),
     (["synth", "outdoor", "--count", "1", "--detail", "9"], 2, "detail"),

@@ -5,8 +5,9 @@ import sys
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, overwrite_opt
+from make3d.cli.options import fail, jobs_opt, overwrite_opt, positive_float
 from make3d.errors import Make3DError
+from make3d.sim import WORLDS
 
 
 def _size(ctx, param, value):
@@ -20,15 +21,16 @@ def _size(ctx, param, value):
 
 
 @click.command(short_help="Render simulated photos with exact depth.")
-@click.argument("world", metavar="WORLD")
-@click.option("--count", "-n", type=int, required=True, help="Number of samples.")
+@click.argument("world", metavar="WORLD", type=click.Choice(sorted(WORLDS)))
+@click.option("--count", "-n", type=click.IntRange(min=1), required=True,
+              help="Number of samples.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Dataset folder (created if missing).")
 @click.option("--size", default="320x240", show_default=True, callback=_size,
               help="Image size WIDTHxHEIGHT.")
 @click.option("--detail", type=click.IntRange(1, 8), default=8, show_default=True,
               help="Level of graphical detail (seed Fig. 4.5: 1 flat uniform ... 8 texture+shadows).")
-@click.option("--stereo", "stereo_m", type=float, default=None,
+@click.option("--stereo", "stereo_m", type=float, default=None, callback=positive_float,
               help="Also render a rectified right image BASELINE metres to the right.")
 @click.option("--views", type=click.IntRange(0, 99), default=0, show_default=True,
               help="Also render N views around the scene, with their poses.")

@@ -349,15 +349,18 @@ class SimWorld:
         """Poses of ``n`` views around the scene (override for a world-specific path).
 
         The default moves the camera along an arc of +-20 degrees around the
-        point it looks at (at the median scene depth), keeping it level.
-        ``depth`` is the main view's depth if already rendered (else it is).
+        point it looks at (at the median scene depth), keeping it level: the
+        ``n`` angles are ``n + 1`` evenly spaced ones without the one nearest
+        0, so no view repeats the main one.  ``depth`` is the main view's
+        depth if already rendered (else it is).
         """
         T = self.world_from_camera
         if depth is None:
             depth = self.render().depth
         d = float(np.nanmedian(depth)) if np.isfinite(depth).any() else 5.0
         target = T[:3, 3] + d * T[:3, 2]
-        angles = np.linspace(-math.radians(20), math.radians(20), n) if n > 1 else [0.0]
+        angles = np.linspace(-math.radians(20), math.radians(20), n + 1)
+        angles = np.delete(angles, np.argmin(np.abs(angles)))
         poses = []
         for a in angles:
             c, s = math.cos(a), math.sin(a)
