@@ -221,3 +221,17 @@ def test_texture_for_planes_search_order(scene, tmp_path):
     write_image(other / "wide.png", np.zeros((40, 128, 3)))
     with pytest.raises(InvalidInputError, match="40"):
         texture_for_planes(path, planes, photo=other / "wide.png")
+
+
+def test_texture_of_another_size_is_used_with_a_warning(scene, tmp_path, caplog):
+    k, lab, alpha, photo, mesh = scene
+    path = _planes_file(tmp_path, k, lab, alpha)
+    planes = read_planes(path)
+    write_image(tmp_path / "same.png", photo)
+    write_image(tmp_path / "half.png", photo[::2, ::2])     # same aspect ratio, 64 x 48
+    with caplog.at_level("WARNING", logger="make3d.io.meshes"):
+        texture_for_planes(path, planes, photo=tmp_path / "same.png")
+        assert not caplog.records
+        img, _ = texture_for_planes(path, planes, photo=tmp_path / "half.png")
+    assert img.shape == (48, 64, 3)
+    assert len(caplog.records) == 1 and "64x48" in caplog.text and "128x96" in caplog.text

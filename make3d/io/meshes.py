@@ -497,6 +497,10 @@ def _check_aspect(image, image_shape, source):
         raise InvalidInputError(f"the texture {source} is {W}x{H} but the planes are of a "
                                 f"{w}x{h} photo; pass the photo they were made from with "
                                 f"--photo")
+    if (W, H) != (w, h) and not str(source).endswith(":image"):
+        # the same aspect ratio: a resized copy of the photo, or another photo; say so
+        log.warning("%s is %dx%d but the planes were made from a %dx%d photo; texturing with "
+                    "it (same aspect ratio): check it is the same photo", source, W, H, w, h)
     return image
 
 
