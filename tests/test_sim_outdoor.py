@@ -82,7 +82,9 @@ def test_views_around_the_scene():
         assert len(views) == 3
         c = [v.world_from_camera[:3, 3] for v in views]
         assert not np.allclose(c[0], c[2])
-        np.testing.assert_allclose(views[1].world_from_camera, w.world_from_camera, atol=1e-12)
+        # every view is a new viewpoint: none repeats the main camera
+        for v in views:
+            assert not np.allclose(v.world_from_camera, w.world_from_camera, atol=1e-6)
 
 
 def test_forest_detail_levels():
