@@ -662,3 +662,30 @@ def test_leave_scene_out(tmp_path):
     scene, train, test = folds[0]
     assert test.indices == [0, 2] and train.indices == [1, 3]
     assert test[1].scene == "x"
+
+
+def _save_npz_as(path):
+    """An .npz archive written under the name ``path`` (e.g. a .npy name)."""
+    np.savez(path.with_suffix(".tmp.npz"), a=np.ones(3))
+    path.with_suffix(".tmp.npz").replace(path)
+
+
+@pytest.mark.parametrize("write, words", [
+    (lambda p: p.write_bytes(b"junk junk\n"), "not NumPy .npy/.npz data"),
+    (lambda p: p.write_bytes(b""), "empty"),
+    (lambda p: np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True),
+     "Python objects"),
+    (_save_npz_as, "an .npz archive"),
+    (lambda p: np.save(p, np.ones(3)), r"shape \(3,\)"),
+])
+def test_synth_junk_depth_is_one_line_naming_the_file(tmp_path, write, words):
+    _synth(tmp_path / "syn")
+    bad = tmp_path / "syn" / "000001.depth.npy"
+    write(bad)
+    ds = D.Synth(tmp_path / "syn")
+    with pytest.raises(FormatError, match=f"000001.depth.npy is not a valid depth array.*{words}") \
+            as info:
+        ds[1]
+    msg = str(info.value)
+    assert "pickle" not in msg and "make3d synth" in msg and "\n" not in msg
+    assert ds[0].depth.shape == (4, 6)  # the other samples still read

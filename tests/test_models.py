@@ -57,3 +57,51 @@ def test_other_version_rejected(tmp_path):
 def test_shipped_model_loads():
     m = load_model()
     assert m.theta.shape[1] == m.n_features + 1
+
+
+@pytest.mark.parametrize("content", [b"junk junk\n", b"\x80\x04K\x01."])
+def test_junk_model_error_gives_no_unpickling_hint(tmp_path, content):
+    p = tmp_path / "junk.npz"
+    p.write_bytes(content)
+    with pytest.raises(ModelError, match="junk.npz is not a valid make3d model") as info:
+        load_model(p)
+    assert "pickle" not in str(info.value) and "make3d train" in str(info.value)
+
+
+def test_model_with_object_arrays_is_refused_without_unpickling_hint(tmp_path):
+    p = tmp_path / "objects.npz"
+    np.savez(p, theta=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ModelError, match="objects.npz.*Python objects") as info:
+        load_model(p)
+    assert "allow_pickle" not in str(info.value)
+
+
+def _resave(tmp_path, **changes):
+    """The shipped model's arrays with ``changes``, saved as tmp_path/bad.npz."""
+    m = load_model()
+    for name, value in changes.items():
+        setattr(m, name, value)
+    save_model(tmp_path / "bad.npz", m)
+    return tmp_path / "bad.npz"
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda m: {"theta": np.full_like(m.theta, np.nan)}, "theta has 5775 NaN"),
+    (lambda m: {"phi": np.where(np.arange(m.phi.size) == 3, np.inf, m.phi)}, "phi has 1 NaN"),
+    (lambda m: {"feat_scale": np.zeros_like(m.feat_scale)}, "feat_scale has 524 values <= 0"),
+    (lambda m: {"psi": m.psi[:-1]}, r"psi has shape \(14,\), expected \(15,\)"),
+    (lambda m: {"feat_mean": m.feat_mean[None]}, "feat_mean has shape"),
+    (lambda m: {"theta": np.zeros((11, 3))}, r"theta has shape \(11, 3\), expected \(11, 525\)"),
+])
+def test_corrupt_model_arrays_are_named_at_load_time(tmp_path, change, words):
+    p = _resave(tmp_path, **change(load_model()))
+    with pytest.raises(ModelError, match=f"model .*bad.npz is corrupt: {words}"):
+        load_model(p)
+
+
+def test_shipped_model_arrays_pass_the_load_checks(tmp_path):
+    """The shipped model, and one re-saved by this make3d, load unchanged."""
+    m = load_model()
+    assert np.isfinite(m.theta).all() and (m.feat_scale > 0).all()
+    r = load_model(_resave(tmp_path))
+    np.testing.assert_array_equal(r.feat_scale, m.feat_scale)

@@ -209,6 +209,20 @@ def test_inconsistent_middlebury_calibration(over, match):
         st.StereoCalib.from_middlebury(_mb_calib(**over), 101, 81)
 
 
+@pytest.mark.parametrize("baseline_line, match", [
+    ("", "no 'baseline=' line"), ("baseline=0", "baseline must be a positive number")])
+def test_calib_file_without_a_usable_baseline(tmp_path, baseline_line, match):
+    from make3d.errors import FormatError
+    from make3d.io.datasets import read_middlebury_calib
+
+    path = tmp_path / "calib.txt"
+    path.write_text("cam0=[100 0 50; 0 100 40; 0 0 1]\ncam1=[100 0 60; 0 100 40; 0 0 1]\n"
+                    f"doffs=10\n{baseline_line}\nwidth=101\nheight=81\n")
+    with pytest.raises(FormatError, match=match) as err:
+        read_middlebury_calib(path)
+    assert str(path) in str(err.value)
+
+
 def test_calibration_for_another_size():
     with pytest.raises(InvalidInputError, match="for 101x81 images but the pair is 200x160"):
         st.StereoCalib.from_middlebury(_mb_calib(), 200, 160)

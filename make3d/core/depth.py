@@ -28,7 +28,7 @@ from make3d.core.camera import CameraIntrinsics, depth_from_planes, pixel_rays
 from make3d.core.imageops import working_copy
 from make3d.core.learning import interpolate_bands, sigmoid, standardise
 from make3d.core.model import DEFAULT_SETTINGS
-from make3d.errors import InvalidInputError
+from make3d.errors import InvalidInputError, ModelError
 
 log = logging.getLogger(__name__)
 
@@ -283,6 +283,46 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     mrf = PlaneMRF(n_planes=K, data_plane=scene.pts_sp.astype(np.int64), data_ray=data_ray,
                    data_dhat=np.exp(logd), data_weight=data_w, **pairs)
     return mrf, y
+
+
+def check_method(model, method, name="the model"):
+    """Check that ``model`` has the parts that ``method`` needs, before any photo.
+
+    Parameters
+    ----------
+    model : DepthModel
+    method : {"plane", "point-gaussian", "point-laplacian"}
+    name : str, optional
+        How messages call the model, e.g. ``"model m.npz"``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``method`` is unknown, or is point-wise and the model has no point-wise
+        MRF or not that kind of one (the message says which methods it has).
+    ModelError
+        If the model's point-wise arrays are corrupt.
+    """
+    if method not in METHODS:
+        raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
+    if method == "plane":
+        return
+    kind = method.split("-", 1)[1]
+    if model.pointwise is None:
+        raise InvalidInputError(
+            f"{name} has no point-wise MRF, so --method {method} cannot run; use "
+            f"--method plane, or a model trained without --no-pointwise")
+    from make3d.core.pointwise import PointwiseModel
+
+    try:
+        kinds = PointwiseModel.from_arrays(model.pointwise).kinds
+    except ModelError as exc:
+        raise ModelError(f"{name}: {exc}") from None
+    if kind not in kinds:
+        have = ", ".join(["plane"] + [f"point-{k}" for k in kinds])
+        raise InvalidInputError(f"{name} has no point-wise {kind} MRF, so --method "
+                                f"{method} cannot run; it has --method {have}")
+
 
 def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", terms=TERMS,
                    callback=None):

@@ -74,11 +74,13 @@ import operator
 import os
 from pathlib import Path
 import re
+import zipfile
 
 import numpy as np
 
 from make3d.core.camera import CameraIntrinsics, scale_intrinsics
 from make3d.errors import FormatError, InvalidInputError
+from make3d.io._npy import load_error_reason
 from make3d.io.atomic import atomic_write
 from make3d.io.pfm import read_pfm
 
@@ -653,8 +655,14 @@ def read_middlebury_calib(path):
         if not (isinstance(calib.get(key), np.ndarray) and calib[key].shape == (3, 3)):
             raise FormatError(f"{path}: expected {key}=[3x3 matrix], got {calib.get(key)!r}")
     for key in ("doffs", "baseline"):
+        if key not in calib:
+            raise FormatError(f"{path}: no '{key}=' line; a Middlebury calib.txt gives cam0, "
+                              f"cam1, doffs and baseline (mm)")
         if not isinstance(calib.get(key), (int, float)):
             raise FormatError(f"{path}: expected a number for {key}, got {calib.get(key)!r}")
+    if not calib["baseline"] > 0 or not np.isfinite(calib["baseline"]):
+        raise FormatError(f"{path}: baseline must be a positive number of millimetres, got "
+                          f"{calib['baseline']}")
     for key in ("doffs", "baseline", "dyavg", "dymax"):
         if isinstance(calib.get(key), int):
             calib[key] = float(calib[key])
@@ -1589,10 +1597,7 @@ class Synth(Dataset):
             raise FormatError(f"{jpath}: expected K (3x3), width, height and "
                               f"world_from_camera (4x4): {exc}") from None
         image = _read_rgb(root / f"{s}.png")
-        try:
-            depth = np.load(root / f"{s}.depth.npy", allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise FormatError(f"cannot read {root / (s + '.depth.npy')}: {exc}") from None
+        depth = _load_synth_depth(root / f"{s}.depth.npy")
         H, W = image.shape[:2]
         if depth.shape != (H, W) or (intr.width, intr.height) != (W, H):
             raise FormatError(f"{root}/{s}: image {W}x{H}, depth {depth.shape} and intrinsics "
@@ -1619,6 +1624,33 @@ class Synth(Dataset):
                            "synthetic", disparity, meta)
 
 
+def _load_synth_depth(path):
+    """A synth sample's ``NNNNNN[.right].depth.npy``: a 2-D array of numbers.
+
+    Raises
+    ------
+    FormatError
+        One line naming the file, if it is missing, not NumPy data (never with
+        numpy's hint to unpickle it) or not a 2-D numeric array.
+    """
+    fix = "re-run the `make3d synth` command that made this folder"
+    try:
+        depth = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise FormatError(f"{path} is missing; {fix}") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise FormatError(f"{path} is not a valid depth array ({load_error_reason(path, exc)});"
+                          f" {fix}") from None
+    if not isinstance(depth, np.ndarray):  # an .npz archive under a .npy name
+        depth.close()
+        raise FormatError(f"{path} is not a valid depth array (an .npz archive, not one "
+                          f".npy array); {fix}")
+    if depth.ndim != 2 or depth.dtype.kind not in "biuf":
+        raise FormatError(f"{path} is not a valid depth array ({depth.dtype} of shape "
+                          f"{depth.shape}, not a 2-D array of numbers); {fix}")
+    return depth
+
+
 def _synth_disparity(depth, right_depth_path, fx, baseline_m):
     """True disparity of a synthetic rectified pair and its non-occluded mask.
 
@@ -1630,10 +1662,10 @@ def _synth_disparity(depth, right_depth_path, fx, baseline_m):
     """
     try:
         b = float(baseline_m)
-        zr = np.load(right_depth_path, allow_pickle=False)
-    except (OSError, ValueError, TypeError) as exc:
-        raise FormatError(f"{right_depth_path}: cannot read the right view's depth of a "
-                          f"stereo sample ({exc}); re-run make3d synth") from None
+    except (ValueError, TypeError) as exc:
+        raise FormatError(f"{right_depth_path}: the stereo baseline {baseline_m!r} of a "
+                          f"stereo sample is not a number ({exc}); re-run make3d synth") from None
+    zr = _load_synth_depth(right_depth_path)
     if not b > 0 or zr.shape != depth.shape:
         raise FormatError(f"{right_depth_path}: baseline {baseline_m!r} m and depth "
                           f"{zr.shape} do not fit the left view {depth.shape}")

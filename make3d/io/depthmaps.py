@@ -26,12 +26,14 @@ import numpy as np
 import make3d
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import FormatError, InvalidInputError
+from make3d.io._npy import load_error_reason
 from make3d.io.atomic import atomic_write
 from make3d.io.images import write_image
 
 __all__ = ["write_depth_npy", "read_depth_npy", "write_depth_png", "read_depth_png",
            "colorize_depth", "fit_preview", "write_preview", "PLANES_FORMAT",
-           "PLANES_FORMAT_VERSION", "Planes", "write_planes", "read_planes", "write_json"]
+           "PLANES_FORMAT_VERSION", "Planes", "write_planes", "read_planes", "write_json",
+           "json_line"]
 
 log = logging.getLogger(__name__)
 
@@ -106,9 +108,10 @@ def read_depth_npy(path):
         arr = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise FormatError(f"{path}: no such file; check the path") from None
-    except (OSError, ValueError, EOFError) as exc:
-        raise FormatError(f"{path} is not a .npy depth map ({exc}); write it with "
-                          f"write_depth_npy") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise FormatError(f"{path} is not a valid .npy depth map "
+                          f"({load_error_reason(path, exc)}); re-run the command that made "
+                          f"it (make3d depth writes NAME.depth.npy)") from None
     if not isinstance(arr, np.ndarray) or arr.ndim != 2 or arr.dtype.kind != "f":
         raise FormatError(f"{path} is not an (H, W) float depth map; write it with "
                           f"write_depth_npy")
@@ -562,17 +565,17 @@ def read_planes(path):
     except FileNotFoundError:
         raise FormatError(f"{path}: no such file; check the path") from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file ({exc}); write "
-                          f"it with write_planes") from None
+        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file "
+                          f"({load_error_reason(path, exc)}); make it with `make3d depth` or `make3d stereo`") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise FormatError(f"{path} is a single .npy array, not a {PLANES_FORMAT} .npz "
-                          f"file; write it with write_planes")
+                          f"file; make it with `make3d depth` or `make3d stereo`")
     try:
         with z:
             files = set(z.files)
             if "meta" not in files:
                 raise FormatError(f"{path} is not a {PLANES_FORMAT} file (no 'meta' entry); "
-                                  f"write it with write_planes")
+                                  f"make it with `make3d depth` or `make3d stereo`")
             meta = json.loads(str(z["meta"]))
             _check_planes_meta(path, meta, reads)
             missing = {"labels", "alpha"} - files
@@ -585,8 +588,8 @@ def read_planes(path):
     except FormatError:
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file ({exc}); write "
-                          f"it with write_planes") from None
+        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file "
+                          f"({load_error_reason(path, exc)}); make it with `make3d depth` or `make3d stereo`") from None
     try:
         intr = CameraIntrinsics(**meta["intrinsics"])
         image_shape = tuple(int(s) for s in meta["image_shape"])
@@ -636,6 +639,34 @@ def _jsonable(obj):
         return _jsonable(obj.to_dict())
     raise InvalidInputError(f"cannot write a {type(obj).__name__} to JSON; convert it to "
                             f"dicts, lists, numbers and strings first")
+
+
+def json_line(obj):
+    """``obj`` as one line of strict JSON (for ``--json`` output on stdout).
+
+    The same conversions as :func:`write_json`: numpy values become numbers
+    and lists, and NaN or infinite floats become ``null`` (``NaN`` is not JSON).
+
+    Parameters
+    ----------
+    obj : dict, list or other JSON-able value
+
+    Returns
+    -------
+    str
+        Without a trailing newline.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``obj`` holds something that has no JSON form.
+
+    Examples
+    --------
+    >>> json_line({"rel": float("nan"), "n": np.int64(3)})
+    '{"rel": null, "n": 3}'
+    """
+    return json.dumps(_jsonable(obj), allow_nan=False, ensure_ascii=False)
 
 
 def write_json(path, obj, *, indent=2):

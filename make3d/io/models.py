@@ -17,11 +17,52 @@ import numpy as np
 from make3d import __version__
 from make3d.core.model import DepthModel
 from make3d.errors import InvalidInputError, ModelError
+from make3d.io._npy import load_error_reason
 from make3d.io.atomic import atomic_write
 
 MODEL_FORMAT = "make3d-depth-model"
 MODEL_VERSION = 1
 _ARRAYS = ("feat_mean", "feat_scale", "theta", "phi", "psi")
+
+
+def _array_problem(data):
+    """What is wrong with a model file's main arrays, or None if they are usable.
+
+    Parameters
+    ----------
+    data : dict of str to ndarray
+        The file's entries; holds every name of ``_ARRAYS``.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"theta has 5775 NaN or infinite values"``: the first problem found.
+    """
+    from make3d.core.features import N_BOUNDARY_SEGMENTATIONS  # psi: one weight per segmentation
+
+    for name in _ARRAYS:
+        a = data[name]
+        if a.dtype.kind not in "biuf":
+            return f"{name} has dtype {a.dtype}, not numbers"
+    want_ndim = {"feat_mean": 1, "feat_scale": 1, "theta": 2, "phi": 1, "psi": 1}
+    for name, ndim in want_ndim.items():
+        if data[name].ndim != ndim or data[name].size == 0:
+            return f"{name} has shape {data[name].shape}, expected a non-empty {ndim}-d array"
+    D = data["feat_mean"].shape[0]
+    want = {"feat_scale": (D,), "theta": (data["theta"].shape[0], D + 1), "phi": (D + 1,),
+            "psi": (N_BOUNDARY_SEGMENTATIONS + 1,)}
+    for name, shape in want.items():
+        if data[name].shape != shape:
+            return (f"{name} has shape {data[name].shape}, expected {shape} (for "
+                    f"{D} features)")
+    for name in _ARRAYS:
+        bad = int(np.count_nonzero(~np.isfinite(data[name])))
+        if bad:
+            return f"{name} has {bad} NaN or infinite values"
+    bad = int(np.count_nonzero(data["feat_scale"] <= 0))
+    if bad:
+        return f"feat_scale has {bad} values <= 0 (feature scales must be positive)"
+    return None
 
 
 def default_model_path():
@@ -69,7 +110,8 @@ def load_model(path=None):
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
-        raise ModelError(f"model {path} is not a readable .npz ({exc}); {fix}") from None
+        raise ModelError(f"model {path} is not a valid make3d model "
+                         f"({load_error_reason(path, exc)}); {fix}") from None
     if "meta.json" not in data:
         raise ModelError(f"model {path} has no meta.json entry: not a make3d model; {fix}")
     try:
@@ -84,6 +126,9 @@ def load_model(path=None):
     missing = [k for k in _ARRAYS if k not in data]
     if missing:
         raise ModelError(f"model {path} lacks arrays {missing}; {fix}")
+    problem = _array_problem(data)
+    if problem:
+        raise ModelError(f"model {path} is corrupt: {problem}; {fix}")
     pointwise = {k.split("/", 1)[1]: v for k, v in data.items() if k.startswith("pointwise/")}
     settings = meta.pop("settings", {})
     for k in ("format", "version", "make3d"):
