@@ -155,9 +155,94 @@ def test_usage_errors_exit_2(runner, photo_path):
     assert runner.invoke(cli, ["depth"]).exit_code == 2
     assert runner.invoke(cli, ["depth", str(photo_path), "--method", "magic"]).exit_code == 2
     assert runner.invoke(cli, ["depth", str(photo_path), "--focal-px", "-3"]).exit_code == 2
+    assert runner.invoke(cli, ["depth", str(photo_path), "--focal-px", "inf"]).exit_code == 2
+    r = runner.invoke(cli, ["depth", str(photo_path), "--model", str(photo_path) + ".nope.npz"])
+    assert r.exit_code == 2 and "does not exist" in r.stderr
 
 
 def test_help_and_version(runner):
     r = runner.invoke(cli, ["--help"])
     assert r.exit_code == 0 and "depth" in r.output and "train" in r.output
     assert runner.invoke(cli, ["--version"]).exit_code == 0
+
+
+# ------------------------------------------------------------------ existing and clashing outputs
+
+def test_partial_outputs_are_kept_without_overwrite(runner, photo_path, tmp_path):
+    """A photo any of whose outputs exists is skipped, naming one; nothing is replaced."""
+    out = tmp_path / "o"
+    args = ["depth", str(photo_path), "--out", str(out)]
+    assert runner.invoke(cli, args + ["--no-preview"]).exit_code == 0
+    (out / "scene.planes.npz").unlink()
+    stamp = os.stat(out / "scene.depth.npy").st_mtime_ns
+    r = runner.invoke(cli, args)
+    assert r.exit_code == 0 and "skipped" in r.stderr and "scene.depth" in r.stderr, r.output
+    assert os.stat(out / "scene.depth.npy").st_mtime_ns == stamp
+    assert sorted(f.name for f in out.iterdir()) == ["scene.depth.npy", "scene.depth.png"]
+
+
+def test_overwrite_removes_the_old_runs_other_outputs(runner, photo_path, tmp_path):
+    out = tmp_path / "o"
+    assert runner.invoke(cli, ["depth", str(photo_path), "--out", str(out)]).exit_code == 0
+    (out / "scene.notes.txt").write_text("mine")      # not a make3d name: kept
+    (out / "other.preview.png").write_bytes(b"x")     # another input's: kept
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out), "--overwrite",
+                            "--no-preview", "--method", "point-laplacian"])
+    assert r.exit_code == 0, r.output
+    assert sorted(f.name for f in out.iterdir()) == [
+        "other.preview.png", "scene.depth.npy", "scene.depth.png", "scene.notes.txt"]
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_inputs_with_the_same_output_names(runner, photo_path, tmp_path, overwrite):
+    """The first input keeps the name; a later one fails naming both, the batch goes on."""
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+    a, b = tmp_path / "a" / "x.png", tmp_path / "b" / "x.png"
+    a.write_bytes(photo_path.read_bytes())
+    Image.fromarray(np.asarray(Image.open(photo_path))[:, ::-1]).save(b)
+    c = tmp_path / "b" / "c.png"
+    c.write_bytes(photo_path.read_bytes())
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["depth", str(a), str(b), str(c), "--out", str(out), "--json",
+                            "--no-preview"] + (["--overwrite"] if overwrite else []))
+    assert r.exit_code == 1, r.output
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: error:")]
+    assert len(errors) == 1 and str(a) in errors[0] and str(b) in errors[0]
+    assert "--out" in errors[0] and "rename" in errors[0]
+    first, second, third = (json.loads(ln) for ln in r.stdout.splitlines())
+    assert "outputs" in first and "error" in second and "outputs" in third
+    assert (out / "c.depth.npy").is_file()
+    # beside the inputs, x.jpg and x.png of one folder clash the same way
+    d = tmp_path / "a" / "x.jpg"
+    Image.open(photo_path).convert("RGB").save(d)
+    r = runner.invoke(cli, ["depth", str(d), str(a), "--no-preview", "--overwrite"])
+    assert r.exit_code == 1 and str(d) in r.stderr and "also the output of" in r.stderr
+
+
+def test_a_failed_run_leaves_no_output_folder(runner, photo_path, tmp_path):
+    m = tmp_path / "broken.npz"
+    m.write_bytes(b"PK\x03\x04 definitely not a model")
+    out = tmp_path / "new" / "out"
+    r = runner.invoke(cli, ["depth", str(photo_path), "--model", str(m), "--out", str(out)])
+    assert r.exit_code == 1 and not (tmp_path / "new").exists()
+    empty = tmp_path / "empty.jpg"
+    empty.write_bytes(b"")
+    r = runner.invoke(cli, ["depth", str(empty), "--out", str(out)])
+    assert r.exit_code == 1 and not (tmp_path / "new").exists()
+
+
+def test_point_method_needs_a_pointwise_model(runner, photo_path, tmp_path):
+    """Checked once, up front (a usage error), not once per photo of the batch."""
+    from make3d.io.models import load_model, save_model
+
+    m = load_model()
+    m.pointwise = None
+    save_model(tmp_path / "plane-only.npz", m)
+    r = runner.invoke(cli, ["depth", str(photo_path), str(photo_path), "--model",
+                            str(tmp_path / "plane-only.npz"), "--method", "point-laplacian",
+                            "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "plane-only.npz" in err[0] and "Traceback" not in r.output
+    assert not (tmp_path / "o").exists()

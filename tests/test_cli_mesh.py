@@ -392,3 +392,107 @@ def test_planes_files_from_make3d_depth_carry_y_to_the_mesh(runner, photo_path, 
     off = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "off.glb"),
                               "--occlusion-y", "0", "--json"])
     assert _json_lines(off)[0]["y_open_nodes"] == 0
+
+
+# ------------------------------------------------------------------ existing and clashing outputs
+
+def test_partial_outputs_are_kept_without_overwrite(runner, tmp_path):
+    """A model any of whose files exists is skipped, naming one; nothing is replaced."""
+    a, b = _planes(tmp_path, "a"), _planes(tmp_path, "b", alpha=np.array(
+        [[0.0, 0.0, 0.4], [0.0, 0.0, 0.2]]))
+    out = tmp_path / "o" / "s.obj"
+    assert runner.invoke(cli, ["mesh", str(a), "--out", str(out)]).exit_code == 0
+    (tmp_path / "o" / "s_texture.jpg").unlink()
+    stamp = out.stat().st_mtime_ns
+    r = runner.invoke(cli, ["mesh", str(b), "--out", str(out)])
+    assert r.exit_code == 0 and "skipped" in r.stderr and "s.obj" in r.stderr, r.output
+    assert out.stat().st_mtime_ns == stamp and not (tmp_path / "o" / "s_texture.jpg").exists()
+    # a preview asked for now does not complete an earlier run either
+    r = runner.invoke(cli, ["mesh", str(a), "--out", str(out), "--preview",
+                            str(tmp_path / "v.png")])
+    assert r.exit_code == 0 and "skipped" in r.stderr and not (tmp_path / "v.png").exists()
+
+
+def test_overwrite_removes_the_old_runs_other_outputs(runner, tmp_path):
+    src = _planes(tmp_path)
+    out, fly = tmp_path / "o" / "s.obj", tmp_path / "fly"
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out), "--flythrough", str(fly),
+                            "--frames", "3"])
+    assert r.exit_code == 0, r.output
+    (fly / "other_0005.png").write_bytes(b"x")       # another model's frame: kept
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out), "--flythrough", str(fly),
+                            "--frames", "2", "--point-cloud", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert os.listdir(tmp_path / "o") == ["s.obj"]   # no .mtl or texture of the old mesh
+    assert sorted(os.listdir(fly)) == ["other_0005.png", "s_0000.png", "s_0001.png"]
+
+
+def test_inputs_with_the_same_output_names(runner, tmp_path):
+    """The first input keeps the name; a later one fails naming both, the batch goes on."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a, b = _planes(tmp_path / "a", "x"), _planes(tmp_path / "b", "x")
+    c = _planes(tmp_path / "b", "c")
+    out = tmp_path / "o"
+    for extra in ([], ["--overwrite"]):
+        r = runner.invoke(cli, ["mesh", str(a), str(b), str(c), "--out", str(out), "--json"]
+                          + extra)
+        assert r.exit_code == 1, r.output
+        errors = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: error:")]
+        assert len(errors) == 1 and str(a) in errors[0] and str(b) in errors[0]
+        assert [("error" in x) for x in _json_lines(r)] == [False, True, False]
+    assert sorted(os.listdir(out)) == ["c.glb", "x.glb"]
+    # beside the inputs the models differ, but their previews in one folder would not
+    r = runner.invoke(cli, ["mesh", str(a), str(b), "--preview", str(tmp_path / "views")])
+    assert r.exit_code == 1 and "x.view.png" in r.stderr and str(a) in r.stderr
+    assert (tmp_path / "a" / "x.glb").exists() and not (tmp_path / "b" / "x.glb").exists()
+
+
+def test_nothing_is_written_when_the_preview_cannot_be(runner, tmp_path, monkeypatch):
+    """The preview folder is tried before building, and all files appear together or none."""
+    import tempfile
+
+    src = _planes(tmp_path)
+    views = tmp_path / "views"
+    views.mkdir()
+    real = tempfile.mkstemp
+
+    def refuse(*args, dir=None, **kw):  # like /sys: os.access says yes, creating a file fails
+        if dir is not None and Path(dir).resolve() == views.resolve():
+            raise PermissionError(13, "Permission denied")
+        return real(*args, dir=dir, **kw)
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "ok.glb"), "--preview",
+                            str(views / "v.png")])
+    assert r.exit_code == 1 and "views" in _one_error_line(r)
+    assert not (tmp_path / "ok.glb").exists()
+    monkeypatch.undo()
+
+    import make3d.sim.meshview as meshview
+    from make3d.errors import InvalidInputError
+
+    def broken(*args, **kw):
+        raise InvalidInputError("the renderer broke")
+
+    monkeypatch.setattr(meshview, "render_preview", broken)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "ok.glb"), "--preview",
+                            str(views / "v.png")])
+    assert r.exit_code == 1 and "renderer broke" in _one_error_line(r)
+    assert not (tmp_path / "ok.glb").exists() and os.listdir(views) == []
+    assert sorted(os.listdir(tmp_path)) == ["scene.planes.npz", "scene.png", "views"]
+
+
+def test_a_failed_run_leaves_no_output_folders(runner, photo_path, tmp_path):
+    m = tmp_path / "broken.npz"
+    m.write_bytes(b"PK\x03\x04 definitely not a model")
+    new = tmp_path / "new"
+    r = runner.invoke(cli, ["mesh", str(photo_path), "--model", str(m), "--out",
+                            str(new / "o"), "--flythrough", str(new / "fly"), "--preview",
+                            str(new / "v" / "view.png")])
+    assert r.exit_code == 1 and "broken.npz" in r.stderr and not new.exists()
+    bad = tmp_path / "old.planes.npz"
+    np.savez(bad, labels=np.zeros((4, 4), np.int32), alpha=np.zeros((1, 3)),
+             meta=np.array(json.dumps({"format": "make3d-planes", "version": 0})))
+    r = runner.invoke(cli, ["mesh", str(bad), "--out", str(new / "o")])
+    assert r.exit_code == 1 and not new.exists()

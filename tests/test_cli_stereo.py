@@ -191,6 +191,17 @@ def test_disparity_out_of_range(runner, pair, tmp_path):
     _assert_failed_cleanly(r, out, "disparity out of range")
 
 
+@pytest.mark.parametrize("option, value", [("--min-disparity", "nan"), ("--max-disparity", "inf"),
+                                           ("--doffs", "nan"), ("--baseline-m", "inf")])
+def test_non_finite_numbers_are_usage_errors(runner, pair, tmp_path, option, value):
+    left, right, _ = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--focal-px", "200",
+                            "--baseline-m", "0.1", option, value, "--out", str(out)])
+    assert r.exit_code == 2 and option in r.stderr and "finite" in r.stderr, r.output
+    assert "Traceback" not in r.output and not out.exists()
+
+
 def test_missing_input_file(runner, pair, tmp_path):
     left, _, calib = pair
     out = tmp_path / "o"
@@ -202,3 +213,37 @@ def test_missing_input_file(runner, pair, tmp_path):
 def test_stereo_is_listed_in_help(runner):
     r = runner.invoke(cli, ["--help"])
     assert r.exit_code == 0 and "stereo" in r.output
+
+
+def test_outputs_of_another_fusion_are_kept_or_removed(runner, pair, tmp_path):
+    """Without --overwrite any existing output skips the pair (even one this run would not
+    write); with it, the old run's files that this run does not write are removed."""
+    left, right, calib = pair
+    out = tmp_path / "o"
+    args = ["stereo", str(left), str(right), "--calib", str(calib), "--out", str(out)]
+    assert runner.invoke(cli, args).exit_code == 0
+    for name in OUTS:
+        if name != "left.planes.npz":
+            (out / name).unlink()
+    r = runner.invoke(cli, args + ["--fusion", "none"])
+    assert r.exit_code == 0 and "skipped" in r.stderr and "left.planes.npz" in r.stderr
+    assert os.listdir(out) == ["left.planes.npz"]
+    (out / "right.depth.npy").write_bytes(b"x")     # not named after LEFT: kept
+    r = runner.invoke(cli, args + ["--fusion", "none", "--no-preview", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert sorted(os.listdir(out)) == ["left.confidence.png", "left.depth.npy",
+                                       "left.depth.png", "left.disparity.pfm",
+                                       "right.depth.npy"]
+
+
+def test_a_failed_run_leaves_no_output_folder(runner, pair, tmp_path):
+    left, right, calib = pair
+    m = tmp_path / "broken.npz"
+    m.write_bytes(b"PK\x03\x04 definitely not a model")
+    out = tmp_path / "new" / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--out",
+                            str(out), "--model", str(m)])
+    assert r.exit_code == 1 and "broken.npz" in r.stderr and not (tmp_path / "new").exists()
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
+                            str(tmp_path / "nope.txt"), "--out", str(out)])
+    assert r.exit_code == 1 and not (tmp_path / "new").exists()

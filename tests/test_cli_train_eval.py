@@ -4,6 +4,7 @@ import contextlib
 import json
 import math
 
+import click
 import numpy as np
 import pytest
 from PIL import Image
@@ -430,3 +431,117 @@ def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path,
     r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), flag, "-3"])
     assert r.exit_code == 2
     assert flag in r.output and not out.exists()
+
+
+def strict_json(line):
+    """``json.loads`` that refuses NaN and Infinity (which are not JSON)."""
+    def refuse(name):
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(line, parse_constant=refuse)
+
+
+def two_samples(root, unreadable=()):
+    """A synth folder of the first two SCENES; the images of ``unreadable`` emptied."""
+    root.mkdir()
+    for i, (scene, cam_h, wall_z) in enumerate(SCENES[:2]):
+        image, z, k = planar_sample(cam_h, wall_z, seed=i)
+        write_synth_sample(root, i, image, z, k, meta={"scene": scene})
+    write_synth_index(root, world="planar test scenes", count=2)
+    for i in unreadable:
+        (root / f"{i:06d}.png").write_bytes(b"")
+    return root
+
+
+def test_train_with_an_unreadable_sample_writes_the_model_and_exits_1(runner, tmp_path):
+    data = two_samples(tmp_path / "data", unreadable=[1])
+    out = tmp_path / "m.npz"
+    r = run_train(runner, data, out, "--no-pointwise")
+    assert r.exit_code == 1, r.output
+    assert "Traceback" not in r.output
+    assert load_model(out).meta["training_data"]["images"] == [f"{data.name}/000000"]
+    assert strict_json(r.stdout.strip())["model"] == str(out)  # stdout: data only
+    err = r.stderr.strip().splitlines()
+    assert [ln for ln in err if "000001.png" in ln][0].startswith("make3d: error:")
+    assert err[-1].startswith("make3d: error: 1 of 2 samples unreadable") and "m.npz" in err[-1]
+
+
+def test_train_creates_a_missing_out_folder(runner, tmp_path):
+    out = tmp_path / "new" / "sub" / "m.npz"
+    r = run_train(runner, two_samples(tmp_path / "data"), out, "--no-pointwise")
+    assert r.exit_code == 0, r.output
+    assert load_model(out).n_features == 524
+
+
+@pytest.mark.parametrize("where", ["file/m.npz", "file/sub/m.npz"])
+def test_train_unwritable_out_fails_before_any_work(runner, synth_dir, tmp_path, where):
+    (tmp_path / "file").write_text("in the way")
+    r = run_train(runner, synth_dir, tmp_path / where)
+    assert r.exit_code == 1, r.output
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("make3d: error: cannot write") and where in err[0]
+    assert r.stdout == "" and "Traceback" not in r.output
+    assert (tmp_path / "file").read_text() == "in the way"
+
+
+def test_eval_point_method_needs_a_pointwise_model(runner, synth_dir, tmp_path):
+    """Checked once, before any image: a usage error (2), not one failure per image."""
+    from make3d.io.models import save_model
+
+    m = load_model()
+    m.pointwise = None
+    save_model(tmp_path / "plane-only.npz", m)
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model",
+                            str(tmp_path / "plane-only.npz"), "--method", "point-gaussian",
+                            "--json"])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "plane-only.npz" in err[0] and "--method plane" in err[0]
+    assert r.stdout == ""
+
+
+def test_eval_json_is_valid_when_every_image_fails(runner, tmp_path):
+    data = two_samples(tmp_path / "data", unreadable=[0, 1])
+    r = runner.invoke(cli, ["eval", f"synth:{data}", "--json"])
+    assert r.exit_code == 1
+    summary = strict_json(r.stdout.strip())["summary"]
+    assert summary["images"] == 0 and summary["rel"] is None
+    assert len(r.stderr.strip().splitlines()) == 2 and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("array, value, words", [("theta", np.nan, "theta has"),
+                                                 ("feat_scale", 0.0, "feat_scale has")])
+def test_eval_corrupt_model_arrays_fail_once_naming_the_model(runner, synth_dir, tmp_path,
+                                                             array, value, words):
+    from make3d.io.models import save_model
+
+    m = load_model()
+    getattr(m, array)[:] = value
+    save_model(tmp_path / "bad.npz", m)
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model", str(tmp_path / "bad.npz")])
+    assert r.exit_code == 1
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "bad.npz" in err[0] and words in err[0], err
+    assert r.stdout == ""
+
+
+def test_eval_every_option_has_help():
+    from make3d.cli.evaluate import evaluate
+
+    assert all(p.help for p in evaluate.params if isinstance(p, click.Option)), \
+        [p.name for p in evaluate.params if isinstance(p, click.Option) and not p.help]
+
+
+def test_eval_point_method_needs_that_kind_of_pointwise_mrf(runner, synth_dir, tmp_path):
+    from make3d.io.models import save_model
+
+    m = load_model()
+    pm = PointwiseModel.from_arrays(m.pointwise)
+    pm.theta_laplacian = pm.v_laplacian = pm.u_laplacian = pm.floor_laplacian = None
+    m.pointwise = pm.to_arrays()
+    save_model(tmp_path / "gaussian-only.npz", m)
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--model",
+                            str(tmp_path / "gaussian-only.npz"), "--method", "point-laplacian"])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "gaussian-only.npz" in err[0] and "point-gaussian" in err[0]

@@ -1,6 +1,5 @@
 """``make3d depth``: metric depth maps from single photos."""
 
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -11,20 +10,27 @@ import click
 from make3d.cli.options import (expand_inputs, focal_opts, jobs_opt, json_opt,
                                 load_model_or_exit, method_opt, model_opt, out_opt,
                                 overwrite_opt, prepare_out_dir, solver_opt)
+from make3d.cli.outputs import Staging, existing, find_collisions, remove_stale, skip_reason
 from make3d.errors import Make3DError
 
 SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz")
 
 
 def output_paths(src, out_dir):
-    """The four output paths of input ``src``."""
+    """The four output paths of input ``src`` (its family, whatever this run writes)."""
     src = Path(src)
     folder = Path(out_dir) if out_dir else src.parent
     return {s: folder / (src.stem + s) for s in SUFFIXES}
 
 
 def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite, preview=True):
-    """Depth of one photo, written next to it or into ``out_dir``; returns a summary dict."""
+    """Depth of one photo, written next to it or into ``out_dir``; returns a summary dict.
+
+    Without ``overwrite`` nothing is done if any of its four outputs (:func:`output_paths`)
+    exists (a ``"skipped"`` summary naming them); with it, those this run does not write are
+    removed once the new files are in place. The new files appear together, once all are
+    complete (:class:`make3d.cli.outputs.Staging`).
+    """
     import numpy as np
 
     from make3d.core.depth import estimate_depth
@@ -34,25 +40,28 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
 
     t0 = time.perf_counter()
     paths = output_paths(src, out_dir)
-    wanted = [p for s, p in paths.items() if preview or s != ".preview.png"]
-    if method != "plane":
-        wanted = [p for p in wanted if not str(p).endswith(".planes.npz")]
-    if not overwrite and all(p.exists() for p in wanted):
-        return {"input": str(src), "skipped": True,
-                "reason": "outputs exist (use --overwrite to replace them)"}
+    found = existing(paths.values())  # any of them: outputs of two runs must not mix
+    if found and not overwrite:
+        return {"input": str(src), "skipped": True, "reason": skip_reason(found),
+                "existing": [str(p) for p in found]}
+    wanted = [s for s in SUFFIXES if (preview or s != ".preview.png")
+              and (method == "plane" or s != ".planes.npz")]
     photo = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
     res = estimate_depth(photo.image, photo.intrinsics, model, method=method, solver=solver)
     d = res.depth
-    write_depth_npy(paths[".depth.npy"], d)
-    write_depth_png(paths[".depth.png"], d)
-    if preview:
-        write_preview(paths[".preview.png"], *fit_preview(photo.image, d))
-    out = {k.lstrip("."): str(p) for k, p in paths.items() if p in wanted}
-    if method == "plane":
-        write_planes(paths[".planes.npz"], labels=res.labels, alpha=res.alpha,
-                     intrinsics=res.work_intrinsics, image_shape=d.shape,
-                     extra={"edges": res.edges, "y": res.y},
-                     source=src)
+    with Staging() as stage:  # all four appear together, or none
+        write_depth_npy(stage.path(paths[".depth.npy"]), d)
+        write_depth_png(stage.path(paths[".depth.png"]), d)
+        if preview:
+            write_preview(stage.path(paths[".preview.png"]), *fit_preview(photo.image, d))
+        if method == "plane":
+            write_planes(stage.path(paths[".planes.npz"]), labels=res.labels, alpha=res.alpha,
+                         intrinsics=res.work_intrinsics, image_shape=d.shape,
+                         extra={"edges": res.edges, "y": res.y},
+                         source=src)
+    out = {s.lstrip("."): str(paths[s]) for s in wanted}
+    if overwrite:  # the old run's files this one did not write
+        remove_stale(paths[s] for s in SUFFIXES if s not in wanted)
     valid = np.isfinite(d)
     return {"input": str(src), "outputs": out, "width": int(d.shape[1]),
             "height": int(d.shape[0]), "focal_px": round(photo.intrinsics.fx, 3),
@@ -107,29 +116,36 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
 
     \b
     Examples:
-      make3d depth examples/outdoor.jpg --out out/
+      make3d depth examples/outdoor_rocket.jpg --out out/
       ls *.jpg | make3d depth - --out out/ --json --jobs 2
     """
     paths = expand_inputs(inputs)
     if not paths:
         raise click.UsageError("no input photos given")
     prepare_out_dir(out_dir)
-    model = load_model_or_exit(model_path)  # also fails fast, once, before workers start
+    model = load_model_or_exit(model_path, method)  # also fails fast, once, before workers start
     kw = dict(out_dir=out_dir, method=method, solver=solver, focal_px=focal_px,
               fov_deg=fov_deg, overwrite=overwrite, preview=not no_preview)
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
+    # two inputs named alike (a/x.jpg, b/x.jpg, or x.jpg and x.png) would write the same files
+    clashes = find_collisions(paths, lambda p: output_paths(p, out_dir).values())
+    todo = [(p, kw) for i, p in enumerate(paths) if i not in clashes]
+
+    def in_order(done):  # the results of ``todo`` with the clashes put back in their places
+        for i, p in enumerate(paths):
+            yield {"input": str(p), **clashes[i]} if i in clashes else next(done)
 
     def results():
         if jobs == 1:
             _WORKER["model"] = model
-            for p in paths:
-                yield _work((p, kw))
+            yield from in_order(map(_work, todo))
         else:
             with ProcessPoolExecutor(jobs, initializer=_init_worker,
                                      initargs=(model_path,)) as ex:
-                yield from ex.map(_work, [(p, kw) for p in paths])
+                yield from in_order(ex.map(_work, todo))
 
     from make3d.cli.progress import Progress
+    from make3d.io.depthmaps import json_line
 
     bar = Progress(len(paths), "depth", enabled=len(paths) > 1 and verbosity >= 0)
     lines = verbosity > 0 or not bar.tty  # on a terminal the bar replaces the per-photo lines
@@ -140,7 +156,7 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
             failed += 1
             bar.write(f"make3d: error: {r['error']}")
         elif r.get("skipped"):
-            if verbosity >= 0 and lines:
+            if verbosity >= 0:  # even on a terminal: the user asked for outputs not written
                 bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")
         elif verbosity >= 0 and lines:
             bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
@@ -149,7 +165,7 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
         if bar.tty:
             bar.update(k)
         if as_json:
-            click.echo(json.dumps(r))
+            click.echo(json_line(r))
             sys.stdout.flush()
     if failed:
         sys.exit(1)

@@ -1,14 +1,14 @@
 """``make3d eval``: depth errors of a model on a dataset with true depth."""
 
 import contextlib
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, json_opt, method_opt, model_opt, solver_opt
+from make3d.cli.options import (fail, jobs_opt, json_opt, load_model_or_exit, method_opt,
+                                model_opt, solver_opt)
 from make3d.errors import Make3DError
 
 _W = {}
@@ -53,7 +53,9 @@ def _eval_one(args):
                    "other kinds of scene).")
 @method_opt
 @solver_opt
-@click.option("--max-images", type=click.IntRange(min=1), default=None)
+@click.option("--max-images", type=click.IntRange(min=1), default=None,
+              help="Evaluate at most this many images of DATASET (the first ones; "
+                   "default: all).")
 @json_opt
 @jobs_opt
 def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, as_json, jobs):
@@ -68,13 +70,15 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
     """
     from make3d.core.metrics import PROTOCOLS, summarise
     from make3d.io.datasets import open_dataset
+    from make3d.io.depthmaps import json_line
 
     try:
         ds = open_dataset(dataset)
-        _init(model_path)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)
+    # fails once, up front: a missing or corrupt model (1), one without --method's MRF (2)
+    _W["model"] = load_model_or_exit(model_path, method)
     n = len(ds) if max_images is None else min(len(ds), max_images)
     args = [(dataset, i, method, solver, PROTOCOLS[protocol], scale) for i in range(n)]
     sums, failed = [], 0
@@ -95,7 +99,7 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
                 continue
             sums.append(r.pop("sums"))
             if as_json:
-                click.echo(json.dumps(r))
+                click.echo(json_line(r))
             else:
                 click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
                            f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({r['seconds']:.1f} s)",
@@ -104,7 +108,7 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
     total.update({"dataset": dataset, "images": len(sums), "protocol": protocol,
                   "method": method, "scale": scale})
     if as_json:
-        click.echo(json.dumps({"summary": total}))
+        click.echo(json_line({"summary": total}))
     else:
         click.echo(f"{'images':>7} {'rel':>6} {'log10':>6} {'rms(m)':>7} {'d<1.25':>7} "
                    f"{'d<1.25^2':>8} {'d<1.25^3':>8}")

@@ -1,6 +1,5 @@
 """``make3d mesh``: textured 3D models from photos or from ``make3d depth`` plane files."""
 
-import json
 import os
 import sys
 import time
@@ -10,6 +9,8 @@ import click
 
 from make3d.cli.options import (expand_inputs, fail, focal_opts, json_opt, load_model_or_exit,
                                 model_opt, overwrite_opt, solver_opt)
+from make3d.cli.outputs import (Staging, check_folder, existing, find_collisions, remove_stale,
+                                skip_reason)
 from make3d.core.mesh import OCCLUSION_GAP, OCCLUSION_Y, OCCLUSION_Y_GAP
 from make3d.errors import InvalidInputError, Make3DError
 
@@ -32,6 +33,34 @@ def output_path(src, fmt, *, out_file=None, out_dir=None):
     stem = planes_stem(src) if is_planes_file(src) else src.stem
     folder = Path(out_dir) if out_dir else src.parent
     return folder / f"{stem}.{fmt}"
+
+
+def frame_paths(flythrough, stem, frames):
+    """The fly-through frames ``STEM_0000.png`` ... of a model named ``STEM``."""
+    return [Path(flythrough) / f"{stem}_{i:04d}.png" for i in range(frames)]
+
+
+def old_frames(flythrough, stem):
+    """Fly-through frames of ``stem`` already in the folder ``flythrough``, of any count."""
+    import glob
+
+    folder = Path(flythrough)
+    if not folder.is_dir():
+        return []
+    return sorted(folder.glob(f"{glob.escape(stem)}_{'[0-9]' * 4}.png"))
+
+
+def output_family(out, *, preview=None, flythrough=None, frames=24):
+    """Every file make3d names for the model ``out``: the model with all of its companions
+    (whether or not this run writes them: a point cloud has none), the preview, the frames."""
+    from make3d.io.meshes import output_files
+
+    files = output_files(out)
+    if preview is not None:
+        files.append(Path(preview))
+    if flythrough is not None:
+        files += frame_paths(flythrough, Path(out).stem, frames)
+    return files
 
 
 def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, photo=None):
@@ -98,7 +127,13 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
             sky="backdrop", max_faces=None, grid_step=None, occlusion_gap=None,
             occlusion_y=None, texture_size=4096, photo=None, overwrite=False, model=None,
             solver="fast", focal_px=None, fov_deg=None):
-    """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict."""
+    """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict.
+
+    Without ``overwrite`` nothing is done if any of its files (:func:`output_family`) exists
+    (a ``"skipped"`` summary naming them); with it, those this run does not write are
+    removed once the new files are in place. The new files appear together, once all are
+    complete (:class:`make3d.cli.outputs.Staging`).
+    """
     import numpy as np
 
     from make3d.core.mesh import build_mesh, point_cloud_from_planes
@@ -111,19 +146,20 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     if preview is not None:
         groups["preview"] = [Path(preview)]
     if flythrough is not None:
-        groups["flythrough"] = [Path(flythrough) / f"{out.stem}_{i:04d}.png"
-                                for i in range(frames)]
+        groups["flythrough"] = frame_paths(flythrough, out.stem, frames)
+    family = output_family(out, preview=preview, flythrough=flythrough, frames=frames)
+    if flythrough is not None:  # and the frames of a longer fly-through made before
+        named = set(family)
+        family += [f for f in old_frames(flythrough, out.stem) if f not in named]
     src_real = os.path.realpath(src)
-    for files in groups.values():
-        for f in files:
-            if os.path.realpath(f) == src_real:
-                raise InvalidInputError(f"output {f} would replace the input {src}; choose "
-                                        f"another --out or --format")
-    todo = [g for g, files in groups.items()
-            if overwrite or not all(f.exists() for f in files)]
-    if not todo:
-        return {"input": str(src), "skipped": True,
-                "reason": "outputs exist (use --overwrite to replace them)"}
+    for f in family:
+        if os.path.realpath(f) == src_real:
+            raise InvalidInputError(f"output {f} would replace the input {src}; choose "
+                                    f"another --out or --format")
+    found = existing(family)  # any of them: outputs of two runs must not mix
+    if found and not overwrite:
+        return {"input": str(src), "skipped": True, "reason": skip_reason(found),
+                "existing": [str(f) for f in found]}
 
     data = load_input(src, model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg,
                       photo=photo)
@@ -133,7 +169,7 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     planes = (data["labels"], data["alpha"], data["intrinsics"])
     summary = {"input": str(src), "texture": data["texture_source"]}
     mesh = None
-    if not point_cloud or "preview" in todo or "flythrough" in todo:
+    if not point_cloud or preview is not None or flythrough is not None:
         mesh = build_mesh(*planes, max_faces=max_faces, step=grid_step,
                           occlusion_gap=OCCLUSION_GAP if occlusion_gap is None
                           else occlusion_gap,
@@ -147,35 +183,29 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                        open_nodes=mesh.stats.get("open_nodes"),
                        y_open_nodes=mesh.stats.get("y_open_nodes"),
                        simplify=mesh.stats.get("simplify"))
-    written = {}
-    if "model" in todo:
+    with Staging() as stage:  # model, preview and frames appear together, or none of them
         if point_cloud:
             cloud = point_cloud_from_planes(*planes, data["texture"], **kw)
             if not (~cloud.backdrop).any():
                 raise _no_depth(src, data["max_depth"])
-            written["model"] = write_point_cloud(out, cloud)
+            write_point_cloud(stage.path(out), cloud)
             summary["points"] = cloud.n_points
         else:
-            written["model"] = write_mesh(out, mesh, data["texture"], texture_size=texture_size)
-    if "preview" in todo:
-        from make3d.sim.meshview import render_preview
+            write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size)
+        if preview is not None:
+            from make3d.sim.meshview import render_preview
 
-        write_image(groups["preview"][0], render_preview(mesh, data["texture"]))
-        written["preview"] = groups["preview"]
-    if "flythrough" in todo:
-        from make3d.sim.meshview import render_flythrough
+            write_image(stage.path(preview), render_preview(mesh, data["texture"]))
+        if flythrough is not None:
+            from make3d.sim.meshview import render_flythrough
 
-        done = []
-        try:
             for path, rgb in zip(groups["flythrough"],
                                  render_flythrough(mesh, data["texture"], frames)):
-                write_image(path, rgb)
-                done.append(path)
-        except BaseException:
-            for path in done:  # no partial sequence
-                path.unlink(missing_ok=True)
-            raise
-        written["flythrough"] = done
+                write_image(stage.path(path), rgb)
+    written = groups
+    if overwrite:  # e.g. the .mtl and texture of an earlier mesh, now a point cloud
+        produced = {f for files in groups.values() for f in files}
+        remove_stale(f for f in family if f not in produced)
     outputs = {g: [str(f) for f in files] for g, files in written.items()}
     size = sum(os.path.getsize(f) for f in written.get("model", []))
     summary.update(outputs=outputs, format=out.suffix.lower().lstrip("."),
@@ -194,19 +224,18 @@ def _usage(message):
     sys.exit(2)
 
 
-def _makedirs(path, what):
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as exc:
-        fail(f"cannot create the {what} folder {path}: {exc.strerror or exc}")
-        sys.exit(1)
-    if not os.access(path, os.W_OK):
-        fail(f"the {what} folder {path} is not writable; choose another")
+def _check_folder(path, what):
+    """Exit 1 with one line if files cannot be written in ``path`` (nothing is created)."""
+    problem = check_folder(path)
+    if problem:
+        fail(f"{problem}; choose another {what} folder")
         sys.exit(1)
 
 
 def _resolve_outputs(paths, out, preview, photo, flythrough):
-    """Check --out, --preview, --photo against the inputs and create the folders.
+    """Check --out, --preview, --photo against the inputs, and that their folders are usable.
+
+    The folders are not created here but when the first output is written.
 
     Returns ``(out_file, out_dir, preview_dir)``; usage errors exit 2 with one line.
     """
@@ -241,7 +270,7 @@ def _resolve_outputs(paths, out, preview, photo, flythrough):
                           "preview"),
                          (Path(flythrough) if flythrough else None, "fly-through")):
         if folder is not None and str(folder):
-            _makedirs(folder, what)
+            _check_folder(folder, what)
     return out_file, out_dir, preview_dir
 
 
@@ -303,6 +332,8 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
       make3d depth *.jpg --out d/ && make3d mesh d/*.planes.npz --out models/
       make3d mesh d/photo.planes.npz --format wrl --flythrough fly/ --frames 36
     """
+    from make3d.io.depthmaps import json_line
+
     paths = expand_inputs(inputs)
     if not paths:
         _usage("no inputs given")
@@ -314,18 +345,28 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
         model = load_model_or_exit(model_path)
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
 
+    def targets(src):
+        target = output_path(src, fmt, out_file=out_file, out_dir=out_dir)
+        view = (preview_dir / f"{target.stem}.view.png") if preview_dir else preview
+        return target, view
+
+    # a/x.planes.npz and b/x.planes.npz into one folder (or previews, fly-throughs) would clash
+    clashes = find_collisions(paths, lambda src: output_family(
+        targets(src)[0], preview=targets(src)[1], flythrough=flythrough, frames=frames))
     failed = 0
     for k, src in enumerate(paths, 1):
         prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 else ""
-        target = output_path(src, fmt, out_file=out_file, out_dir=out_dir)
-        view = (preview_dir / f"{target.stem}.view.png") if preview_dir else preview
+        target, view = targets(src)
         try:
-            r = run_one(src, out=target, preview=view, flythrough=flythrough, frames=frames,
-                        point_cloud=point_cloud, sky=sky, max_faces=max_faces,
-                        grid_step=grid_step, occlusion_gap=occlusion_gap,
-                        occlusion_y=occlusion_y, texture_size=texture_size, photo=photo,
-                        overwrite=overwrite, model=model, solver=solver, focal_px=focal_px,
-                        fov_deg=fov_deg)
+            if k - 1 in clashes:
+                r = {"input": str(src), **clashes[k - 1]}
+            else:
+                r = run_one(src, out=target, preview=view, flythrough=flythrough, frames=frames,
+                            point_cloud=point_cloud, sky=sky, max_faces=max_faces,
+                            grid_step=grid_step, occlusion_gap=occlusion_gap,
+                            occlusion_y=occlusion_y, texture_size=texture_size, photo=photo,
+                            overwrite=overwrite, model=model, solver=solver,
+                            focal_px=focal_px, fov_deg=fov_deg)
         except Make3DError as exc:
             msg = str(exc)
             r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
@@ -344,7 +385,7 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             click.echo(f"{prefix}{src}: {what} -> {where} ({r['bytes'] / 1e6:.1f} MB), "
                        f"{r['seconds']:.2f} s", err=True)
         if as_json:
-            click.echo(json.dumps(r))
+            click.echo(json_line(r))
             sys.stdout.flush()
     if failed:
         sys.exit(1)

@@ -8,6 +8,7 @@
 * ``prepare_out_dir``: depth, stereo.
 """
 
+import math
 import sys
 
 import click
@@ -15,7 +16,7 @@ import click
 from make3d.errors import Make3DError
 
 model_opt = click.option(
-    "--model", "model_path", type=click.Path(dir_okay=False), default=None,
+    "--model", "model_path", type=click.Path(exists=True, dir_okay=False), default=None,
     help="Depth model .npz (default: the model shipped with make3d).")
 method_opt = click.option(
     "--method", type=click.Choice(["plane", "point-gaussian", "point-laplacian"]),
@@ -28,7 +29,9 @@ out_opt = click.option(
     "--out", "out_dir", type=click.Path(file_okay=False), default=None,
     help="Output folder (created if missing; default: beside each input).")
 overwrite_opt = click.option(
-    "--overwrite", is_flag=True, help="Replace existing outputs (default: keep them).")
+    "--overwrite", is_flag=True,
+    help="Replace an input's existing outputs, and remove its old ones this run does not "
+         "write (default: skip an input any of whose outputs exists).")
 json_opt = click.option(
     "--json", "as_json", is_flag=True, help="Print one JSON line per input on stdout.")
 jobs_opt = click.option(
@@ -38,8 +41,15 @@ jobs_opt = click.option(
 
 def positive_float(ctx, param, value):
     """Click callback: ``None`` or a finite positive float."""
-    if value is not None and not value > 0:
-        raise click.BadParameter(f"must be positive, got {value}")
+    if value is not None and not (value > 0 and math.isfinite(value)):
+        raise click.BadParameter(f"must be a finite positive number, got {value}")
+    return value
+
+
+def finite_float(ctx, param, value):
+    """Click callback: ``None`` or a finite float (click's float type takes nan and inf)."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"must be a finite number, got {value}")
     return value
 
 
@@ -53,18 +63,19 @@ def focal_opts(f):
 
 
 def prepare_out_dir(out_dir):
-    """Create ``--out`` if missing and check it is writable (click.BadParameter if not)."""
-    import os
+    """Check that ``--out`` is writable or can be created (click.BadParameter if not).
+
+    Nothing is created here: the folder is made when the first output is
+    written (:class:`make3d.cli.outputs.Staging`), so a run that fails before
+    that leaves no empty folder behind.
+    """
+    from make3d.cli.outputs import check_folder
 
     if not out_dir:
         return
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-    except OSError as exc:
-        raise click.BadParameter(f"cannot create {out_dir}: {exc.strerror}",
-                                 param_hint="--out") from None
-    if not os.access(out_dir, os.W_OK):
-        raise click.BadParameter(f"{out_dir} is not writable", param_hint="--out")
+    problem = check_folder(out_dir)
+    if problem:
+        raise click.BadParameter(problem, param_hint="--out")
 
 
 def fail(message):
@@ -72,12 +83,36 @@ def fail(message):
     click.echo(f"make3d: error: {message}", err=True)
 
 
-def load_model_or_exit(path):
-    """Load a model or exit with status 1 and one line on stderr."""
+def load_model_or_exit(path, method=None):
+    """Load a model, or exit with one line on stderr.
+
+    Parameters
+    ----------
+    path : str or None
+        ``--model`` (None: the shipped model).
+    method : str, optional
+        ``--method``: also check that the model has what it needs
+        (:func:`make3d.core.depth.check_method`).
+
+    Returns
+    -------
+    DepthModel
+        Exits with status 1 if the file is missing or not a valid model, and with
+        status 2 (a usage error: no input could succeed) if the model lacks the
+        MRF that ``method`` needs.
+    """
+    from make3d.core.depth import check_method
+    from make3d.errors import InvalidInputError
     from make3d.io.models import load_model
 
     try:
-        return load_model(path)
+        model = load_model(path)
+        if method is not None:
+            check_method(model, method, "the shipped model" if path is None else f"model {path}")
+        return model
+    except InvalidInputError as exc:
+        fail(str(exc))
+        sys.exit(2)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)

@@ -1,6 +1,5 @@
 """``make3d stereo``: depth of a rectified stereo pair, improved with monocular cues."""
 
-import json
 import os
 import sys
 import time
@@ -8,8 +7,10 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import (fail, json_opt, load_model_or_exit, model_opt, out_opt,
-                                overwrite_opt, positive_float, prepare_out_dir, solver_opt)
+from make3d.cli.options import (fail, finite_float, json_opt, load_model_or_exit, model_opt,
+                                out_opt, overwrite_opt, positive_float, prepare_out_dir,
+                                solver_opt)
+from make3d.cli.outputs import Staging, existing, remove_stale, skip_reason
 from make3d.errors import Make3DError
 
 #: Outputs per pair, named after the left image.
@@ -63,7 +64,13 @@ def read_calibration(path, width, height):
 def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, doffs, out_dir,
              backend, fusion, min_disparity, max_disparity, sigma_g, solver, preview,
              overwrite):
-    """Depth of one pair, written beside the left image or into ``out_dir``; a summary dict."""
+    """Depth of one pair, written beside the left image or into ``out_dir``; a summary dict.
+
+    Without ``overwrite`` nothing is done if any of the six files named after the left image
+    exists (a ``"skipped"`` summary naming them); with it, those this run does not write are
+    removed once the new files are in place. The new files appear together, once all are
+    complete (:class:`make3d.cli.outputs.Staging`).
+    """
     import numpy as np
 
     from make3d.core.stereo import StereoCalib, estimate_stereo_depth
@@ -75,11 +82,16 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
 
     t0 = time.perf_counter()
     paths = output_paths(left_path, out_dir, preview=preview, planes=fusion == "plane")
-    existing = [str(p) for p in paths.values() if p.exists()]
-    if existing and not overwrite:
+    family = output_paths(left_path, out_dir)  # every file named after LEFT, written or not
+    for src in (left_path, right_path):
+        for p in family.values():
+            if os.path.realpath(p) == os.path.realpath(src):
+                raise InvalidInputError(f"output {p} would replace the input {src}; rename "
+                                        f"it or choose another --out")
+    found = existing(family.values())  # any of them: outputs of two runs must not mix
+    if found and not overwrite:
         return {"left": str(left_path), "right": str(right_path), "skipped": True,
-                "reason": f"{len(existing)} output(s) exist, e.g. {existing[0]} "
-                          f"(use --overwrite to replace them)"}
+                "reason": skip_reason(found), "existing": [str(p) for p in found]}
     left = read_image(left_path)
     right = read_image(right_path)
     H, W = left.image.shape[:2]
@@ -95,10 +107,10 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                                 fusion=fusion, min_disparity=min_disparity,
                                 max_disparity=max_disparity, sigma_g=sigma_g, solver=solver)
     d = res.depth
-    # everything is computed: now write (each file atomically; on failure remove the new ones)
-    written = []
-    try:
-        for suffix, path in paths.items():
+    # everything is computed: now write, into a staging folder (all files appear, or none)
+    with Staging() as stage:
+        for suffix, final in paths.items():
+            path = stage.path(final)
             if suffix == ".depth.npy":
                 write_depth_npy(path, d)
             elif suffix == ".depth.png":
@@ -113,11 +125,8 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                 write_pfm(path, res.disparity)
             elif suffix == ".confidence.png":
                 write_image(path, np.round(res.confidence * 255).astype(np.uint8))
-            written.append(path)
-    except BaseException:
-        for p in written:
-            p.unlink(missing_ok=True)
-        raise
+    if overwrite:  # e.g. the planes of an earlier --fusion plane run: they would not match
+        remove_stale(p for s, p in family.items() if s not in paths)
     valid = np.isfinite(d)
     return {"left": str(left_path), "right": str(right_path),
             "outputs": {k.lstrip("."): str(p) for k, p in paths.items()},
@@ -143,7 +152,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
               help="Focal length in pixels (instead of --calib; with --baseline-m).")
 @click.option("--baseline-m", type=float, default=None, callback=positive_float,
               help="Baseline in metres (instead of --calib; with --focal-px).")
-@click.option("--doffs", type=float, default=0.0, show_default=True,
+@click.option("--doffs", type=float, default=0.0, show_default=True, callback=finite_float,
               help="Disparity offset cx_right - cx_left in pixels (with --focal-px).")
 @out_opt
 @model_opt
@@ -154,9 +163,9 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
               default="plane", show_default=True,
               help="Stereo + mono in the plane MRF, in the point-wise Laplacian MRF, or "
                    "stereo alone.")
-@click.option("--min-disparity", type=float, default=None,
+@click.option("--min-disparity", type=float, default=None, callback=finite_float,
               help="Smallest disparity searched, pixels (default: from features).")
-@click.option("--max-disparity", type=float, default=None,
+@click.option("--max-disparity", type=float, default=None, callback=finite_float,
               help="Largest disparity searched, pixels (default: calib ndisp, else from "
                    "features).")
 @click.option("--sigma-g", type=float, default=0.2, show_default=True,
@@ -181,6 +190,8 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
       make3d stereo im0.png im1.png --calib calib.txt --out out/
       make3d stereo left.png right.png --focal-px 721.5 --baseline-m 0.54 --json
     """
+    from make3d.io.depthmaps import json_line
+
     if calib_path is not None and (focal_px is not None or baseline_m is not None):
         raise click.UsageError("give either --calib or --focal-px with --baseline-m, not both")
     if calib_path is None and (focal_px is None or baseline_m is None):
@@ -191,7 +202,9 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
             fail(f"{p}: no such file; check the path")
             sys.exit(1)
     prepare_out_dir(out_dir)
-    model = load_model_or_exit(model_path) if fusion != "none" else None
+    model = load_model_or_exit(
+        model_path, "point-laplacian" if fusion == "point-laplacian" else None) \
+        if fusion != "none" else None
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
     try:
         r = run_pair(left, right, model, calib_path=calib_path, focal_px=focal_px,
@@ -214,4 +227,4 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
                    f"{100 * r['stereo_valid_fraction']:.0f}% of pixels, {r['seconds']:.2f} s",
                    err=True)
     if as_json:
-        click.echo(json.dumps(r))
+        click.echo(json_line(r))

@@ -1,11 +1,10 @@
 """``make3d synth``: render simulated photos with exact depth into a dataset folder."""
 
-import json
 import sys
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, overwrite_opt, positive_float
+from make3d.cli.options import fail, jobs_opt, positive_float
 from make3d.errors import Make3DError
 from make3d.sim import WORLDS
 
@@ -36,7 +35,8 @@ def _size(ctx, param, value):
               help="Also render N views around the scene, with their poses.")
 @jobs_opt
 @click.option("--resume", is_flag=True, help="Finish an interrupted run with the same settings.")
-@overwrite_opt
+@click.option("--overwrite", is_flag=True,
+              help="Replace a dataset already in --out (default: refuse; see --resume).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON line per sample on stdout.")
 @click.pass_context
 def synth(ctx, world, count, out_dir, size, detail, stereo_m, views, jobs, resume, overwrite,
@@ -57,6 +57,7 @@ def synth(ctx, world, count, out_dir, size, detail, stereo_m, views, jobs, resum
       make3d synth tabletop --count 50 --stereo 0.06 --views 4 --out data/table
     """
     from make3d.cli.progress import Progress
+    from make3d.io.depthmaps import json_line
     from make3d.sim.synth import SynthOptions, generate
 
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
@@ -70,7 +71,7 @@ def synth(ctx, world, count, out_dir, size, detail, stereo_m, views, jobs, resum
 
         def report(done, total, res):
             if res is not None and as_json:
-                click.echo(json.dumps(res))
+                click.echo(json_line(res))
                 sys.stdout.flush()
             if res is not None and "error" in res:
                 fail(f"sample {res['index']:06d}: {res['error']}")

@@ -2,7 +2,6 @@
 
 import collections
 import contextlib
-import json
 import shlex
 import sys
 import time
@@ -15,6 +14,11 @@ from make3d.errors import InvalidInputError, Make3DError
 
 
 def _rows_of(args):
+    """(training rows, None, False) of a sample; (None, message, failed) if it gives none.
+
+    ``failed`` is False for a sample skipped by design (no true depth), True for one
+    that could not be read or used.
+    """
     spec, index, settings = args
     from make3d.core.training import collect_scene_data
     from make3d.io.datasets import open_dataset
@@ -22,10 +26,10 @@ def _rows_of(args):
     try:
         sample = open_dataset(spec)[index]
         if sample.depth is None:
-            return None, f"{sample.name}: no true depth, skipped"
-        return collect_scene_data(sample, settings), None
+            return None, f"{sample.name}: no true depth, skipped", False
+        return collect_scene_data(sample, settings), None, False
     except Make3DError as exc:
-        return None, f"{spec}[{index}]: {exc}"
+        return None, f"{spec}[{index}]: {exc}", True
 
 
 def _has_stereo(args):
@@ -52,6 +56,7 @@ def _stereo_case(args):
 
 
 def _pointwise_rows(args):
+    """(point-wise training data or None, error message or None) of a sample."""
     spec, index, settings = args
     from make3d.core.training import pointwise_training_data
     from make3d.io.datasets import open_dataset
@@ -59,11 +64,10 @@ def _pointwise_rows(args):
     try:
         sample = open_dataset(spec)[index]
         if sample.depth is None:
-            return None
-        return pointwise_training_data(sample, settings)
+            return None, None
+        return pointwise_training_data(sample, settings), None
     except Make3DError as exc:
-        click.echo(f"make3d: {spec}[{index}]: {exc}", err=True)
-        return None
+        return None, f"{spec}[{index}]: {exc}"
 
 
 def _penalty(ctx, param, value):
@@ -115,7 +119,7 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @click.command(short_help="Train a depth model on photos with true depth.")
 @click.argument("datasets", nargs=-1, required=True, metavar="DATASET...")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
-              help="Model file to write (.npz).")
+              help="Model file to write (.npz; a missing folder is created).")
 @click.option("--pointwise/--no-pointwise", default=True, show_default=True,
               help="Also train the point-wise Gaussian and Laplacian MRFs.")
 @click.option("--max-images", type=click.IntRange(min=1), default=None,
@@ -170,9 +174,11 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     """
     import os
 
+    from make3d.cli.outputs import check_folder
     from make3d.core.model import DEFAULT_SETTINGS, parse_settings
     from make3d.core.training import train_depth_model
     from make3d.io.datasets import open_dataset
+    from make3d.io.depthmaps import json_line
     from make3d.io.models import save_model
 
     try:
@@ -182,9 +188,15 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         sys.exit(2)
     if os.path.exists(out_path) and not overwrite:
         raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
+    # before any feature extraction; a missing folder is created only when the model is
+    # written, as the other commands do (make3d.cli.outputs), so a failed run leaves none
+    problem = check_folder(os.path.dirname(out_path))
+    if problem:
+        fail(f"cannot write {out_path}: {problem}")
+        sys.exit(1)
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
-    jobs_list, names, skipped, scene_of = [], [], [], {}
+    jobs_list, names, skipped, scene_of, failed = [], [], [], {}, set()
     for spec in datasets:
         try:
             ds = open_dataset(spec)
@@ -207,9 +219,12 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
     with stack, click.progressbar(length=len(jobs_list), label="features",
                                   file=sys.stderr) as bar:
-        for job, (r, msg) in zip(jobs_list, mapper(_rows_of, jobs_list)):
+        for job, (r, msg, bad) in zip(jobs_list, mapper(_rows_of, jobs_list)):
             bar.update(1)
-            if r is None:
+            if bad:
+                failed.add(job[:2])
+                skipped.append(f"error: {msg}")
+            elif r is None:
                 skipped.append(msg)
             else:
                 rows.append(r)
@@ -245,9 +260,13 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         # the same photos as the plane model: not the excluded or skipped ones
         with contextlib.ExitStack() as stack:
             mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
-            pw = [(p, scene_of[(spec, i)])
-                  for p, (spec, i, _) in zip(mapper(_pointwise_rows, kept), kept)
-                  if p is not None]
+            pw = []
+            for (p, msg), (spec, i, _) in zip(mapper(_pointwise_rows, kept), kept):
+                if msg is not None:
+                    failed.add((spec, i))
+                    fail(msg)
+                elif p is not None:
+                    pw.append((p, scene_of[(spec, i)]))
         feats = [p[0] for p, _ in pw]
         logd = [p[1] for p, _ in pw]
         try:
@@ -300,9 +319,18 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                        f"pairs", err=True)
         model.pointwise = pm.to_arrays()
     try:
+        os.makedirs(os.path.dirname(out_path) or ".", exist_ok=True)
+    except OSError as exc:
+        fail(f"cannot write {out_path}: {exc.strerror or exc}")
+        sys.exit(1)
+    try:
         save_model(out_path, model)
     except Make3DError as exc:
         fail(str(exc))
         sys.exit(1)
-    click.echo(json.dumps({"model": out_path, "seconds": round(time.perf_counter() - t0, 1),
-                           **model.meta["fit"]}))
+    click.echo(json_line({"model": out_path, "seconds": round(time.perf_counter() - t0, 1),
+                          **model.meta["fit"]}))
+    if failed:  # the model is written, but some of the data could not be used: as eval, 1
+        fail(f"{len(failed)} of {len(jobs_list)} samples unreadable (see above); {out_path} "
+             f"was trained on the readable ones")
+        sys.exit(1)

@@ -1,0 +1,240 @@
+"""The output files of the commands: skip, collide, stage, move into place, clean up.
+
+The rules, shared by ``make3d depth``, ``make3d mesh`` and ``make3d stereo``:
+
+* Every input has a *family*: the files make3d names for it (for ``depth``,
+  ``NAME.depth.npy``, ``NAME.depth.png``, ``NAME.preview.png`` and
+  ``NAME.planes.npz``), whether or not this run writes all of them.
+* Without ``--overwrite`` an input any of whose family already exists is
+  skipped (one stderr line naming an existing file; a skip is not a failure),
+  so no existing file is ever replaced.
+* Outputs are written into a hidden staging folder beside their destination
+  and moved into place together once every one is complete
+  (:class:`Staging`), so a failure leaves nothing, and the output folders are
+  created only then.
+* With ``--overwrite``, the family files this run does not write are removed
+  after the new ones are in place (:func:`remove_stale`), so outputs of two
+  runs never mix.
+* Inputs of one batch whose outputs would share a path: the first keeps it,
+  each later one fails (:func:`find_collisions`).
+"""
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from make3d.errors import FormatError, Make3DError
+
+__all__ = ["check_folder", "existing", "skip_reason", "find_collisions", "remove_stale",
+           "Staging"]
+
+
+def check_folder(folder):
+    """Why files cannot be written in ``folder`` (which may not exist yet), or None.
+
+    Nothing is created: the nearest existing folder on the way must be a
+    writable folder, and a temporary file is made and removed there (``os.access``
+    says yes to root everywhere, and some file systems refuse files anyway).
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+
+    Returns
+    -------
+    str or None
+        A reason such as ``"cannot create a/b: a is a file"``, or None if fine.
+    """
+    folder = Path(folder) if str(folder) else Path(".")
+    probe = folder
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        return (f"cannot create {folder}: a file of that name is in the way" if probe == folder
+                else f"cannot create {folder}: {probe} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return (f"{folder} is not writable" if probe == folder
+                else f"cannot create {folder}: {probe} is not writable")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".make3d-probe-", dir=probe)
+    except OSError as exc:
+        return f"cannot write in {probe}: {exc.strerror or exc}"
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    return None
+
+
+def existing(paths):
+    """The paths of ``paths`` that exist as files (or links), in order; folders are no outputs
+    (writing there fails with a clear message instead)."""
+    return [Path(p) for p in paths if os.path.lexists(p) and not
+            (os.path.isdir(p) and not os.path.islink(p))]
+
+
+def skip_reason(found):
+    """The reason of a skip, naming the first existing file of ``found`` (a non-empty list)."""
+    first = found[0]
+    what = f"{first} exists" if len(found) == 1 else f"{len(found)} outputs exist, e.g. {first}"
+    return f"{what} (use --overwrite to replace them)"
+
+
+def _key(path):
+    return os.path.normcase(os.path.realpath(path))
+
+
+def find_collisions(inputs, outputs_of):
+    """Inputs of one batch that cannot be done because their outputs clash.
+
+    Parameters
+    ----------
+    inputs : list of str
+        The batch, in order.
+    outputs_of : callable
+        ``outputs_of(src)`` gives every output path of input ``src`` (its family).
+
+    Returns
+    -------
+    dict
+        Input index -> ``{"error": message}`` for an input whose output path is
+        also an output of an earlier input (the first keeps it) or another
+        input of the batch, and ``{"skipped": True, "reason": ...}`` for an input
+        given a second time. Inputs not in the dict are fine.
+    """
+    sources = {}
+    for i, src in enumerate(inputs):
+        sources.setdefault(_key(src), i)
+    owner = {}
+    bad = {}
+    for i, src in enumerate(inputs):
+        first = sources[_key(src)]
+        if first != i:
+            bad[i] = {"skipped": True,
+                      "reason": f"given twice (done once, as input {first + 1} of the batch)"}
+            continue
+        try:
+            outs = [(o, _key(o)) for o in outputs_of(src)]
+        except Make3DError:  # the input's own run reports it
+            continue
+        for o, k in outs:
+            j = sources.get(k)
+            if j is not None and j != i:
+                bad[i] = {"error": f"{src}: its output {o} would replace the input "
+                                   f"{inputs[j]} of this batch; give --out another folder "
+                                   f"or rename one"}
+                break
+            if k in owner:
+                bad[i] = {"error": f"{src}: its output {o} is also the output of "
+                                   f"{inputs[owner[k]]}, earlier in this batch; give them "
+                                   f"separate output folders (--out, one run each) or "
+                                   f"rename one"}
+                break
+        else:
+            for o, k in outs:
+                owner.setdefault(k, i)
+    return bad
+
+
+def remove_stale(paths):
+    """Remove the files of ``paths`` that exist (old outputs this run did not write).
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+
+    Raises
+    ------
+    FormatError
+        If one cannot be removed.
+    """
+    removed = []
+    for p in existing(paths):
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise FormatError(f"cannot remove the old output {p}: {exc.strerror or exc}; "
+                              f"remove it by hand") from None
+        removed.append(p)
+    return removed
+
+
+class Staging:
+    """Write a set of outputs under temporary names and move them into place together.
+
+    ``path(final)`` gives the name to write ``final`` to: the same file name
+    in a hidden staging folder inside ``final``'s folder (which is created
+    now, if missing). When the ``with`` block ends normally every file in
+    the staging folders (companions a writer added too, e.g. ``.mtl``) is
+    moved into place, the files asked for last; on an exception nothing is.
+    The staging folders are removed either way.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     with Staging() as stage:
+    ...         _ = Path(stage.path(f"{tmp}/out/a.txt")).write_text("a")
+    ...     sorted(os.listdir(f"{tmp}/out")), stage.written[0].name
+    (['a.txt'], 'a.txt')
+    """
+
+    def __init__(self):
+        self._dirs = {}
+        self._asked = []
+        self.written = []
+
+    def path(self, final):
+        """The temporary path to write ``final`` to (FormatError if its folder is unusable)."""
+        final = Path(final)
+        folder = final.parent if str(final.parent) else Path(".")
+        tmp = self._dirs.get(folder)
+        if tmp is None:
+            try:
+                os.makedirs(folder, exist_ok=True)
+                tmp = Path(tempfile.mkdtemp(prefix=".make3d-", suffix=".tmp", dir=folder))
+            except OSError as exc:
+                raise FormatError(f"cannot write {final}: {exc.strerror or exc}; check that "
+                                  f"the folder exists and is writable") from None
+            self._dirs[folder] = tmp
+        self._asked.append(folder / final.name)
+        return tmp / final.name
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if exc_type is None:
+                self._commit()
+        finally:
+            for tmp in self._dirs.values():
+                shutil.rmtree(tmp, ignore_errors=True)
+        return False
+
+    def _commit(self):
+        rank = {p: i for i, p in enumerate(self._asked)}
+        moves = [(tmp / name, folder / name) for folder, tmp in self._dirs.items()
+                 for name in sorted(os.listdir(tmp))]
+        moves.sort(key=lambda m: (m[1] in rank, rank.get(m[1], -1)))
+        for _, dst in moves:
+            if dst.is_dir() and not dst.is_symlink():
+                raise FormatError(f"cannot write {dst}: a folder of that name is in the way")
+        existed = {dst: os.path.lexists(dst) for _, dst in moves}
+        done = []
+        try:
+            for src, dst in moves:
+                os.replace(src, dst)
+                done.append(dst)
+        except OSError as exc:
+            for dst in done:  # take the new files away again (replaced ones cannot come back)
+                if not existed[dst]:
+                    with contextlib.suppress(OSError):
+                        dst.unlink()
+            raise FormatError(f"cannot write {exc.filename or dst}: "
+                              f"{exc.strerror or exc}") from None
+        self.written = [dst for _, dst in moves]
