@@ -5,10 +5,15 @@ all with "This file contains pickled (object) data. If you trust the file you
 can load it unsafely using the `allow_pickle=` keyword ...", and an object
 array with "Object arrays cannot be loaded when allow_pickle=False". Both
 invite the user to unpickle a file nobody vouches for, so make3d never passes
-them on: :func:`load_error_reason` gives a short reason instead.
+them on: :func:`load_error_reason` gives a short reason instead, and
+:func:`load_numpy` loads a user's file with one such line on failure.
 """
 
 import zipfile
+
+import numpy as np
+
+from make3d.errors import FormatError
 
 #: First bytes of a ``.npy`` array and of a zip archive (``.npz``).
 NPY_MAGIC = b"\x93NUMPY"
@@ -62,3 +67,36 @@ def load_error_reason(path, exc):
     if isinstance(exc, zipfile.BadZipFile):
         return "a damaged or cut-short .npz (zip) archive"
     return text
+
+
+def load_numpy(path, what, fix, *, missing_fix="check the path"):
+    """``np.load(path, allow_pickle=False)``, or one :class:`FormatError` line naming the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file should be, e.g. ``"depth array"`` (in "X is not a valid ...").
+    fix : str
+        What to do about a file that is not that, e.g. "re-run make3d depth".
+    missing_fix : str, optional
+        What to do about a missing file.
+
+    Returns
+    -------
+    ndarray or numpy.lib.npyio.NpzFile
+        As ``np.load``; the caller checks the contents.
+
+    Raises
+    ------
+    FormatError
+        ``"PATH: no such file; MISSING_FIX"`` or ``"PATH is not a valid WHAT
+        (REASON); FIX"``, with :func:`load_error_reason`'s reason.
+    """
+    try:
+        return np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file; {missing_fix}") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise FormatError(f"{path} is not a valid {what} ({load_error_reason(path, exc)}); "
+                          f"{fix}") from None

@@ -74,13 +74,12 @@ import operator
 import os
 from pathlib import Path
 import re
-import zipfile
 
 import numpy as np
 
 from make3d.core.camera import CameraIntrinsics, scale_intrinsics
 from make3d.errors import FormatError, InvalidInputError
-from make3d.io._npy import load_error_reason
+from make3d.io._npy import load_numpy
 from make3d.io.atomic import atomic_write
 from make3d.io.pfm import read_pfm
 
@@ -1634,13 +1633,7 @@ def _load_synth_depth(path):
         numpy's hint to unpickle it) or not a 2-D numeric array.
     """
     fix = "re-run the `make3d synth` command that made this folder"
-    try:
-        depth = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise FormatError(f"{path} is missing; {fix}") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a valid depth array ({load_error_reason(path, exc)});"
-                          f" {fix}") from None
+    depth = load_numpy(path, "depth array", fix, missing_fix=fix)
     if not isinstance(depth, np.ndarray):  # an .npz archive under a .npy name
         depth.close()
         raise FormatError(f"{path} is not a valid depth array (an .npz archive, not one "

@@ -26,7 +26,7 @@ import numpy as np
 import make3d
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import FormatError, InvalidInputError
-from make3d.io._npy import load_error_reason
+from make3d.io._npy import load_error_reason, load_numpy
 from make3d.io.atomic import atomic_write
 from make3d.io.images import write_image
 
@@ -104,14 +104,8 @@ def read_depth_npy(path):
     FormatError
         If the file is missing or not an (H, W) floating-point ``.npy`` array.
     """
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file; check the path") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a valid .npy depth map "
-                          f"({load_error_reason(path, exc)}); re-run the command that made "
-                          f"it (make3d depth writes NAME.depth.npy)") from None
+    arr = load_numpy(path, ".npy depth map", "re-run the command that made it (make3d depth "
+                     "writes NAME.depth.npy)")
     if not isinstance(arr, np.ndarray) or arr.ndim != 2 or arr.dtype.kind != "f":
         raise FormatError(f"{path} is not an (H, W) float depth map; write it with "
                           f"write_depth_npy")
@@ -560,22 +554,17 @@ def read_planes(path):
     """
     reads = f"this make3d ({make3d.__version__}) reads {PLANES_FORMAT} version " \
             f"{PLANES_FORMAT_VERSION}"
-    try:
-        z = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file; check the path") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file "
-                          f"({load_error_reason(path, exc)}); make it with `make3d depth` or `make3d stereo`") from None
+    remake = "make it with `make3d depth` or `make3d stereo`"
+    z = load_numpy(path, f"{PLANES_FORMAT} file", remake)
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise FormatError(f"{path} is a single .npy array, not a {PLANES_FORMAT} .npz "
-                          f"file; make it with `make3d depth` or `make3d stereo`")
+                          f"file; {remake}")
     try:
         with z:
             files = set(z.files)
             if "meta" not in files:
                 raise FormatError(f"{path} is not a {PLANES_FORMAT} file (no 'meta' entry); "
-                                  f"make it with `make3d depth` or `make3d stereo`")
+                                  f"{remake}")
             meta = json.loads(str(z["meta"]))
             _check_planes_meta(path, meta, reads)
             missing = {"labels", "alpha"} - files
@@ -588,8 +577,8 @@ def read_planes(path):
     except FormatError:
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
-        raise FormatError(f"{path} is not a readable {PLANES_FORMAT} file "
-                          f"({load_error_reason(path, exc)}); make it with `make3d depth` or `make3d stereo`") from None
+        raise FormatError(f"{path} is not a valid {PLANES_FORMAT} file "
+                          f"({load_error_reason(path, exc)}); {remake}") from None
     try:
         intr = CameraIntrinsics(**meta["intrinsics"])
         image_shape = tuple(int(s) for s in meta["image_shape"])
