@@ -387,7 +387,7 @@ def check_pair(left, right):
     return to_gray(L, "left"), to_gray(R, "right")
 
 
-def feature_disparities(left_gray, right_gray, *, n_features=500, max_side=480):
+def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
     """Horizontal and vertical offsets of ORB features matched between the views.
 
     Matches are mutual nearest neighbours in Hamming distance that also pass
