@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import logging
 
 import numpy as np
-from scipy import optimize
 
 from make3d.core._arrays import grouped_median
 from make3d.errors import InvalidInputError
@@ -314,6 +313,8 @@ def fit_logistic(Z, y, *, l2=1e-2, sample_weight=None, coef0=None, max_points=40
     c0 = np.zeros(Z.shape[1]) if coef0 is None else coef0
     if coef0 is None and 0 < y.mean() < 1:
         c0[0] = np.log(y.mean() / (1 - y.mean()))
+    from scipy import optimize  # here, not at import: `make3d depth` never fits
+
     res = optimize.minimize(f, c0, jac=True, method="L-BFGS-B",
                             options={"maxiter": 300})
     return res.x
