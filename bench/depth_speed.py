@@ -4,6 +4,11 @@ Usage: python bench/depth_speed.py [PHOTO] [--runs N] [--solver fast|highs]
 
 Resizes PHOTO (default: examples/outdoor_rocket.jpg) to 640x480 and 2272x1704 and runs the
 plane-MRF pipeline on one core, in a fresh process per size (so peak RSS is that size's own).
+Three times per size:
+  pipeline   estimate_depth on the decoded photo (per stage too)
+  with files what `make3d depth` does per photo in a running process: read the JPEG, the
+             pipeline, write depth .npy/.png, preview and planes file (make3d.cli.depth.run_one)
+  command    a whole `make3d -q depth PHOTO` process, start-up and imports included
 The seed's figures: the original MATLAB code took 1-2 minutes per photo (22 s in its LP); the
 seed's own solver 4-5 s for ~2000 superpixels. Goals here: <= 1.5 s end to end at 640x480,
 <= 0.5 s MAP solve, <= 1.5 GB peak at 2272x1704.
@@ -48,10 +53,44 @@ def run_size(photo, width, height, runs, solver):
             totals.append(time.perf_counter() - t0)
             stages.append(res.timings)
     med = {s: float(np.median([t[s] for t in stages])) for s in stages[0]}
+    files, command = _with_files(img, width, height, model, runs, solver)
     return {"size": f"{width}x{height}", "runs": runs, "solver": solver,
             "median_s": float(np.median(totals)), "stages_s": med,
+            "with_files_s": files, "command_s": command,
             "superpixels": int(res.alpha.shape[0]),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def _with_files(img, width, height, model, runs, solver):
+    """Median seconds of make3d depth's per-photo work with its files, and of a whole command."""
+    import tempfile
+    import time
+
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from make3d.cli.depth import run_one
+    from make3d.io.images import write_image
+
+    with tempfile.TemporaryDirectory() as tmp:
+        photo = Path(tmp) / f"photo{width}.jpg"
+        write_image(photo, img)
+        kw = dict(out_dir=tmp, method="plane", solver=solver, focal_px=None, fov_deg=None,
+                  overwrite=True)
+        files = []
+        with threadpool_limits(1):
+            for _ in range(runs):
+                t0 = time.perf_counter()
+                run_one(photo, model, **kw)
+                files.append(time.perf_counter() - t0)
+        command = []
+        for _ in range(max(1, runs // 2)):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "make3d", "-q", "depth", str(photo), "--out",
+                            tmp, "--overwrite", "--solver", solver], check=True,
+                           capture_output=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+            command.append(time.perf_counter() - t0)
+    return float(np.median(files)), float(np.median(command))
 
 
 def map_2000(runs=5):
@@ -87,11 +126,12 @@ def main(photo=None, runs=5, solver="fast"):
         out = subprocess.run(cmd, check=True, capture_output=True, text=True,
                              env=dict(os.environ, OMP_NUM_THREADS="1")).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
-    print(f"{'size':>10} {'median s':>9} {'peak MB':>8} {'K':>5}  stages (median s)")
+    print(f"{'size':>10} {'pipeline':>9} {'w/ files':>9} {'command':>8} {'peak MB':>8} "
+          f"{'K':>5}  stages (median s)")
     for r in rows:
         st = " ".join(f"{k}={v:.3f}" for k, v in r["stages_s"].items())
-        print(f"{r['size']:>10} {r['median_s']:>9.3f} {r['peak_rss_mb']:>8.0f} "
-              f"{r['superpixels']:>5}  {st}")
+        print(f"{r['size']:>10} {r['median_s']:>9.3f} {r['with_files_s']:>9.3f} "
+              f"{r['command_s']:>8.2f} {r['peak_rss_mb']:>8.0f} {r['superpixels']:>5}  {st}")
     m = map_2000(runs)
     print(f"MAP, synthetic 2000 superpixels x 10 points: fast {m['fast_s']:.3f} s, "
           f"HiGHS {m['highs_s']:.1f} s, objective gap {m['rel_gap']:.1e}")
