@@ -246,3 +246,103 @@ def test_point_method_needs_a_pointwise_model(runner, photo_path, tmp_path):
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "plane-only.npz" in err[0] and "Traceback" not in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_help_states_the_default_field_of_view(runner):
+    from make3d.core.camera import DEFAULT_FOV_DEG
+
+    r = runner.invoke(cli, ["depth", "--help"])
+    assert f"{DEFAULT_FOV_DEG:g} degrees" in " ".join(r.output.split())
+
+
+def test_paths_from_stdin_keep_their_spaces(runner, photo_path, tmp_path, monkeypatch):
+    """Regression: stdin lines were stripped, so " lead .png" became "lead .png"."""
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(photo_path, " lead .png")
+    r = runner.invoke(cli, ["depth", "-", "--out", "s", "--no-preview", "--method",
+                            "point-gaussian"], input="\n lead .png\r\n  \n")
+    assert r.exit_code == 0, r.output
+    assert sorted(os.listdir("s")) == [" lead .depth.npy", " lead .depth.png"]
+
+
+def test_outputs_written_meanwhile_by_another_run_are_kept(runner, photo_path, tmp_path,
+                                                         monkeypatch):
+    """Regression: two runs into one --out at once mixed their files. An output that appears
+    after the skip check is not replaced; the photo is skipped, none of its new files stays."""
+    import make3d.io.depthmaps as depthmaps
+
+    out = tmp_path / "o"
+    real = depthmaps.write_depth_png
+
+    def and_another_run(path, depth):  # the other run commits while this one writes
+        real(path, depth)
+        (out / "scene.depth.png").write_bytes(b"the other run's")
+
+    monkeypatch.setattr(depthmaps, "write_depth_png", and_another_run)
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    assert "skipped" in r.stderr and "scene.depth.png was written meanwhile" in r.stderr
+    assert json.loads(r.stdout)["skipped"] is True
+    assert os.listdir(out) == ["scene.depth.png"]   # no file of this run, no staging folder
+    assert (out / "scene.depth.png").read_bytes() == b"the other run's"
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out), "--overwrite"])
+    assert r.exit_code == 0, r.output   # --overwrite still replaces
+    assert sorted(os.listdir(out)) == sorted(OUTS)
+    assert (out / "scene.depth.png").read_bytes() != b"the other run's"
+
+
+def _stage_two(folder, meanwhile=lambda: None, **kw):
+    """Stage ``a.txt`` and ``b.txt`` in ``folder``; ``meanwhile()`` runs just before the commit."""
+    from make3d.cli.outputs import Staging
+
+    with Staging(**kw) as stage:
+        stage.path(folder / "a.txt").write_text("new a")
+        stage.path(folder / "b.txt").write_text("new b")
+        meanwhile()
+    return stage
+
+
+@pytest.mark.parametrize("links", [True, False])
+def test_staging_never_replaces_a_file_without_overwrite(tmp_path, monkeypatch, links):
+    """The set goes in all or nothing: ``a.txt`` (placed first) is taken back when ``b.txt``
+    turns out to exist; where the file system has no hard links, files are copied."""
+    import errno
+
+    from make3d.cli.outputs import WrittenMeanwhile
+
+    if not links:
+        def no_links(src, dst):
+            raise OSError(errno.EPERM, "Operation not permitted", str(src), None, str(dst))
+        monkeypatch.setattr(os, "link", no_links)
+    with pytest.raises(WrittenMeanwhile, match="b.txt was written meanwhile") as info:
+        _stage_two(tmp_path, lambda: (tmp_path / "b.txt").write_text("other b"))
+    assert info.value.path == tmp_path / "b.txt"
+    assert sorted(os.listdir(tmp_path)) == ["b.txt"]
+    assert (tmp_path / "b.txt").read_text() == "other b"
+    (tmp_path / "b.txt").unlink()
+
+    def family_file():  # one of the input's outputs that this set does not write
+        (tmp_path / "c.txt").write_text("other c")
+
+    with pytest.raises(WrittenMeanwhile, match="c.txt"):
+        _stage_two(tmp_path, family_file, family=[tmp_path / "c.txt"])
+    assert sorted(os.listdir(tmp_path)) == ["c.txt"]
+    stage = _stage_two(tmp_path)
+    assert [p.name for p in stage.written] == ["a.txt", "b.txt"]
+    assert sorted(os.listdir(tmp_path)) == ["a.txt", "b.txt", "c.txt"]
+    assert (tmp_path / "a.txt").read_text() == "new a"
+    _stage_two(tmp_path, lambda: (tmp_path / "b.txt").write_text("other b"), overwrite=True)
+    assert (tmp_path / "b.txt").read_text() == "new b"   # --overwrite still replaces
+
+
+def test_featureless_photo_gets_a_warning(runner, photo_path, tmp_path):
+    from make3d.io.images import write_image
+
+    grey = tmp_path / "grey.png"
+    write_image(grey, np.full((120, 160, 3), 0.5, np.float32))
+    r = runner.invoke(cli, ["depth", str(grey), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0 and "warning" in r.stderr and "featureless" in r.stderr
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "p")])
+    assert r.exit_code == 0 and "warning" not in r.stderr

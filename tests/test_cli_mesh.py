@@ -496,3 +496,49 @@ def test_a_failed_run_leaves_no_output_folders(runner, photo_path, tmp_path):
              meta=np.array(json.dumps({"format": "make3d-planes", "version": 0})))
     r = runner.invoke(cli, ["mesh", str(bad), "--out", str(new / "o")])
     assert r.exit_code == 1 and not new.exists()
+
+
+def test_out_file_and_format_must_agree(runner, tmp_path):
+    """Regression: --out x.glb --format obj silently wrote a glb."""
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "x.glb"), "--format",
+                            "obj"])
+    assert r.exit_code == 2 and "--format is obj" in _one_error_line(r)
+    assert not list(tmp_path.glob("x*"))
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "x.PLY"), "--format",
+                            "ply", "--point-cloud"])   # agreeing: fine, whatever the case
+    assert r.exit_code == 0, r.output
+
+
+def test_max_faces_and_grid_step_shape_a_point_cloud(runner, tmp_path):
+    """Regression: --point-cloud ignored --max-faces (and --grid-step); they now cap the
+    points and space them."""
+    src = _planes(tmp_path)                              # 96 x 64 labels
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "few.ply"),
+                            "--point-cloud", "--max-faces", "100", "--json"])
+    assert r.exit_code == 0, r.output
+    assert 0 < _json_lines(r)[0]["points"] <= 100
+    assert len(read_mesh(tmp_path / "few.ply").vertices) == _json_lines(r)[0]["points"]
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "step.ply"),
+                            "--point-cloud", "--grid-step", "8", "--json"])
+    assert r.exit_code == 0 and _json_lines(r)[0]["points"] == 12 * 8, r.output
+
+
+def test_outputs_written_meanwhile_by_another_run_are_kept(runner, tmp_path, monkeypatch):
+    """An output that appears after the skip check (another run) is not replaced: the input
+    is skipped and none of this run's files stays."""
+    import make3d.io.meshes as meshes
+
+    src = _planes(tmp_path)
+    out = tmp_path / "o" / "m.ply"
+    real = meshes.write_point_cloud
+
+    def and_another_run(path, cloud):
+        real(path, cloud)
+        out.write_bytes(b"the other run's")
+
+    monkeypatch.setattr(meshes, "write_point_cloud", and_another_run)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out), "--point-cloud"])
+    assert r.exit_code == 0, r.output
+    assert "skipped" in r.stderr and "m.ply was written meanwhile" in r.stderr
+    assert os.listdir(out.parent) == ["m.ply"] and out.read_bytes() == b"the other run's"

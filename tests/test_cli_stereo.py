@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -247,3 +248,78 @@ def test_a_failed_run_leaves_no_output_folder(runner, pair, tmp_path):
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
                             str(tmp_path / "nope.txt"), "--out", str(out)])
     assert r.exit_code == 1 and not (tmp_path / "new").exists()
+
+
+def _grey_pair(folder):
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("grey0.png", "grey1.png"):
+        Image.fromarray(np.full((120, 176, 3), 128, np.uint8)).save(folder / name)
+    return folder / "grey0.png", folder / "grey1.png"
+
+
+@pytest.mark.parametrize("views", ["same image", "grey"])
+def test_no_pixel_matched_without_fusion_fails_and_writes_nothing(runner, pair, tmp_path, views):
+    """Regression: the same image twice (or two textureless views) with --fusion none wrote
+    an all-NaN depth and then crashed formatting its median (None)."""
+    left, _, calib = pair
+    a, b = (left, left) if views == "same image" else _grey_pair(tmp_path / "g")
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(a), str(b), "--calib", str(calib), "--out", str(out),
+                            "--fusion", "none", "--json"])
+    _assert_failed_cleanly(r, out, "stereo matched no pixel")
+    assert not out.exists()
+
+
+def test_a_pair_that_barely_matches_warns_that_the_depth_is_monocular(runner, pair, tmp_path):
+    left, right, calib = pair
+    a, b = _grey_pair(tmp_path / "g")
+    r = runner.invoke(cli, ["stereo", str(a), str(b), "--calib", str(calib), "--out",
+                            str(tmp_path / "o"), "--no-preview"])
+    assert r.exit_code == 0, r.output
+    warnings = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: warning:")]
+    assert len(warnings) == 1 and "monocular" in warnings[0] and "0.0%" in warnings[0]
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--out",
+                            str(tmp_path / "good"), "--no-preview"])   # a real pair: no warning
+    assert r.exit_code == 0 and "warning" not in r.stderr, r.output
+
+
+def test_summary_line_copes_with_no_valid_depth(runner, pair, tmp_path, monkeypatch):
+    import make3d.cli.stereo as cli_stereo
+
+    left, right, calib = pair
+    monkeypatch.setattr(cli_stereo, "run_pair", lambda *a, **k: {
+        "left": str(left), "right": str(right), "method": "sgbm+none", "min_m": None,
+        "median_m": None, "max_m": None, "stereo_valid_fraction": 0.5, "seconds": 0.1})
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--out",
+                            str(tmp_path / "o"), "--fusion", "none"])
+    assert r.exit_code == 0 and "Traceback" not in r.output, r.output
+    assert "no valid depth" in r.stderr
+
+
+def test_outputs_written_meanwhile_by_another_run_are_kept(runner, pair, tmp_path, monkeypatch):
+    """An output that appears after the skip check (another run into the same --out) is not
+    replaced: the pair is skipped and none of this run's files stays."""
+    import make3d.io.pfm as pfm
+
+    left, right, calib = pair
+    out = tmp_path / "o"
+    real = pfm.write_pfm
+
+    def and_another_run(path, data):
+        real(path, data)
+        (out / "left.planes.npz").write_bytes(b"the other run's")
+
+    monkeypatch.setattr(pfm, "write_pfm", and_another_run)
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--out",
+                            str(out), "--fusion", "none", "--json"])
+    assert r.exit_code == 0, r.output
+    assert "skipped" in r.stderr and "left.planes.npz was written meanwhile" in r.stderr
+    assert os.listdir(out) == ["left.planes.npz"]
+    assert (out / "left.planes.npz").read_bytes() == b"the other run's"
+
+
+def test_readme_says_which_files_stereo_writes():
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    para = readme[readme.index("`make3d stereo` writes"):].split("\n\n")[0]
+    assert "same four files" not in para
+    assert "`NAME.planes.npz` only with the default `--fusion plane`" in " ".join(para.split())

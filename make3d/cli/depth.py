@@ -10,7 +10,8 @@ import click
 from make3d.cli.options import (expand_inputs, focal_opts, jobs_opt, json_opt,
                                 load_model_or_exit, method_opt, model_opt, out_opt,
                                 overwrite_opt, prepare_out_dir, solver_opt)
-from make3d.cli.outputs import Staging, existing, find_collisions, remove_stale, skip_reason
+from make3d.cli.outputs import (Staging, WrittenMeanwhile, existing, find_collisions,
+                                remove_stale, skip_reason)
 from make3d.errors import Make3DError
 
 SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz")
@@ -23,13 +24,20 @@ def output_paths(src, out_dir):
     return {s: folder / (src.stem + s) for s in SUFFIXES}
 
 
+#: Fewer superpixels than this and ``make3d depth`` warns that the photo gave the model
+#: almost nothing to go on (real 640 x 480 photos give 700-1900: bench/depth_ablation.py;
+#: a uniform grey or black photo gives 1).
+FEW_SUPERPIXELS = 10
+
+
 def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite, preview=True):
     """Depth of one photo, written next to it or into ``out_dir``; returns a summary dict.
 
     Without ``overwrite`` nothing is done if any of its four outputs (:func:`output_paths`)
-    exists (a ``"skipped"`` summary naming them); with it, those this run does not write are
-    removed once the new files are in place. The new files appear together, once all are
-    complete (:class:`make3d.cli.outputs.Staging`).
+    exists (a ``"skipped"`` summary naming them), nor if one appears while the depth is
+    computed (another run's: skipped too, none of this run's files is kept); with it, those
+    this run does not write are removed once the new files are in place. The new files
+    appear together, once all are complete (:class:`make3d.cli.outputs.Staging`).
     """
     import numpy as np
 
@@ -49,16 +57,20 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
     photo = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
     res = estimate_depth(photo.image, photo.intrinsics, model, method=method, solver=solver)
     d = res.depth
-    with Staging() as stage:  # all four appear together, or none
-        write_depth_npy(stage.path(paths[".depth.npy"]), d)
-        write_depth_png(stage.path(paths[".depth.png"]), d)
-        if preview:
-            write_preview(stage.path(paths[".preview.png"]), *fit_preview(photo.image, d))
-        if method == "plane":
-            write_planes(stage.path(paths[".planes.npz"]), labels=res.labels, alpha=res.alpha,
-                         intrinsics=res.work_intrinsics, image_shape=d.shape,
-                         extra={"edges": res.edges, "y": res.y},
-                         source=src)
+    try:
+        with Staging(overwrite=overwrite, family=paths.values()) as stage:  # all, or none
+            write_depth_npy(stage.path(paths[".depth.npy"]), d)
+            write_depth_png(stage.path(paths[".depth.png"]), d)
+            if preview:
+                write_preview(stage.path(paths[".preview.png"]), *fit_preview(photo.image, d))
+            if method == "plane":
+                write_planes(stage.path(paths[".planes.npz"]), labels=res.labels,
+                             alpha=res.alpha, intrinsics=res.work_intrinsics,
+                             image_shape=d.shape, extra={"edges": res.edges, "y": res.y},
+                             source=src)
+    except WrittenMeanwhile as exc:  # another run, started alongside, was first
+        return {"input": str(src), "skipped": True, "reason": exc.reason,
+                "existing": [str(exc.path)]}
     out = {s.lstrip("."): str(paths[s]) for s in wanted}
     if overwrite:  # the old run's files this one did not write
         remove_stale(paths[s] for s in SUFFIXES if s not in wanted)
@@ -158,10 +170,16 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
         elif r.get("skipped"):
             if verbosity >= 0:  # even on a terminal: the user asked for outputs not written
                 bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")
-        elif verbosity >= 0 and lines:
-            bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
-                      f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
-                      f"{r['focal_source']}, {r['seconds']:.2f} s")
+        else:
+            if verbosity >= 0 and lines:
+                bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
+                          f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
+                          f"{r['focal_source']}, {r['seconds']:.2f} s")
+            n_sp = r.get("superpixels")
+            if verbosity >= 0 and n_sp is not None and n_sp < FEW_SUPERPIXELS:
+                bar.write(f"make3d: warning: {r['input']}: only {n_sp} superpixel"
+                          f"{'s' if n_sp != 1 else ''} (a featureless or tiny photo): its "
+                          f"depth is little more than a guess")
         if bar.tty:
             bar.update(k)
         if as_json:

@@ -6,11 +6,12 @@ import time
 from pathlib import Path
 
 import click
+from click.core import ParameterSource
 
 from make3d.cli.options import (expand_inputs, fail, focal_opts, json_opt, load_model_or_exit,
                                 model_opt, overwrite_opt, solver_opt)
-from make3d.cli.outputs import (Staging, check_folder, existing, find_collisions, remove_stale,
-                                skip_reason)
+from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
+                                find_collisions, remove_stale, skip_reason)
 from make3d.core.mesh import OCCLUSION_GAP, OCCLUSION_Y, OCCLUSION_Y_GAP
 from make3d.errors import InvalidInputError, Make3DError
 
@@ -130,9 +131,11 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict.
 
     Without ``overwrite`` nothing is done if any of its files (:func:`output_family`) exists
-    (a ``"skipped"`` summary naming them); with it, those this run does not write are
-    removed once the new files are in place. The new files appear together, once all are
-    complete (:class:`make3d.cli.outputs.Staging`).
+    (a ``"skipped"`` summary naming them), nor if one appears while the model is made
+    (another run's: skipped too, none of this run's files is kept); with it, those this run
+    does not write are removed once the new files are in place. The new files appear
+    together, once all are complete (:class:`make3d.cli.outputs.Staging`). With
+    ``point_cloud``, ``max_faces`` caps the points and ``grid_step`` is their spacing.
     """
     import numpy as np
 
@@ -183,25 +186,32 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                        open_nodes=mesh.stats.get("open_nodes"),
                        y_open_nodes=mesh.stats.get("y_open_nodes"),
                        simplify=mesh.stats.get("simplify"))
-    with Staging() as stage:  # model, preview and frames appear together, or none of them
-        if point_cloud:
-            cloud = point_cloud_from_planes(*planes, data["texture"], **kw)
-            if not (~cloud.backdrop).any():
-                raise _no_depth(src, data["max_depth"])
-            write_point_cloud(stage.path(out), cloud)
-            summary["points"] = cloud.n_points
-        else:
-            write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size)
-        if preview is not None:
-            from make3d.sim.meshview import render_preview
+    try:
+        # model, preview and frames appear together, or none of them
+        with Staging(overwrite=overwrite, family=family) as stage:
+            if point_cloud:
+                cap = {} if max_faces is None else {"max_points": max_faces}
+                cloud = point_cloud_from_planes(*planes, data["texture"], step=grid_step,
+                                                **cap, **kw)
+                if not (~cloud.backdrop).any():
+                    raise _no_depth(src, data["max_depth"])
+                write_point_cloud(stage.path(out), cloud)
+                summary["points"] = cloud.n_points
+            else:
+                write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size)
+            if preview is not None:
+                from make3d.sim.meshview import render_preview
 
-            write_image(stage.path(preview), render_preview(mesh, data["texture"]))
-        if flythrough is not None:
-            from make3d.sim.meshview import render_flythrough
+                write_image(stage.path(preview), render_preview(mesh, data["texture"]))
+            if flythrough is not None:
+                from make3d.sim.meshview import render_flythrough
 
-            for path, rgb in zip(groups["flythrough"],
-                                 render_flythrough(mesh, data["texture"], frames)):
-                write_image(stage.path(path), rgb)
+                for path, rgb in zip(groups["flythrough"],
+                                     render_flythrough(mesh, data["texture"], frames)):
+                    write_image(stage.path(path), rgb)
+    except WrittenMeanwhile as exc:  # another run, started alongside, was first
+        return {"input": str(src), "skipped": True, "reason": exc.reason,
+                "existing": [str(exc.path)]}
     written = groups
     if overwrite:  # e.g. the .mtl and texture of an earlier mesh, now a point cloud
         produced = {f for files in groups.values() for f in files}
@@ -232,10 +242,12 @@ def _check_folder(path, what):
         sys.exit(1)
 
 
-def _resolve_outputs(paths, out, preview, photo, flythrough):
+def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
     """Check --out, --preview, --photo against the inputs, and that their folders are usable.
 
-    The folders are not created here but when the first output is written.
+    ``fmt`` is ``--format`` if given on the command line (else None): a file
+    ``--out`` must then have its extension. The folders are not created here
+    but when the first output is written.
 
     Returns ``(out_file, out_dir, preview_dir)``; usage errors exit 2 with one line.
     """
@@ -249,6 +261,9 @@ def _resolve_outputs(paths, out, preview, photo, flythrough):
             if len(paths) > 1:
                 _usage(f"--out {out} names one file but there are {len(paths)} inputs; "
                        f"give a folder")
+            if fmt is not None and MESH_FORMATS[suffix] != fmt:
+                _usage(f"--out {out} is a {MESH_FORMATS[suffix]} file but --format is {fmt}; "
+                       f"give --out a .{fmt} name, or leave --format out")
         elif Path(out).is_dir() or not suffix:
             out_dir = Path(out)
         else:
@@ -280,16 +295,20 @@ def _resolve_outputs(paths, out, preview, photo, flythrough):
               help="Output file (.glb .gltf .obj .ply .wrl; one input) or folder "
                    "(created if missing; default: beside each input).")
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="glb", show_default=True,
-              help="Format when the output is named after the input.")
+              help="Format when the output is named after the input (with --out FILE, "
+                   "FILE's extension gives it; the two must agree).")
 @click.option("--photo", type=click.Path(exists=True), default=None,
               help="Photo (or folder of photos NAME.jpg) to texture plane files with "
                    "(default: found beside the plane file, or its depth preview).")
 @click.option("--sky", type=click.Choice(["drop", "backdrop"]), default="backdrop",
               show_default=True,
-              help="Sky and beyond-range regions: leave out, or put on a far backdrop.")
+              help="Regions with no plane or beyond range (past the model's 80 m, or behind "
+                   "the camera; a plane file's sky_mask): leave out, or put on a far "
+                   "backdrop. The shipped model, trained indoors, has no sky detector: it "
+                   "puts sky on near planes like any other region.")
 @click.option("--max-faces", type=click.IntRange(min=2), default=None,
               help="At most this many triangles (quadric decimation if fast-simplification "
-                   "is installed, else a coarser grid).")
+                   "is installed, else a coarser grid); with --point-cloud, points.")
 @click.option("--grid-step", type=click.IntRange(min=1), default=None,
               help="Vertex spacing in working-copy pixels (default: adapted to the size).")
 @click.option("--occlusion-gap", type=click.FloatRange(min=0.0), default=OCCLUSION_GAP,
@@ -339,7 +358,9 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
         _usage("no inputs given")
     if max_faces is not None and grid_step is not None:
         _usage("give --max-faces or --grid-step, not both")
-    out_file, out_dir, preview_dir = _resolve_outputs(paths, out, preview, photo, flythrough)
+    fmt_given = ctx.get_parameter_source("fmt") not in (None, ParameterSource.DEFAULT)
+    out_file, out_dir, preview_dir = _resolve_outputs(paths, out, preview, photo, flythrough,
+                                                      fmt if fmt_given else None)
     model = None
     if any(not is_planes_file(p) for p in paths):
         model = load_model_or_exit(model_path)

@@ -6,6 +6,7 @@
   ``jobs_opt`` (--jobs): depth, eval, train.
 * ``focal_opts`` (--focal-px, --fov-deg): depth, mesh, stereo.
 * ``prepare_out_dir``: depth, stereo.
+* ``fail``, ``warn``: one error or warning line on stderr (every command).
 """
 
 import math
@@ -56,7 +57,8 @@ def finite_float(ctx, param, value):
 def focal_opts(f):
     """--focal-px and --fov-deg (mutually exclusive)."""
     f = click.option("--fov-deg", type=click.FloatRange(1.0, 179.0), default=None,
-                     help="Horizontal field of view in degrees (overrides EXIF).")(f)
+                     help="Horizontal field of view in degrees (overrides EXIF; without "
+                          "either, 60 degrees: make3d.core.camera.DEFAULT_FOV_DEG).")(f)
     f = click.option("--focal-px", type=float, default=None, callback=positive_float,
                      help="Focal length in pixels (overrides EXIF and --fov-deg).")(f)
     return f
@@ -81,6 +83,11 @@ def prepare_out_dir(out_dir):
 def fail(message):
     """Print one line on stderr, no traceback."""
     click.echo(f"make3d: error: {message}", err=True)
+
+
+def warn(message):
+    """Print one warning line on stderr."""
+    click.echo(f"make3d: warning: {message}", err=True)
 
 
 def load_model_or_exit(path, method=None):
@@ -118,12 +125,24 @@ def load_model_or_exit(path, method=None):
         sys.exit(1)
 
 
+def _chomp(line):
+    """``line`` without its line ending (``\\n`` or ``\\r\\n``), nothing else."""
+    if line.endswith("\n"):
+        line = line[:-1]
+    return line[:-1] if line.endswith("\r") else line
+
+
 def expand_inputs(inputs):
-    """Input paths, with ``-`` replaced by the paths read from stdin (one a line)."""
+    """Input paths, with ``-`` replaced by the paths read from stdin (one a line).
+
+    Only the line ending is removed from a line (names may begin or end with
+    spaces); blank lines are skipped.
+    """
     out = []
     for item in inputs:
         if item == "-":
-            out.extend(line.strip() for line in sys.stdin if line.strip())
+            # only the line ending goes: a name may begin or end with spaces
+            out.extend(_chomp(line) for line in sys.stdin if line.strip())
         else:
             out.append(item)
     return out

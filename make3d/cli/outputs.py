@@ -12,6 +12,10 @@ The rules, shared by ``make3d depth``, ``make3d mesh`` and ``make3d stereo``:
   and moved into place together once every one is complete
   (:class:`Staging`), so a failure leaves nothing, and the output folders are
   created only then.
+* Without ``--overwrite`` the move into place never replaces a file either:
+  if another run wrote one of the family meanwhile (after the skip check),
+  none of this run's set is left in place and the input is skipped
+  (:class:`WrittenMeanwhile`).
 * With ``--overwrite``, the family files this run does not write are removed
   after the new ones are in place (:func:`remove_stale`), so outputs of two
   runs never mix.
@@ -20,6 +24,7 @@ The rules, shared by ``make3d depth``, ``make3d mesh`` and ``make3d stereo``:
 """
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -28,7 +33,21 @@ from pathlib import Path
 from make3d.errors import FormatError, Make3DError
 
 __all__ = ["check_folder", "existing", "skip_reason", "find_collisions", "remove_stale",
-           "Staging"]
+           "Staging", "WrittenMeanwhile"]
+
+
+class WrittenMeanwhile(Make3DError, FileExistsError):
+    """Raised when an output appeared while the run computed it (another run wrote it).
+
+    ``path`` is that file and ``reason`` the skip reason to report; the
+    input counts as skipped, not failed.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.reason = (f"{self.path} was written meanwhile by another run (use --overwrite "
+                       f"to replace it)")
+        super().__init__(f"{self.path}: {self.reason}")
 
 
 def check_folder(folder):
@@ -173,6 +192,19 @@ class Staging:
     moved into place, the files asked for last; on an exception nothing is.
     The staging folders are removed either way.
 
+    Parameters
+    ----------
+    overwrite : bool, default False
+        Replace files in the way (``--overwrite``). Without it no file is ever
+        replaced: each is moved in with a no-clobber hard link (an exclusive
+        create and copy where the file system has no hard links), and if a
+        destination, or a path of ``family``, exists by then (another run wrote
+        it after the caller's skip check), the files of the set already in
+        place are taken away again and :class:`WrittenMeanwhile` is raised.
+    family : iterable of path-like, optional
+        Further paths that must not exist at the move (without ``overwrite``):
+        the input's outputs this run does not write.
+
     Examples
     --------
     >>> import tempfile
@@ -183,9 +215,11 @@ class Staging:
     (['a.txt'], 'a.txt')
     """
 
-    def __init__(self):
+    def __init__(self, *, overwrite=False, family=()):
         self._dirs = {}
         self._asked = []
+        self._overwrite = bool(overwrite)
+        self._family = [Path(p) for p in family]
         self.written = []
 
     def path(self, final):
@@ -224,6 +258,9 @@ class Staging:
         for _, dst in moves:
             if dst.is_dir() and not dst.is_symlink():
                 raise FormatError(f"cannot write {dst}: a folder of that name is in the way")
+        if not self._overwrite:
+            self._commit_no_clobber(moves)
+            return
         existed = {dst: os.path.lexists(dst) for _, dst in moves}
         done = []
         try:
@@ -238,3 +275,72 @@ class Staging:
             raise FormatError(f"cannot write {exc.filename or dst}: "
                               f"{exc.strerror or exc}") from None
         self.written = [dst for _, dst in moves]
+
+    def _commit_no_clobber(self, moves):
+        """Move ``moves`` (src, dst) into place without replacing any file; all or none."""
+        targets = {dst for _, dst in moves}
+        for p in existing(p for p in self._family if p not in targets):
+            raise WrittenMeanwhile(p)
+        done = []  # (src, dst, linked): the files of this set now in place
+        try:
+            for src, dst in moves:
+                done.append((src, dst, _place_no_clobber(src, dst)))
+        except FileExistsError as exc:
+            _take_back(done)
+            raise WrittenMeanwhile(exc.filename or dst) from None
+        except OSError as exc:
+            _take_back(done)
+            raise FormatError(f"cannot write {exc.filename or dst}: "
+                              f"{exc.strerror or exc}") from None
+        for src, _, _ in done:  # the staging folder goes anyway; the links keep the data
+            with contextlib.suppress(OSError):
+                os.unlink(src)
+        self.written = [dst for _, dst in moves]
+
+
+#: errno values of ``os.link`` that mean "no hard links here", not "cannot write here".
+_NO_LINKS = {getattr(errno, n) for n in ("EPERM", "EOPNOTSUPP", "ENOTSUP", "EMLINK", "ENOSYS",
+                                          "EXDEV") if hasattr(errno, n)}
+
+
+def _place_no_clobber(src, dst):
+    """Put the file ``src`` at ``dst`` unless ``dst`` exists (FileExistsError, naming it).
+
+    A hard link, which the file system refuses atomically if ``dst`` exists;
+    where it has no hard links, an exclusive create of ``dst`` and a copy.
+
+    Returns
+    -------
+    bool
+        True if ``dst`` is a hard link to ``src``, False if a copy.
+    """
+    try:
+        os.link(src, dst)
+        return True
+    except FileExistsError:
+        raise FileExistsError(errno.EEXIST, "file exists", str(dst)) from None
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+    try:
+        out = open(dst, "xb")  # O_EXCL: also refuses an existing dst (or a link there)
+    except FileExistsError:
+        raise FileExistsError(errno.EEXIST, "file exists", str(dst)) from None
+    try:
+        with out, open(src, "rb") as inp:
+            shutil.copyfileobj(inp, out, 1 << 20)
+        shutil.copystat(src, dst)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(dst)
+        raise
+    return False
+
+
+def _take_back(done):
+    """Remove the files :func:`_place_no_clobber` put in place (a hard link only while it is
+    still this run's file)."""
+    for src, dst, linked in reversed(done):
+        with contextlib.suppress(OSError):
+            if not linked or os.path.samefile(src, dst):
+                os.unlink(dst)

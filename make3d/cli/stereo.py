@@ -9,9 +9,16 @@ import click
 
 from make3d.cli.options import (fail, finite_float, json_opt, load_model_or_exit, model_opt,
                                 out_opt, overwrite_opt, positive_float, prepare_out_dir,
-                                solver_opt)
-from make3d.cli.outputs import Staging, existing, remove_stale, skip_reason
+                                solver_opt, warn)
+from make3d.cli.outputs import Staging, WrittenMeanwhile, existing, remove_stale, skip_reason
 from make3d.errors import Make3DError
+
+#: Below this fraction of matched pixels the fused depth is (nearly) all monocular, and
+#: ``make3d stereo`` says so on stderr. The 15 Middlebury 2014Q pairs match 59-91 % with SGBM
+#: (PianoL, lit differently in its two views, 59 %; the median pair 86 %), and a pair of
+#: one image twice or of two textureless views 0 %: 5 % is an order of magnitude below any
+#: real pair yet leaves a pair whose matches cover only a small object unflagged.
+MIN_STEREO_FRACTION = 0.05
 
 #: Outputs per pair, named after the left image.
 SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz", ".disparity.pfm",
@@ -67,9 +74,16 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     """Depth of one pair, written beside the left image or into ``out_dir``; a summary dict.
 
     Without ``overwrite`` nothing is done if any of the six files named after the left image
-    exists (a ``"skipped"`` summary naming them); with it, those this run does not write are
-    removed once the new files are in place. The new files appear together, once all are
-    complete (:class:`make3d.cli.outputs.Staging`).
+    exists (a ``"skipped"`` summary naming them), nor if one appears while the depth is
+    computed (another run's: skipped too, none of this run's files is kept); with it, those
+    this run does not write are removed once the new files are in place. The new files
+    appear together, once all are complete (:class:`make3d.cli.outputs.Staging`).
+
+    Raises
+    ------
+    InvalidInputError
+        Also if the depth has no valid pixel (``fusion="none"`` and stereo matched
+        none): nothing is written.
     """
     import numpy as np
 
@@ -107,27 +121,39 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                                 fusion=fusion, min_disparity=min_disparity,
                                 max_disparity=max_disparity, sigma_g=sigma_g, solver=solver)
     d = res.depth
+    valid = np.isfinite(d)
+    if not valid.any():  # only without fusion: an all-NaN depth would be a meaningless output
+        if not res.stereo.valid.any():
+            raise InvalidInputError(
+                f"{left_path}: stereo matched no pixel (the two views may be the same image "
+                f"or have no texture); nothing written")
+        raise InvalidInputError(
+            f"{left_path}: no matched pixel has a positive disparity + doffs "
+            f"({calib.doffs:g} px), so no depth; check --min-disparity and the calibration")
     # everything is computed: now write, into a staging folder (all files appear, or none)
-    with Staging() as stage:
-        for suffix, final in paths.items():
-            path = stage.path(final)
-            if suffix == ".depth.npy":
-                write_depth_npy(path, d)
-            elif suffix == ".depth.png":
-                write_depth_png(path, d)
-            elif suffix == ".preview.png":
-                write_preview(path, *fit_preview(left.image, d))
-            elif suffix == ".planes.npz":
-                write_planes(path, labels=res.labels, alpha=res.alpha,
-                             intrinsics=res.work_intrinsics, image_shape=d.shape,
-                             extra={"edges": res.edges, "y": res.y})
-            elif suffix == ".disparity.pfm":
-                write_pfm(path, res.disparity)
-            elif suffix == ".confidence.png":
-                write_image(path, np.round(res.confidence * 255).astype(np.uint8))
+    try:
+        with Staging(overwrite=overwrite, family=family.values()) as stage:
+            for suffix, final in paths.items():
+                path = stage.path(final)
+                if suffix == ".depth.npy":
+                    write_depth_npy(path, d)
+                elif suffix == ".depth.png":
+                    write_depth_png(path, d)
+                elif suffix == ".preview.png":
+                    write_preview(path, *fit_preview(left.image, d))
+                elif suffix == ".planes.npz":
+                    write_planes(path, labels=res.labels, alpha=res.alpha,
+                                 intrinsics=res.work_intrinsics, image_shape=d.shape,
+                                 extra={"edges": res.edges, "y": res.y})
+                elif suffix == ".disparity.pfm":
+                    write_pfm(path, res.disparity)
+                elif suffix == ".confidence.png":
+                    write_image(path, np.round(res.confidence * 255).astype(np.uint8))
+    except WrittenMeanwhile as exc:  # another run, started alongside, was first
+        return {"left": str(left_path), "right": str(right_path), "skipped": True,
+                "reason": exc.reason, "existing": [str(exc.path)]}
     if overwrite:  # e.g. the planes of an earlier --fusion plane run: they would not match
         remove_stale(p for s, p in family.items() if s not in paths)
-    valid = np.isfinite(d)
     return {"left": str(left_path), "right": str(right_path),
             "outputs": {k.lstrip("."): str(p) for k, p in paths.items()},
             "width": W, "height": H, "method": res.method, "calibration": calib.to_dict(),
@@ -222,9 +248,18 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         if verbosity >= 0:
             click.echo(f"{left}: skipped, {r['reason']}", err=True)
     elif verbosity >= 0:
-        click.echo(f"{left}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m (median "
-                   f"{r['median_m']:.2f}), {r['method']}, stereo matched "
+        depth_range = ("no valid depth" if r["median_m"] is None else
+                       f"depth {r['min_m']:.2f}-{r['max_m']:.2f} m (median "
+                       f"{r['median_m']:.2f})")
+        click.echo(f"{left}: {depth_range}, {r['method']}, stereo matched "
                    f"{100 * r['stereo_valid_fraction']:.0f}% of pixels, {r['seconds']:.2f} s",
                    err=True)
+    if (not r.get("skipped") and r["stereo_valid_fraction"] < MIN_STEREO_FRACTION
+            and verbosity >= 0):
+        what = ("mostly unknown (NaN)" if r["method"].endswith("+none")
+                else "(nearly) monocular")
+        warn(f"{left}: stereo matched only {100 * r['stereo_valid_fraction']:.1f}% of the "
+             f"pixels (the same image twice, or views without texture?), so the depth is "
+             f"{what}")
     if as_json:
         click.echo(json_line(r))
