@@ -566,6 +566,14 @@ def test_write_synth_sample_rejects(tmp_path, kw, match):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_write_synth_sample_takes_a_render_rounded_past_one(tmp_path):
+    img = np.full((4, 6, 3), 1.0000001, np.float32)
+    D.write_synth_sample(tmp_path, 0, img, np.ones((4, 6), np.float32),
+                         CameraIntrinsics(5.0, 5.0, 2.5, 1.5, 6, 4), {})
+    D.write_synth_index(tmp_path, world="w", count=1)
+    assert (D.Synth(tmp_path)[0].image == 1.0).all()
+
+
 # ---------------------------------------------------------------------------
 # open_dataset, containers, splits
 # ---------------------------------------------------------------------------

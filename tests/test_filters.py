@@ -154,3 +154,17 @@ def test_nan_and_dtype_rejected():
         filter_bank(img)
     with pytest.raises(InvalidInputError, match="dtype bool"):
         rgb_to_ycbcr(np.zeros((4, 4, 3), bool))
+
+
+@pytest.mark.parametrize("scale, shift", [(255.0, 0.0), (1.0, -0.5)])
+def test_float_image_outside_unit_range_rejected(scale, shift):
+    img = np.random.default_rng(5).random((6, 7, 3)) * scale + shift
+    with pytest.raises(InvalidInputError, match=r"must be in \[0, 1\]; divide 8-bit data by 255"):
+        filter_bank(img)
+    with pytest.raises(InvalidInputError, match="divide 8-bit data by 255"):
+        rgb_to_ycbcr(img)
+
+
+def test_rounding_past_one_is_accepted():
+    img = np.ones((4, 4, 3), np.float32) * np.float32(1.0000001)
+    np.testing.assert_allclose(rgb_to_ycbcr(img)[..., 0], 1.0, atol=1e-6)

@@ -111,6 +111,12 @@ def test_colorize_degenerate_inputs():
         colorize_depth(np.ones(5))
 
 
+def test_preview_refuses_a_float_photo_outside_unit_range(tmp_path):
+    with pytest.raises(InvalidInputError, match="divide 8-bit data by 255"):
+        write_preview(tmp_path / "p.png", np.full((12, 16, 3), 128.0), _depth())
+    assert not (tmp_path / "p.png").exists()
+
+
 def test_preview(tmp_path):
     photo = np.zeros((90, 120, 3), np.float32)
     photo[:, :60] = 1.0

@@ -94,6 +94,8 @@ def test_bad_image():
     bad[0, 0] = np.nan
     with pytest.raises(InvalidInputError, match="NaN"):
         straight_lines(bad)
+    with pytest.raises(InvalidInputError, match="divide 8-bit data by 255"):
+        straight_lines(np.full((10, 10), 128.0))
 
 
 # ------------------------------------------------------------------ colinear_terms

@@ -179,6 +179,27 @@ def test_bad_arguments_raise():
         mesh_from_planes(lab.astype(float), [[0, 0, 1]], k)
     with pytest.raises(InvalidInputError, match="not both"):
         build_mesh(lab, [[0, 0, 1]], k, max_faces=10, step=2)
+    with pytest.raises(InvalidInputError, match="give either max_cells or max_faces"):
+        build_mesh(lab, [[0, 0, 1]], k, max_faces=10, max_cells=4, simplify="grid")
+
+
+def test_build_mesh_names_an_unknown_keyword():
+    k, z, lab, img, box = box_scene(40, 30)
+    for extra in ({}, {"max_faces": 100}):
+        with pytest.raises(InvalidInputError, match=r"unknown keyword arguments 'bogus' for "
+                                                    r"mesh_from_planes\(\); it accepts 'step', "
+                                                    r"'max_cells'"):
+            build_mesh(lab, [[0, 0, 1]], k, bogus=1, **extra)
+
+
+def test_sample_colors_refuses_floats_outside_unit_range():
+    img = np.full((4, 4, 3), 0.5)
+    uv = [[0.5, 0.5]]
+    assert sample_colors(img * 1.0005, uv).tolist() == [[128, 128, 128]]   # rounding slack
+    with pytest.raises(InvalidInputError, match=r"values in \[127.5, 127.5\].*by 255"):
+        sample_colors(img * 255, uv)
+    with pytest.raises(InvalidInputError, match=r"\[-0.5, -0.5\]"):
+        sample_colors(img - 1, uv)
 
 
 def test_point_cloud_colours_and_sky():

@@ -160,6 +160,20 @@ def test_unknown_extension_and_empty_inputs(scene, tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+def test_float_texture_outside_unit_range_is_refused(scene, tmp_path):
+    k, lab, alpha, photo, mesh = scene
+    for fmt in ("glb", "ply"):       # the JPEG texture and the vertex colours
+        with pytest.raises(InvalidInputError, match=r"texture is a float image with values in "
+                                                    r"\[200, 200\].*divide 8-bit data by 255"):
+            write_mesh(tmp_path / f"scene.{fmt}", mesh, np.full((48, 64, 3), 200.0))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        encode_texture(np.where(photo > 0.5, np.nan, photo))
+    assert os.listdir(tmp_path) == []
+    # a rounding error past 1 is no error, and uint8 stays accepted
+    write_mesh(tmp_path / "a.glb", mesh, np.clip(photo, 0, 1) * np.float32(1.0000001))
+    write_mesh(tmp_path / "b.glb", mesh, np.rint(photo * 255).astype(np.uint8))
+
+
 def test_unwritable_path_leaves_nothing(scene, tmp_path):
     k, lab, alpha, photo, mesh = scene
     blocker = tmp_path / "file"

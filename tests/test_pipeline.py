@@ -11,8 +11,8 @@ import pytest
 
 from conftest import synthetic_photo
 from make3d.core.camera import CameraIntrinsics
-from make3d.core.depth import (TERMS, analyse_image, build_plane_mrf, estimate_depth,
-                               solve_scene)
+from make3d.core.depth import (TERMS, analyse_image, build_plane_mrf, check_method,
+                               estimate_depth, solve_scene)
 from make3d.core.metrics import depth_errors, summarise
 from make3d.core.mrf_plane import plane_mrf_objective
 from make3d.errors import InvalidInputError
@@ -200,6 +200,48 @@ def test_bad_inputs_raise_invalid_input(model):
         estimate_depth(synthetic_photo(W, H), intr, model, method="magic")
     with pytest.raises(InvalidInputError, match="terms"):
         estimate_depth(synthetic_photo(W, H), intr, model, terms=("connect", "gravity"))
+
+
+@pytest.mark.parametrize("scale, shift", [(255.0, 0.0), (1.0, -0.5)])
+def test_float_image_outside_unit_range_is_refused(model, scale, shift):
+    """A 0..255 float (or mean-removed) photo used to give a wrong depth silently."""
+    img = np.random.default_rng(0).uniform(0, 1, (48, 64, 3)) * scale + shift
+    k = CameraIntrinsics.from_fov(64, 48, 60.0)
+    for run in (lambda: estimate_depth(img, k, model), lambda: analyse_image(img, k)):
+        with pytest.raises(InvalidInputError, match=r"image is a float image with values in "
+                                                    r".*must be in \[0, 1\]; divide 8-bit data "
+                                                    r"by 255 \(or pass it as uint8\)"):
+            run()
+    nan = np.full((48, 64, 3), 0.5)
+    nan[3, 3, 0] = np.nan
+    with pytest.raises(InvalidInputError, match="NaN"):
+        estimate_depth(nan, k, model)
+
+
+def test_missing_model_is_one_clear_error(scene):
+    k = CameraIntrinsics.from_fov(W, H)
+    with pytest.raises(InvalidInputError, match=r"estimate_depth needs a depth model, got None; "
+                                                r"pass make3d.io.models.load_model\(\)"):
+        estimate_depth(synthetic_photo(W, H), k, None)
+    with pytest.raises(InvalidInputError, match="build_plane_mrf needs a depth model"):
+        build_plane_mrf(scene, None)
+    with pytest.raises(InvalidInputError, match="got a str"):
+        solve_scene(scene, "default.npz")
+    with pytest.raises(InvalidInputError, match="check_method needs a depth model"):
+        check_method(None, "point-laplacian")
+
+
+def test_check_method_names_the_option(model):
+    from dataclasses import replace
+
+    bare = replace(model, pointwise=None)
+    with pytest.raises(InvalidInputError, match="so --method point-laplacian cannot run; "
+                                                "use --method plane"):
+        check_method(bare, "point-laplacian")
+    with pytest.raises(InvalidInputError, match="so --fusion point-laplacian cannot run; "
+                                                "use --fusion plane"):
+        check_method(bare, "point-laplacian", "model m.npz", option="--fusion")
+    check_method(model, "plane", option="--fusion")
 
 
 def test_unknown_term_in_build_plane_mrf(scene, model):

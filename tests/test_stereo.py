@@ -322,6 +322,63 @@ def test_options_are_checked():
         st.match_sgbm(left, right, 0, 20)
 
 
+def test_unknown_matcher_and_fusion_options_are_named():
+    left, right = shifted_pair(5)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 160, 96)
+    kw = dict(max_disparity=16, check_rectification=False)
+    with pytest.raises(InvalidInputError, match=r"'bogus' for match_sgbm\(\); it accepts "
+                                                r"'block', 'uniqueness'"):
+        st.estimate_stereo_depth(left, right, calib, fusion="none", matcher_options={"bogus": 1},
+                                 **kw)
+    with pytest.raises(InvalidInputError, match="'block' for match_sad"):
+        st.match(left, right, "sad", 0, 16, block=5)
+    # checked before any work, so a model-free call is enough to reach the check
+    with pytest.raises(InvalidInputError, match="'stride'.*fusion='none'"):
+        st.estimate_stereo_depth(left, right, calib, fusion="none", fusion_options={"stride": 2},
+                                 **kw)
+    from make3d.io.models import load_model
+
+    model = load_model()
+    with pytest.raises(InvalidInputError, match=r"'bogus' for fuse_plane\(\); it accepts "
+                                                r"'stride'"):
+        st.estimate_stereo_depth(left, right, calib, model, fusion_options={"bogus": 1}, **kw)
+    with pytest.raises(InvalidInputError, match="'solver' for fuse_plane"):  # set by the caller
+        st.estimate_stereo_depth(left, right, calib, model, fusion_options={"solver": "x"}, **kw)
+    with pytest.raises(InvalidInputError, match="fuse_pointwise.*accepts no options"):
+        st.estimate_stereo_depth(left, right, calib, model, fusion="point-laplacian",
+                                 fusion_options={"stride": 2}, **kw)
+
+
+def test_a_model_that_is_not_a_depth_model_is_refused():
+    left, right = shifted_pair(5)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 160, 96)
+    with pytest.raises(InvalidInputError, match="needs a depth model, got a str"):
+        st.estimate_stereo_depth(left, right, calib, "model.npz", max_disparity=16,
+                                 check_rectification=False)
+    m = st.match(left, right, "sgbm", 0, 16)
+    for fuse in (st.fuse_plane, st.fuse_pointwise):
+        with pytest.raises(InvalidInputError, match=f"{fuse.__name__} needs a depth model"):
+            fuse(left, calib, m, None)
+
+
+def test_float_pair_outside_unit_range_is_refused():
+    left, right = shifted_pair(5)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 160, 96)
+    kw = dict(fusion="none", max_disparity=16, check_rectification=False)
+    with pytest.raises(InvalidInputError, match=r"left is a float image .*divide 8-bit data "
+                                                r"by 255 \(or pass it as uint8\)"):
+        st.estimate_stereo_depth(left * 255, right * 255, calib, **kw)
+    holed = right.copy()
+    holed[3, 4] = np.nan
+    with pytest.raises(InvalidInputError, match="right contains NaN"):
+        st.check_pair(left, holed)
+    # uint8, and floats a rounding error past 1, still work
+    as_u8 = (np.rint(left * 255).astype(np.uint8), np.rint(right * 255).astype(np.uint8))
+    a = st.estimate_stereo_depth(*as_u8, calib, **kw)
+    b = st.estimate_stereo_depth(as_u8[0] / 255 * (1 + 1e-6), as_u8[1] / 255, calib, **kw)
+    np.testing.assert_array_equal(a.disparity, b.disparity)
+
+
 # --------------------------------------------------------------------------- fusion terms
 
 def test_smooth_stereo_grid_fills_holes():

@@ -172,6 +172,14 @@ def test_invalid_input(image, kwargs, match):
         felzenszwalb(image, **kwargs)
 
 
+def test_make3d_levels_refuse_floats_outside_unit_range():
+    img = np.random.default_rng(8).random((30, 40, 3)) * 255   # felzenszwalb itself takes any floats
+    felzenszwalb(img, scale=5)
+    for fn in (segment_superpixels, boundary_properties, boundary_segmentations):
+        with pytest.raises(InvalidInputError, match="divide 8-bit data by 255"):
+            fn(img)
+
+
 def test_multi_min_size_length_checked():
     with pytest.raises(InvalidInputError, match="one per scale"):
         felzenszwalb_multi(np.zeros((5, 5)), [1.0, 2.0], min_size=[1, 2, 3])

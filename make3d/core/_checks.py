@@ -37,3 +37,117 @@ def check_shape(arr, shape, name):
             raise InvalidInputError(
                 f"{name} must have shape {tuple(shape)}, got {arr.shape}")
     return arr
+
+
+#: Slack on the [0, 1] range of float images, for rounding (a renderer's 1.0000001).
+UNIT_RANGE_TOL = 1e-3
+
+
+def check_image_values(image, name="image"):
+    """Check that a float image is finite and in [0, 1]; integer images pass as they are.
+
+    The one check of pixel values for every public function documented as
+    taking "float in [0, 1]" images: 0..255 floats (an 8-bit image converted
+    with ``astype(float)``) or a mean-removed image would otherwise run on
+    silently and give wrong results.  Values up to :data:`UNIT_RANGE_TOL`
+    outside the range are accepted, for rounding.
+
+    Parameters
+    ----------
+    image : array_like
+        Any shape; only floating-point dtypes are checked.
+    name : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    ndarray
+        ``np.asarray(image)``, unchanged.
+
+    Raises
+    ------
+    InvalidInputError
+        If a float image has NaN or infinite values, or values outside
+        ``[0, 1]`` (beyond the tolerance).
+
+    Examples
+    --------
+    >>> check_image_values(np.full((2, 2, 3), 200, np.uint8)).dtype
+    dtype('uint8')
+    >>> check_image_values(np.full((2, 2, 3), 200.0))
+    Traceback (most recent call last):
+    ...
+    make3d.errors.InvalidInputError: image is a float image with values in [200, 200], but float images must be in [0, 1]; divide 8-bit data by 255 (or pass it as uint8) and rescale other data to [0, 1]
+    """
+    arr = np.asarray(image)
+    if arr.dtype.kind != "f" or arr.size == 0:
+        return arr
+    lo, hi = float(arr.min()), float(arr.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InvalidInputError(
+            f"{name} contains NaN or infinite values; replace them (e.g. np.nan_to_num) first")
+    if lo < -UNIT_RANGE_TOL or hi > 1.0 + UNIT_RANGE_TOL:
+        raise InvalidInputError(
+            f"{name} is a float image with values in [{lo:.4g}, {hi:.4g}], but float images "
+            f"must be in [0, 1]; divide 8-bit data by 255 (or pass it as uint8) and rescale "
+            f"other data to [0, 1]")
+    return arr
+
+
+def check_options(fn, options, name, *, exclude=()):
+    """Check that the keys of ``options`` are keywords ``fn`` accepts.
+
+    Parameters
+    ----------
+    fn : callable
+        The function the options are passed to.
+    options : mapping
+        Keyword arguments meant for ``fn``.
+    name : str
+        How the message calls the options, e.g. ``"matcher_options"``.
+    exclude : iterable of str, optional
+        Keywords of ``fn`` the caller sets itself, so not allowed in ``options``.
+
+    Returns
+    -------
+    dict
+        ``dict(options)``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``options`` is not a mapping or has a key that ``fn`` does not take
+        (the message lists the accepted ones).
+
+    Examples
+    --------
+    >>> def f(a, *, b=1, c=2):
+    ...     pass
+    >>> check_options(f, {"b": 3}, "options", exclude=("a",))
+    {'b': 3}
+    >>> check_options(f, {"d": 3}, "options", exclude=("a",))
+    Traceback (most recent call last):
+    ...
+    make3d.errors.InvalidInputError: unknown options 'd' for f(); it accepts 'b', 'c'
+    """
+    import inspect
+
+    try:
+        options = dict(options or {})
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be a dict of keyword arguments, "
+                                f"got {options!r}") from None
+    params = inspect.signature(fn).parameters.values()
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return options
+    accepted = [p.name for p in params
+                if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+                and p.name not in set(exclude)]
+    unknown = [k for k in options if k not in accepted]
+    if unknown:
+        fname = getattr(fn, "__name__", "the function")
+        takes = ", ".join(repr(a) for a in accepted) if accepted else "no options"
+        raise InvalidInputError(
+            f"unknown {name} {', '.join(repr(str(k)) for k in unknown)} for {fname}(); "
+            f"it accepts {takes}")
+    return options

@@ -24,10 +24,11 @@ import time
 import cv2
 import numpy as np
 
+from make3d.core._checks import check_image_values
 from make3d.core.camera import CameraIntrinsics, depth_from_planes, pixel_rays
 from make3d.core.imageops import working_copy
 from make3d.core.learning import interpolate_bands, sigmoid, standardise
-from make3d.core.model import DEFAULT_SETTINGS
+from make3d.core.model import DEFAULT_SETTINGS, check_model
 from make3d.errors import InvalidInputError, ModelError
 
 log = logging.getLogger(__name__)
@@ -131,6 +132,7 @@ def _check_image(image):
     if min(image.shape[:2]) < 16:
         raise InvalidInputError(
             f"image is {image.shape[1]}x{image.shape[0]} pixels; make3d needs at least 16 on a side")
+    check_image_values(image, "image")
     if image.dtype.kind in "ui":
         image = image.astype(np.float32) / np.iinfo(image.dtype).max
     return np.ascontiguousarray(image, dtype=np.float32)
@@ -152,6 +154,12 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
     Returns
     -------
     SceneData
+
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3), is smaller than 16 pixels on a side,
+        or is a float image with values outside [0, 1] (or NaN).
     """
     from make3d.core.features import boundary_features, superpixel_features
     from make3d.core.filters import filter_bank
@@ -214,10 +222,16 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     mrf : make3d.core.mrf_plane.PlaneMRF
     y : ndarray of shape (M,)
         y_ij of the graph's edges.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``model`` is not a :class:`~make3d.core.model.DepthModel` or a
+        term is unknown.
     """
     from make3d.core.mrf_plane import PlaneMRF
 
-    s = model.settings
+    s = check_model(model, "build_plane_mrf").settings
     terms = set(terms)
     unknown = terms - set(TERMS)
     if unknown:
@@ -285,7 +299,7 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
     return mrf, y
 
 
-def check_method(model, method, name="the model"):
+def check_method(model, method, name="the model", *, option="--method"):
     """Check that ``model`` has the parts that ``method`` needs, before any photo.
 
     Parameters
@@ -294,15 +308,20 @@ def check_method(model, method, name="the model"):
     method : {"plane", "point-gaussian", "point-laplacian"}
     name : str, optional
         How messages call the model, e.g. ``"model m.npz"``.
+    option : str, optional
+        How messages call the choice of method, e.g. ``"--fusion"`` for
+        ``make3d stereo``.
 
     Raises
     ------
     InvalidInputError
-        If ``method`` is unknown, or is point-wise and the model has no point-wise
+        If ``model`` is not a :class:`~make3d.core.model.DepthModel`, or
+        ``method`` is unknown, or is point-wise and the model has no point-wise
         MRF or not that kind of one (the message says which methods it has).
     ModelError
         If the model's point-wise arrays are corrupt.
     """
+    check_model(model, "check_method")
     if method not in METHODS:
         raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
     if method == "plane":
@@ -310,8 +329,8 @@ def check_method(model, method, name="the model"):
     kind = method.split("-", 1)[1]
     if model.pointwise is None:
         raise InvalidInputError(
-            f"{name} has no point-wise MRF, so --method {method} cannot run; use "
-            f"--method plane, or a model trained without --no-pointwise")
+            f"{name} has no point-wise MRF, so {option} {method} cannot run; use "
+            f"{option} plane, or a model trained without --no-pointwise")
     from make3d.core.pointwise import PointwiseModel
 
     try:
@@ -320,8 +339,8 @@ def check_method(model, method, name="the model"):
         raise ModelError(f"{name}: {exc}") from None
     if kind not in kinds:
         have = ", ".join(["plane"] + [f"point-{k}" for k in kinds])
-        raise InvalidInputError(f"{name} has no point-wise {kind} MRF, so --method "
-                                f"{method} cannot run; it has --method {have}")
+        raise InvalidInputError(f"{name} has no point-wise {kind} MRF, so {option} "
+                                f"{method} cannot run; it has {option} {have}")
 
 
 def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", terms=TERMS,
@@ -331,7 +350,7 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     Parameters
     ----------
     image : ndarray of shape (H, W, 3)
-        RGB photo, float in [0, 1].
+        RGB photo, float in [0, 1] (integer images are scaled by their dtype's max).
     intrinsics : CameraIntrinsics
         Of ``image`` (see :func:`make3d.io.images.read_image` for EXIF focal lengths).
     model : DepthModel
@@ -353,7 +372,9 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     ------
     InvalidInputError
         If the image is not (H, W, 3) or smaller than 16 pixels on a side, or
-        the method needs parts the model lacks.
+        is a float image with values outside [0, 1] (or NaN), if ``model`` is
+        not a :class:`~make3d.core.model.DepthModel`, or the method needs
+        parts the model lacks.
     SolverError
         If the MAP solve fails (with the solver's status).
 
@@ -365,6 +386,7 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     """
     if method not in METHODS:
         raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
+    check_model(model, "estimate_depth")
     image = _check_image(image)
     H, W = image.shape[:2]
     if (intrinsics.width, intrinsics.height) != (W, H):

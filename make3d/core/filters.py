@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 from skimage.util import img_as_float32
 
-from make3d.core._checks import check_shape
+from make3d.core._checks import check_image_values, check_shape
 from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -115,11 +115,8 @@ def _as_rgb_float(image, name="image"):
         raise InvalidInputError(
             f"{name} must be an integer or float RGB image, got dtype {image.dtype}; "
             f"convert it with skimage.util.img_as_float32")
-    img = img_as_float32(image)
-    if np.issubdtype(image.dtype, np.floating) and not np.isfinite(img).all():
-        raise InvalidInputError(
-            f"{name} contains NaN or infinite values; replace them (e.g. np.nan_to_num) first")
-    return img
+    check_image_values(image, name)
+    return img_as_float32(image)
 
 
 def rgb_to_ycbcr(image):
@@ -140,7 +137,8 @@ def rgb_to_ycbcr(image):
     Raises
     ------
     InvalidInputError
-        If the shape is not (H, W, 3), the dtype is not numeric, or a float image has NaNs.
+        If the shape is not (H, W, 3), the dtype is not numeric, or a float image has
+        NaNs or values outside [0, 1].
 
     Examples
     --------

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from make3d.core._checks import check_shape
+from make3d.core._checks import check_image_values, check_shape
 from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -78,9 +78,7 @@ def _luma_u8(image):
         img = np.ascontiguousarray(image)
         return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
     if np.issubdtype(image.dtype, np.floating):
-        img = np.ascontiguousarray(image, dtype=np.float32)
-        if not np.isfinite(img).all():
-            raise InvalidInputError("image contains NaN or infinite values; replace them first")
+        img = np.ascontiguousarray(check_image_values(image, "image"), dtype=np.float32)
     else:
         img = (image.astype(np.float64) / np.iinfo(image.dtype).max).astype(np.float32)
     if img.ndim == 3:
@@ -185,7 +183,8 @@ def straight_lines(image, *, min_length_px=None):
     Raises
     ------
     InvalidInputError
-        If the image has another shape or dtype, NaNs, or ``min_length_px <= 0``.
+        If the image has another shape or dtype, NaNs or (float) values outside
+        [0, 1], or ``min_length_px <= 0``.
 
     Notes
     -----

@@ -62,6 +62,7 @@ import math
 
 import numpy as np
 
+from make3d.core._checks import check_image_values, check_options
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
@@ -657,12 +658,19 @@ def sample_colors(image, uv):
     Returns
     -------
     ndarray of shape (N, 3), uint8
+
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3), or is a float image with values
+        outside [0, 1] (or NaN).
     """
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3:
         raise InvalidInputError(f"image must be (H, W, 3) RGB, got {img.shape=}")
     if img.dtype != np.uint8:
-        img = (np.clip(np.nan_to_num(img.astype(np.float32)), 0, 1) * 255 + 0.5).astype(np.uint8)
+        img = check_image_values(img, "image").astype(np.float32)
+        img = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     H, W = img.shape[:2]
     if len(uv) == 0:
@@ -773,12 +781,19 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
         grid; ``"auto"`` takes quadric decimation when it is installed.
     **kwargs
         Passed to :func:`mesh_from_planes` (``occlusion_gap``, the MRF's
-        ``edges`` and ``y``, ``occlusion_y``, ...; ``step`` is not allowed
-        with ``max_faces``).
+        ``edges`` and ``y``, ``occlusion_y``, ...; ``step`` and ``max_cells``
+        are not allowed with ``max_faces``).
 
     Returns
     -------
     SceneMesh
+
+    Raises
+    ------
+    InvalidInputError
+        If ``simplify`` or ``max_faces`` is bad, a keyword is not one of
+        :func:`mesh_from_planes`, ``step`` or ``max_cells`` comes with
+        ``max_faces``, and as :func:`mesh_from_planes`.
 
     Examples
     --------
@@ -791,14 +806,17 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
     if simplify not in ("auto", "quadric", "grid"):
         raise InvalidInputError(f"simplify must be 'auto', 'quadric' or 'grid', got "
                                 f"{simplify!r}")
+    kwargs = check_options(mesh_from_planes, kwargs, "keyword arguments",
+                           exclude=("labels", "alpha", "intrinsics"))
     if max_faces is None:
         return mesh_from_planes(labels, alpha, intrinsics, **kwargs)
     max_faces = int(max_faces)
     if max_faces < 2:
         raise InvalidInputError(f"max_faces must be at least 2, got {max_faces}")
-    if kwargs.get("step") is not None:
-        raise InvalidInputError("give either step or max_faces, not both")
-    kwargs.pop("step", None)
+    for key in ("step", "max_cells"):
+        if kwargs.get(key) is not None:
+            raise InvalidInputError(f"give either {key} or max_faces, not both")
+        kwargs.pop(key, None)
     auto = simplify == "auto"
     if auto:
         simplify = "quadric" if _fast_simplification() is not None else "grid"

@@ -155,3 +155,38 @@ class DepthModel:
     def n_features(self):
         """Feature dimension D."""
         return self.feat_mean.shape[0]
+
+
+def check_model(model, caller):
+    """Check that ``model`` is a :class:`DepthModel`, before it is used.
+
+    Parameters
+    ----------
+    model : object
+        What the caller was given as its model.
+    caller : str
+        The function that needs it, for the message (``"estimate_depth"``).
+
+    Returns
+    -------
+    DepthModel
+        ``model``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``model`` is None or not a :class:`DepthModel`.
+
+    Examples
+    --------
+    >>> check_model(None, "estimate_depth")
+    Traceback (most recent call last):
+    ...
+    make3d.errors.InvalidInputError: estimate_depth needs a depth model, got None; pass make3d.io.models.load_model() (the shipped one) or load_model(path) of a trained one
+    """
+    if not isinstance(model, DepthModel):
+        got = "None" if model is None else f"a {type(model).__name__}"
+        raise InvalidInputError(
+            f"{caller} needs a depth model, got {got}; pass make3d.io.models.load_model() "
+            f"(the shipped one) or load_model(path) of a trained one")
+    return model

@@ -72,7 +72,9 @@ import cv2
 from numba import njit
 import numpy as np
 
+from make3d.core._checks import check_image_values, check_options
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
+from make3d.core.model import check_model
 from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -337,12 +339,16 @@ def log_depth_sigma(disparity, calib, sigma_g=SIGMA_G):
 # --------------------------------------------------------------------------- input checks
 
 def to_gray(image, name="image"):
-    """(H, W) float32 grey levels in [0, 255] of an RGB or grey image (any dtype).
+    """(H, W) float32 grey levels in [0, 255] of an RGB or grey image.
+
+    Integer images are scaled by their dtype's maximum, floats must be in
+    [0, 1].
 
     Raises
     ------
     InvalidInputError
-        If the array is not (H, W) or (H, W, 3), or is smaller than 16 px a side.
+        If the array is not (H, W) or (H, W, 3), is smaller than 16 px a side,
+        or is a float image with values outside [0, 1] (or NaN).
     """
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] == 1:
@@ -355,7 +361,7 @@ def to_gray(image, name="image"):
     if a.dtype.kind in "ui":
         a = a.astype(np.float32) * np.float32(255.0 / np.iinfo(a.dtype).max)
     elif a.dtype.kind == "f":
-        a = np.nan_to_num(a.astype(np.float32), nan=0.0) * np.float32(255.0)
+        a = check_image_values(a, name).astype(np.float32) * np.float32(255.0)
     elif a.dtype == bool:
         a = a.astype(np.float32) * np.float32(255.0)
     else:
@@ -375,7 +381,8 @@ def check_pair(left, right):
     Raises
     ------
     InvalidInputError
-        If the images differ in size or are not images.
+        If the images differ in size or are not images (float images must be
+        in [0, 1]).
     """
     L = np.asarray(left)
     R = np.asarray(right)
@@ -855,6 +862,8 @@ def opencv_sgbm(min_disparity, num_disparities, block=5, uniqueness=10,
 
 
 _MATCHERS = {"sad": match_sad, "sgbm": match_sgbm}
+#: Arguments of the matchers that :func:`match` sets itself.
+_MATCH_ARGS = ("left", "right", "min_disparity", "num_disparities")
 
 
 def match(left, right, backend="sgbm", min_disparity=0, num_disparities=64, **options):
@@ -863,10 +872,13 @@ def match(left, right, backend="sgbm", min_disparity=0, num_disparities=64, **op
     Raises
     ------
     InvalidInputError
-        For an unknown backend, and as the backend's function.
+        For an unknown backend or an option the backend's function does not
+        take, and as the backend's function.
     """
     if backend not in _MATCHERS:
         raise InvalidInputError(f"unknown stereo backend {backend!r}; choose from {BACKENDS}")
+    options = check_options(_MATCHERS[backend], options, f"{backend} matcher options",
+                            exclude=_MATCH_ARGS)
     return _MATCHERS[backend](left, right, min_disparity, num_disparities, **options)
 
 
@@ -1259,13 +1271,22 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     Returns
     -------
     StereoResult
+
+    Raises
+    ------
+    InvalidInputError
+        If ``model`` is not a :class:`~make3d.core.model.DepthModel`, or
+        (without ``scene``) the image is not (H, W, 3), integer or float in
+        [0, 1].
+    SolverError
+        If the MAP solve fails.
     """
     from make3d.core.depth import (analyse_image, build_plane_mrf, planes_to_depth,
                                    upsample_labels)
     from make3d.core.mrf_plane import PlaneMRF, solve_plane_mrf
 
     intr = calib.intrinsics
-    s = dict(model.settings)
+    s = dict(check_model(model, "fuse_plane").settings)
     s.update(fusion_settings(image.shape[1], image.shape[0]) if settings is None else settings)
     if scene is None:
         scene = analyse_image(image, intr, s, callback=callback)
@@ -1659,13 +1680,14 @@ def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None
     Raises
     ------
     InvalidInputError
-        If the model has no point-wise MRF.
+        If ``model`` is not a :class:`~make3d.core.model.DepthModel` or has
+        no point-wise MRF.
     """
     from make3d.core.filters import filter_bank
     from make3d.core.imageops import working_copy
     from make3d.core.pointwise import PointwiseModel, pointwise_depth_map, pointwise_features
 
-    if model.pointwise is None:
+    if check_model(model, "fuse_pointwise").pointwise is None:
         raise InvalidInputError("this model has no point-wise MRF; train one with "
                                 "`make3d train` or use --fusion plane")
     pm = PointwiseModel.from_arrays(model.pointwise)
@@ -1705,6 +1727,12 @@ def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None
                         sigma=sigma, source=source, stereo=match_, calib=calib,
                         intrinsics=intr, method=f"{match_.backend}+point-laplacian",
                         mono_scale=float(np.exp(offset)), timings=timings)
+
+
+#: Arguments of :func:`fuse_plane` / :func:`fuse_pointwise` that
+#: :func:`estimate_stereo_depth` sets itself (not allowed in ``fusion_options``).
+_FUSE_ARGS = ("image", "calib", "match_", "model", "sigma_g", "keep_px", "solver", "settings",
+              "scene", "mono_mrf", "callback")
 
 
 def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fusion="plane",
@@ -1769,9 +1797,11 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     Raises
     ------
     InvalidInputError
-        If the images differ in size, the calibration is for another size,
-        the pair is not rectified, the disparity range is wrong, an option
-        is unknown, or a fusion needs a model and none is given.
+        If the images differ in size or are float images with values
+        outside [0, 1], the calibration is for another size, the pair is not
+        rectified, the disparity range is wrong, an option (or a key of
+        ``matcher_options`` / ``fusion_options``) is unknown, or a fusion
+        needs a model and none is given.
     SolverError
         If the MRF solve fails.
 
@@ -1798,6 +1828,20 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     if fusion != "none" and model is None:
         raise InvalidInputError(f"fusion {fusion!r} needs a monocular model; pass "
                                 f"make3d.io.models.load_model() or use fusion='none'")
+    if fusion != "none":
+        check_model(model, "estimate_stereo_depth")
+    matcher_options = check_options(_MATCHERS[backend], matcher_options, "matcher_options",
+                                    exclude=_MATCH_ARGS)
+    if fusion == "none":
+        if fusion_options:
+            raise InvalidInputError(
+                f"unknown fusion_options {', '.join(repr(str(k)) for k in fusion_options)} "
+                f"for fusion='none', which takes no options; drop them or choose a fusion")
+        fusion_options = {}
+    else:
+        fuse = fuse_plane if fusion == "plane" else fuse_pointwise
+        fusion_options = check_options(fuse, fusion_options, "fusion_options",
+                                       exclude=_FUSE_ARGS)
     from threadpoolctl import threadpool_limits
 
     # One BLAS thread (as make3d.core.learning's fits): the matching thread has the other
@@ -1806,8 +1850,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     with threadpool_limits(1):
         return _stereo_depth(left, right, calib, model, backend, fusion, min_disparity,
                              max_disparity, sigma_g, keep_px, check_rectification, solver,
-                             settings, matcher_options or {}, fusion_options or {}, parallel,
-                             callback)
+                             settings, matcher_options, fusion_options, parallel, callback)
 
 
 def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max_disparity,
@@ -1898,7 +1941,8 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                 res.timings.pop(k, None)
     else:
         res = fuse_pointwise(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
-                             solver=solver, settings=settings, callback=callback)
+                             solver=solver, settings=settings, callback=callback,
+                             **fusion_options)
     res.rectification = info
     res.timings = {**timings, **res.timings}
     return res

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from make3d.core import _felzenszwalb as _fh
-from make3d.core._checks import check_shape
+from make3d.core._checks import check_image_values, check_shape
 from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -311,6 +311,12 @@ def segment_superpixels(image, *, scales=(0.8, 1.6, 5.0), k=40.0, sigma=0.5, min
         One label map per entry of ``scales`` (fine, medium, coarse by
         default), each ``0..K-1``.
 
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3) or is a float image with values outside
+        [0, 1] (or NaN), or a parameter is out of range.
+
     Notes
     -----
     The defaults are tuned for a 640 x 480 working copy: on
@@ -321,7 +327,7 @@ def segment_superpixels(image, *, scales=(0.8, 1.6, 5.0), k=40.0, sigma=0.5, min
     ``H x W`` pixels, ``min_size = 30 * H * W / (640 * 480)`` keeps the
     number of superpixels about the same.
     """
-    image = check_shape(image, ("H", "W", 3), "image")
+    image = check_image_values(check_shape(image, ("H", "W", 3), "image"), "image")
     k = _check_nonneg(k, "k")
     scales = np.atleast_1d(np.asarray(scales, dtype=np.float64))
     return felzenszwalb_multi(image, k * scales, sigma=sigma, min_size=min_size)
@@ -368,8 +374,14 @@ def boundary_properties(image):
     -------
     properties : list of 7 ndarray of shape (H, W, C), float32
         In the order of :data:`PROPERTY_NAMES`.
+
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3), or is a float image with values
+        outside [0, 1] (or NaN).
     """
-    check_shape(image, ("H", "W", 3), "image")
+    check_image_values(check_shape(image, ("H", "W", 3), "image"), "image")
     rgb = _as_float_hwc(image)
     r, g, b = rgb[:, :, 0], rgb[:, :, 1], rgb[:, :, 2]
     y = np.float32(0.299) * r + np.float32(0.587) * g + np.float32(0.114) * b
@@ -459,9 +471,10 @@ def boundary_segmentations(image, properties=None, *, scales=(4.0, 16.0), downsa
     Raises
     ------
     InvalidInputError
-        For a wrongly shaped image or property, or out-of-range parameters.
+        For a wrongly shaped image or property, a float image with values
+        outside [0, 1] (or NaN), or out-of-range parameters.
     """
-    check_shape(image, ("H", "W", 3), "image")
+    check_image_values(check_shape(image, ("H", "W", 3), "image"), "image")
     H, W = np.shape(image)[:2]
     try:
         downsample = float(downsample)

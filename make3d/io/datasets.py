@@ -77,6 +77,7 @@ import re
 
 import numpy as np
 
+from make3d.core._checks import check_image_values
 from make3d.core.camera import CameraIntrinsics, scale_intrinsics
 from make3d.errors import FormatError, InvalidInputError
 from make3d.io._npy import load_numpy
@@ -1469,9 +1470,7 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None, extra
     if img.dtype == np.uint8:
         img8 = img
     elif np.issubdtype(img.dtype, np.floating):
-        if not (np.isfinite(img).all() and img.min() >= 0 and img.max() <= 1):
-            raise InvalidInputError("float image values must be finite and in [0, 1]; "
-                                    "clip or rescale the render")
+        img = np.clip(check_image_values(img, "image"), 0.0, 1.0)
         img8 = np.rint(img * 255.0).astype(np.uint8)
     else:
         raise InvalidInputError(f"image must be uint8 or float in [0, 1], got {img.dtype}")

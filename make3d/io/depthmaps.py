@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 import make3d
+from make3d.core._checks import check_image_values
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import FormatError, InvalidInputError
 from make3d.io._npy import load_error_reason, load_numpy
@@ -289,7 +290,7 @@ def _to_u8_rgb(image):
     if arr.dtype == np.uint8:
         return arr
     if np.issubdtype(arr.dtype, np.floating):
-        a = np.nan_to_num(arr.astype(np.float32), nan=0.0)
+        a = check_image_values(arr, "image").astype(np.float32)
         return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     raise InvalidInputError(f"image must be float in [0, 1] or uint8, got {arr.dtype=}")
 
@@ -388,7 +389,8 @@ def write_preview(path, image, depth, *, vmin=None, vmax=None):
     Raises
     ------
     InvalidInputError
-        For wrong shapes, dtypes or limits, or a path not ending in ``.png``.
+        For wrong shapes, dtypes or limits, a float photo with values outside
+        [0, 1], or a path not ending in ``.png``.
     FormatError
         If the file cannot be written.
     """

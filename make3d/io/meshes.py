@@ -44,6 +44,7 @@ import struct
 import numpy as np
 
 import make3d
+from make3d.core._checks import check_image_values
 from make3d.core.mesh import PointCloud, SceneMesh, sample_colors, to_y_up
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
@@ -128,7 +129,7 @@ def _to_u8(image):
     if img.dtype == np.uint8:
         return np.ascontiguousarray(img)
     if np.issubdtype(img.dtype, np.floating):
-        a = np.nan_to_num(img.astype(np.float32), nan=0.0)
+        a = check_image_values(img, "texture").astype(np.float32)
         return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     raise InvalidInputError(f"texture must be float in [0, 1] or uint8, got {img.dtype}")
 
@@ -147,6 +148,12 @@ def encode_texture(image, max_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY):
     Returns
     -------
     bytes
+
+    Raises
+    ------
+    InvalidInputError
+        If the image is not (H, W, 3) uint8 or float in [0, 1], or
+        ``max_size`` is below 16.
     """
     import cv2
     from PIL import Image
@@ -370,7 +377,8 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     Raises
     ------
     InvalidInputError
-        For an unknown extension or an empty mesh.
+        For an unknown extension, an empty mesh, or a texture that is not
+        (H, W, 3) uint8 or float in [0, 1].
     FormatError
         If a file cannot be written (nothing is left behind).
     DependencyNotInstalled
@@ -395,7 +403,8 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     if fmt == "ply":
         trimesh = _trimesh()
         tm = trimesh.Trimesh(vertices=to_y_up(mesh.vertices), faces=mesh.faces,
-                             vertex_colors=sample_colors(texture, mesh.uv), process=False)
+                             vertex_colors=sample_colors(_to_u8(texture), mesh.uv),
+                             process=False)
         data = trimesh.exchange.ply.export_ply(tm, encoding="binary", include_attributes=False)
         return _write_files({paths[0]: data})
     jpeg = encode_texture(texture, texture_size, quality)

@@ -100,10 +100,15 @@ def load_model(path=None):
     Raises
     ------
     ModelError
-        If the file is missing, not a make3d model, of another version, or corrupt.
+        If the file is missing or is a folder, is not a make3d model, is of
+        another version, or is corrupt.
     """
     path = default_model_path() if path is None else Path(path)
     fix = "retrain it with `make3d train` or omit --model to use the shipped one"
+    if path.is_dir():
+        raise ModelError(f"model {path} is a folder, not a model file; give the path of a "
+                         f"model .npz file (as `make3d train` writes), or omit --model to "
+                         f"use the shipped one")
     if not path.is_file():
         raise ModelError(f"model {path} does not exist; {fix}")
     try:

@@ -21,6 +21,7 @@ import tempfile
 
 import numpy as np
 
+from make3d.core._checks import check_image_values
 from make3d.core.camera import scale_intrinsics
 from make3d.core.imageops import fit_size
 from make3d.errors import InvalidInputError
@@ -134,8 +135,8 @@ class MeshView:
         if img.ndim != 3 or img.shape[2] != 3:
             raise InvalidInputError(f"texture must be an (H, W, 3) RGB image, got {img.shape}")
         if img.dtype != np.uint8:
-            img = (np.clip(np.nan_to_num(img.astype(np.float32)), 0, 1) * 255 + 0.5
-                   ).astype(np.uint8)
+            img = check_image_values(img, "texture").astype(np.float32)
+            img = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
         H, W = img.shape[:2]
         w, h = fit_size(W, H, texture_size, texture_size)
         if (w, h) != (W, H):
