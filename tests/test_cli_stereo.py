@@ -323,3 +323,17 @@ def test_readme_says_which_files_stereo_writes():
     para = readme[readme.index("`make3d stereo` writes"):].split("\n\n")[0]
     assert "same four files" not in para
     assert "`NAME.planes.npz` only with the default `--fusion plane`" in " ".join(para.split())
+
+
+def test_fusion_needing_a_pointwise_model_names_the_fusion_option(runner, pair, tmp_path):
+    from make3d.io.models import load_model, save_model
+
+    left, right, calib = pair
+    m = load_model()
+    m.pointwise = None
+    save_model(tmp_path / "plane-only.npz", m)
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--model",
+                            str(tmp_path / "plane-only.npz"), "--fusion", "point-laplacian",
+                            "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "--fusion point-laplacian" in r.stderr
+    assert "--method" not in r.stderr and not (tmp_path / "o").exists()

@@ -90,7 +90,7 @@ def warn(message):
     click.echo(f"make3d: warning: {message}", err=True)
 
 
-def load_model_or_exit(path, method=None):
+def load_model_or_exit(path, method=None, option="--method"):
     """Load a model, or exit with one line on stderr.
 
     Parameters
@@ -100,6 +100,8 @@ def load_model_or_exit(path, method=None):
     method : str, optional
         ``--method``: also check that the model has what it needs
         (:func:`make3d.core.depth.check_method`).
+    option : str, optional
+        The option the messages name (``make3d stereo``: ``--fusion``).
 
     Returns
     -------
@@ -115,7 +117,8 @@ def load_model_or_exit(path, method=None):
     try:
         model = load_model(path)
         if method is not None:
-            check_method(model, method, "the shipped model" if path is None else f"model {path}")
+            check_method(model, method, "the shipped model" if path is None else f"model {path}",
+                         option=option)
         return model
     except InvalidInputError as exc:
         fail(str(exc))

@@ -229,8 +229,8 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
             sys.exit(1)
     prepare_out_dir(out_dir)
     model = load_model_or_exit(
-        model_path, "point-laplacian" if fusion == "point-laplacian" else None) \
-        if fusion != "none" else None
+        model_path, "point-laplacian" if fusion == "point-laplacian" else None,
+        option="--fusion") if fusion != "none" else None
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
     try:
         r = run_pair(left, right, model, calib_path=calib_path, focal_px=focal_px,
