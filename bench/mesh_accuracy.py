@@ -19,6 +19,9 @@ y_ij < OCCLUSION_Y and the gap exceeds OCCLUSION_Y_GAP), then against the true z
   (the MRF's y_ij ignored); ``span@join`` -- with every neighbour joined (no occlusion
   handling), to show what is avoided.  ``open`` -- boundary node pairs left open (``y open``:
   of them, opened by the MRF's y_ij alone).
+* ``seams`` -- open boundary edges of the mesh (``make3d.core.mesh.open_seams``);
+  ``cracks`` -- of them, those where the true surface is continuous (no true occlusion
+  within a grid step): what opening boundaries costs, against ``span``.
 * ``oracle m`` / ``oracle span`` -- mesh of planes fitted to the true depth on the same
   superpixels: the error of the mesh construction alone.
 
@@ -39,8 +42,8 @@ def evaluate_sample(sample, model, *, rng=0):
     from make3d.core.camera import range_to_z, scale_intrinsics
     from make3d.core.depth import estimate_depth
     from make3d.core.mesh import (OCCLUSION_GAP, OCCLUSION_Y, TrueSurface, build_mesh,
-                                  depth_points, planes_from_depth, sample_surface,
-                                  spanning_faces)
+                                  depth_points, open_seams, planes_from_depth,
+                                  sample_surface, spanning_faces)
 
     truth = np.asarray(sample.depth, dtype=np.float32)
     if sample.depth_kind == "range":
@@ -72,6 +75,7 @@ def evaluate_sample(sample, model, *, rng=0):
     scale = float(np.median(truth[valid] / est[valid]))
     d_scaled = surface.distances(pts * scale)
 
+    seams, at_occlusion = open_seams(mesh, truth)
     lab_o, alpha_o = planes_from_depth(res.labels, truth, res.work_intrinsics)
     oracle = build_mesh(lab_o, alpha_o, res.work_intrinsics, **kw)
     d_oracle = surface.distances(sample_surface(oracle, N_SAMPLES, rng=rng, weight="image"))
@@ -81,6 +85,7 @@ def evaluate_sample(sample, model, *, rng=0):
             "depth_median_m": float(np.median(d_depth)),
             "scale": scale, "mesh_scaled_median_m": float(np.median(d_scaled)),
             "spanning": int(spanning_faces(mesh, truth).sum()),
+            "seams": int(len(seams)), "cracks": int((~at_occlusion).sum()),
             "spanning_gap_only": int(spanning_faces(gap_only, truth).sum()),
             "open_nodes": int(mesh.stats["open_nodes"]),
             "y_open_nodes": int(mesh.stats["y_open_nodes"]),
@@ -121,7 +126,8 @@ def main(argv=None):
         print(f"make3d mesh vs exact depth: {ds.name}, {n} samples")
         print(f"{'sample':28} {'true m':>7} {'mesh m':>7} {'rel':>6} {'depth m':>8} "
               f"{'scale':>6} {'scaled m':>8} {'open':>6} {'y open':>6} {'span':>5} "
-              f"{'span@gap':>8} {'span@join':>9} {'oracle m':>8} {'o.span':>6}")
+              f"{'span@gap':>8} {'span@join':>9} {'seams':>6} {'cracks':>6} {'oracle m':>8} "
+              f"{'o.span':>6}")
     for i in range(n):
         r = evaluate_sample(ds[i], model)
         rows.append(r)
@@ -132,22 +138,23 @@ def main(argv=None):
                   f"{r['mesh_rel']:6.3f} {r['depth_median_m']:8.3f} {r['scale']:6.2f} "
                   f"{r['mesh_scaled_median_m']:8.3f} {r['open_nodes']:6d} "
                   f"{r['y_open_nodes']:6d} {r['spanning']:5d} {r['spanning_gap_only']:8d} "
-                  f"{r['spanning_joined']:9d} {r['oracle_median_m']:8.4f} "
-                  f"{r['oracle_spanning']:6d}")
+                  f"{r['spanning_joined']:9d} {r['seams']:6d} {r['cracks']:6d} "
+                  f"{r['oracle_median_m']:8.4f} {r['oracle_spanning']:6d}")
     if rows and not a.json:
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]
                if isinstance(rows[0][k], (int, float))}
         tot = {k: int(sum(r[k] for r in rows))
                for k in ("spanning", "spanning_gap_only", "spanning_joined", "oracle_spanning",
-                         "open_nodes", "y_open_nodes", "faces")}
+                         "open_nodes", "y_open_nodes", "faces", "seams", "cracks")}
         print(f"{'median (open, span: total)':28} {med['true_median_m']:7.2f} "
               f"{med['mesh_median_m']:7.3f} {med['mesh_rel']:6.3f} {med['depth_median_m']:8.3f} "
               f"{med['scale']:6.2f} {med['mesh_scaled_median_m']:8.3f} {tot['open_nodes']:6d} "
               f"{tot['y_open_nodes']:6d} {tot['spanning']:5d} {tot['spanning_gap_only']:8d} "
-              f"{tot['spanning_joined']:9d} {med['oracle_median_m']:8.4f} "
-              f"{tot['oracle_spanning']:6d}")
+              f"{tot['spanning_joined']:9d} {tot['seams']:6d} {tot['cracks']:6d} "
+              f"{med['oracle_median_m']:8.4f} {tot['oracle_spanning']:6d}")
         print(f"{tot['faces']} faces in all; {tot['spanning']} span a true occlusion "
-              f"({tot['spanning_gap_only']} with the gap test alone)")
+              f"({tot['spanning_gap_only']} with the gap test alone); {tot['seams']} open "
+              f"seam edges, {tot['cracks']} of them on a continuous true surface")
     return rows
 
 

@@ -7,9 +7,9 @@ from scipy.sparse.csgraph import connected_components
 
 from make3d.core.camera import CameraIntrinsics, depth_from_planes
 from make3d.core.mesh import (SceneMesh, build_mesh, grid_step, mesh_from_planes,
-                              occlusion_edges, planes_from_depth, point_cloud_from_planes,
-                              project_uv, sample_colors, sample_surface, simplify_mesh,
-                              spanning_faces, surface_distances, to_y_up)
+                              occlusion_edges, open_seams, planes_from_depth,
+                              point_cloud_from_planes, project_uv, sample_colors, sample_surface,
+                              simplify_mesh, spanning_faces, surface_distances, to_y_up)
 from make3d.errors import InvalidInputError
 
 
@@ -115,6 +115,22 @@ def test_occlusion_is_left_open_and_folds_are_joined():
     # vertices of the box stay on the box plane (z = 3 m) on both sides
     boxz = m.vertices[np.isclose(m.vertices[:, 2], 3.0), 2]
     assert len(boxz) > 0
+
+
+def test_open_seams_tell_occlusions_from_cracks():
+    k, z, lab, img, box = box_scene()
+    lab2, alpha = planes_from_depth(lab, z, k)
+    m = mesh_from_planes(lab2, alpha, k, step=2)
+    seams, at_occ = open_seams(m, z)
+    # the box's outline is open, and every seam is on it: no crack
+    assert len(seams) > 10 and at_occ.all()
+    # opening every boundary (gap 0) also opens the wall/ground fold: cracks
+    cut = mesh_from_planes(lab2, alpha, k, step=2, occlusion_gap=0.0)
+    seams0, at0 = open_seams(cut, z)
+    assert len(seams0) > len(seams) and (~at0).sum() > 10
+    # joining everything leaves no seam at all
+    sheet = mesh_from_planes(lab2, alpha, k, step=2, occlusion_gap=np.inf)
+    assert len(open_seams(sheet, z)[0]) == 0
 
 
 def test_occluded_pairs_force_a_boundary_open():

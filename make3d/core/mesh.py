@@ -69,7 +69,7 @@ from make3d.errors import DependencyNotInstalled, InvalidInputError
 __all__ = ["SKY_MODES", "OCCLUSION_GAP", "OCCLUSION_Y", "OCCLUSION_Y_GAP", "MAX_CELLS",
            "SceneMesh", "PointCloud", "grid_step", "mesh_from_planes", "point_cloud_from_planes",
            "project_uv", "sample_colors", "simplify_mesh", "build_mesh", "to_y_up",
-           "Y_UP_FROM_CV", "planes_from_depth", "occlusion_edges", "spanning_faces",
+           "Y_UP_FROM_CV", "planes_from_depth", "occlusion_edges", "spanning_faces", "open_seams",
            "sample_surface", "depth_points", "TrueSurface", "surface_distances"]
 
 log = logging.getLogger(__name__)
@@ -1027,6 +1027,87 @@ def spanning_faces(mesh, depth, *, jump=0.1, contrast=4.0):
         r_mesh = (vz.max(axis=1) - vz.min(axis=1)) / vz.min(axis=1)
     crosses = (edges[row_i, col_i] & fin).any(axis=1) & (r_true > jump)
     return crosses & (r_mesh >= 0.25 * r_true) & ~mesh.backdrop
+
+
+def open_seams(mesh, depth, *, jump=0.1, contrast=4.0, tolerance=None):
+    """Open boundaries of the mesh, and whether the true scene has an occlusion there.
+
+    A *seam* is a mesh edge used by one face whose image segment is also
+    the edge of another face (two sides of a boundary the mesh left open):
+    the image border and the outline of dropped sky are not seams.  A seam is
+    at a true occlusion when a pixel beside a true depth discontinuity
+    (:func:`occlusion_edges`) lies within ``tolerance`` pixels of its ends or
+    middle; the others are *cracks*, openings in a surface that is continuous
+    in the true scene (the cost of opening boundaries, against the rubber
+    sheets of :func:`spanning_faces`).
+
+    Parameters
+    ----------
+    mesh : SceneMesh
+    depth : ndarray of shape (H, W)
+        True z-depth, metres, NaN unknown, covering the mesh's field of view.
+    jump, contrast : float
+        As in :func:`occlusion_edges`.
+    tolerance : float, optional
+        Pixels of the depth map; default the mesh's grid step in those pixels
+        (at least 1), since seams lie on the vertex grid.
+
+    Returns
+    -------
+    seams : ndarray of shape (S, 2), int64
+        Vertex pairs, one edge per seam (of its two coinciding edges, the first).
+    at_occlusion : ndarray of shape (S,), bool
+
+    Examples
+    --------
+    >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
+    >>> lab = np.zeros((6, 8), np.int32); lab[:, 4:] = 1
+    >>> z = np.full((6, 8), 2.0); z[:, 4:] = 4.0
+    >>> m = mesh_from_planes(lab, [[0, 0, 0.5], [0, 0, 0.25]], k, step=2)
+    >>> seams, at_occ = open_seams(m, z)
+    >>> len(seams), bool(at_occ.all())
+    (3, True)
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    if z.ndim != 2:
+        raise InvalidInputError(f"depth must be (H, W), got {z.shape=}")
+    H, W = z.shape
+    f = mesh.faces
+    if not len(f):
+        return np.zeros((0, 2), np.int64), np.zeros(0, bool)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    ue, count = np.unique(e, axis=0, return_counts=True)
+    border = ue[count == 1]
+    # an edge's image segment, as integer keys of its two end points (UVs are exact
+    # multiples of 1/w, 1/h: the vertices sit on pixel corners)
+    ends = np.rint(mesh.uv[border] * [W, H]).astype(np.int64)            # (B, 2, 2)
+    key = ends[..., 0] * (H + 1) + ends[..., 1]                          # (B, 2)
+    key = np.sort(key, axis=1)
+    _, first, inv, n_same = np.unique(key, axis=0, return_index=True, return_inverse=True,
+                                      return_counts=True)
+    inv = inv.ravel()
+    seam = (n_same[inv] >= 2) & (np.arange(len(border)) == first[inv])
+    seams = border[seam]
+    if tolerance is None:
+        step = mesh.step if mesh.step else 1
+        tolerance = max(1.0, step * W / max(mesh.intrinsics.width, 1))
+    r = int(math.ceil(tolerance))
+    occ = occlusion_edges(z, jump=jump, contrast=contrast).astype(np.uint8)
+    if r > 0:
+        import cv2
+
+        occ = cv2.dilate(occ, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    uv = mesh.uv[seams]                                                  # (S, 2, 2)
+    pts = np.concatenate([uv, uv.mean(axis=1, keepdims=True)], axis=1)   # ends and middle
+    at = np.zeros(len(seams), bool)
+    # the four pixels around each point (points lie on pixel corners)
+    for dr in (0, 1):
+        for dc in (0, 1):
+            col = np.clip(np.floor(pts[..., 0] * W - 0.5 + dc), 0, W - 1).astype(np.int64)
+            row = np.clip(np.floor((1.0 - pts[..., 1]) * H - 0.5 + dr), 0, H - 1).astype(
+                np.int64)
+            at |= occ[row, col].astype(bool).any(axis=1)
+    return seams.astype(np.int64), at
 
 
 def sample_surface(mesh, n, *, rng=None, backdrop=False, weight="area"):
