@@ -379,7 +379,7 @@ def test_train_auto_penalty_chooses_by_scene_cv_and_records_it(runner, synth_dir
     assert "--shared-penalty auto --band-penalty 1 --penalty-folds 2" in cmd
 
 
-@pytest.mark.parametrize("value", ["-1", "lots", "nan"])
+@pytest.mark.parametrize("value", ["-1", "lots", "nan", "inf", "1e400"])
 def test_train_bad_penalty_is_a_usage_error(runner, synth_dir, tmp_path, value):
     out = tmp_path / "m.npz"
     r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), "--no-pointwise",
@@ -425,12 +425,21 @@ def test_train_auto_pointwise_ridge_and_smoothness_by_scene_cv_and_records_them(
             in model.meta["command"])
 
 
+@pytest.mark.parametrize("value", ["-3", "inf"])
 @pytest.mark.parametrize("flag", ["--pointwise-ridge", "--pointwise-smoothness"])
-def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path, flag):
+def test_train_bad_pointwise_ridge_is_a_usage_error(runner, synth_dir, tmp_path, flag, value):
     out = tmp_path / "m.npz"
-    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), flag, "-3"])
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), flag, value])
     assert r.exit_code == 2
     assert flag in r.output and not out.exists()
+
+
+def test_library_refuses_an_infinite_penalty(synth_dir):
+    from make3d.core.training import train_depth_model
+    from make3d.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="band_penalty must be a finite"):
+        train_depth_model([], band_penalty=float("inf"))
 
 
 def strict_json(line):
@@ -506,7 +515,27 @@ def test_eval_json_is_valid_when_every_image_fails(runner, tmp_path):
     assert r.exit_code == 1
     summary = strict_json(r.stdout.strip())["summary"]
     assert summary["images"] == 0 and summary["rel"] is None
-    assert len(r.stderr.strip().splitlines()) == 2 and "Traceback" not in r.output
+    assert summary["failed"] == 2 and summary["skipped"] == 0
+    err = r.stderr.strip().splitlines()   # one line per image, then that nothing was measured
+    assert len(err) == 3 and "no pixel with true depth was evaluated" in err[-1]
+    assert "Traceback" not in r.output
+
+
+def test_eval_reports_skipped_samples_and_fails_when_nothing_was_measured(runner, synth_dir,
+                                                                         tmp_path):
+    import shutil
+
+    data = tmp_path / "nan"
+    shutil.copytree(synth_dir, data)
+    for f in data.glob("*.depth.npy"):
+        np.save(f, np.full(np.load(f).shape, np.nan, np.float32))
+    r = runner.invoke(cli, ["eval", f"synth:{data}", "--json", "--max-images", "1"])
+    assert r.exit_code == 1 and "no pixel with true depth was evaluated" in r.stderr
+    summary = strict_json(r.stdout.strip().splitlines()[-1])["summary"]
+    assert summary["n"] == 0
+    # a good dataset: each image line says which truth it is
+    r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--max-images", "1"])
+    assert r.exit_code == 0 and "(z-depth truth" in r.stderr
 
 
 @pytest.mark.parametrize("array, value, words", [("theta", np.nan, "theta has"),
@@ -545,3 +574,31 @@ def test_eval_point_method_needs_that_kind_of_pointwise_mrf(runner, synth_dir, t
     assert r.exit_code == 2, r.output
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "gaussian-only.npz" in err[0] and "point-gaussian" in err[0]
+
+
+def test_exclude_scene_that_matches_nothing_is_warned(runner, synth_dir, tmp_path):
+    out = tmp_path / "m.npz"
+    r = run_train(runner, synth_dir, out, "--no-pointwise", "--max-points", "100",
+                  "--exclude-scene", "nosuch")
+    assert r.exit_code == 0 and "--exclude-scene nosuch matched no sample" in r.stderr
+    # the points reported are those fitted (at most --max-points a photo)
+    fit = load_model(out).meta["fit"]
+    assert f"{fit['train_points']} points" in r.stderr
+
+
+def test_balance_ignores_datasets_without_depth(runner, synth_dir, tmp_path):
+    import shutil
+
+    nodepth = tmp_path / "nodepth"
+    shutil.copytree(synth_dir, nodepth)
+    for f in nodepth.glob("*.depth.npy"):
+        np.save(f, np.full(np.load(f).shape, np.nan, np.float32))
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(a), "--no-pointwise",
+                            "--max-points", "100", "--balance"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", f"synth:{nodepth}", "--out", str(b),
+                            "--no-pointwise", "--max-points", "100", "--balance"])
+    ma, mb = load_model(a), load_model(b)
+    assert list(mb.meta["balance"]) == [f"synth:{synth_dir}"]
+    np.testing.assert_array_equal(ma.theta, mb.theta)

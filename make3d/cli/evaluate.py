@@ -20,6 +20,10 @@ def _init(model_path):
     _W["model"] = load_model(model_path)
 
 
+#: How the per-image lines call a dataset's truth (``DepthSample.depth_kind``).
+_KIND = {"z": "z-depth", "range": "range"}
+
+
 def _eval_one(args):
     spec, index, method, solver, max_truth, scale = args
     from make3d.core.depth import estimate_depth
@@ -35,7 +39,8 @@ def _eval_one(args):
         sec = time.perf_counter() - t0
         sums = compare_to_truth(res.depth, s.depth, s.depth_kind, s.intrinsics,
                                 max_truth=max_truth, scale=scale)
-        return {"name": s.name, "sums": sums, "seconds": sec, **summarise([sums])}
+        return {"name": s.name, "truth": s.depth_kind, "sums": sums, "seconds": sec,
+                **summarise([sums])}
     except Make3DError as exc:
         return {"name": f"{spec}[{index}]", "error": str(exc)}
 
@@ -81,7 +86,7 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
     _W["model"] = load_model_or_exit(model_path, method)
     n = len(ds) if max_images is None else min(len(ds), max_images)
     args = [(dataset, i, method, solver, PROTOCOLS[protocol], scale) for i in range(n)]
-    sums, failed = [], 0
+    sums, failed, skipped = [], 0, 0
     with contextlib.ExitStack() as stack:  # shuts the worker pool down, even on errors
         if jobs == 1:
             results = map(_eval_one, args)
@@ -95,18 +100,22 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
                 fail(r["error"])
                 continue
             if "skipped" in r:
+                skipped += 1
                 click.echo(f"{r['name']}: skipped, {r['skipped']}", err=True)
+                if as_json:
+                    click.echo(json_line(r))
                 continue
             sums.append(r.pop("sums"))
             if as_json:
                 click.echo(json_line(r))
             else:
+                kind = _KIND.get(r["truth"], r["truth"])
                 click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
-                           f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({r['seconds']:.1f} s)",
-                           err=True)
+                           f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({kind} truth, "
+                           f"{r['seconds']:.1f} s)", err=True)
     total = summarise(sums)
-    total.update({"dataset": dataset, "images": len(sums), "protocol": protocol,
-                  "method": method, "scale": scale})
+    total.update({"dataset": dataset, "images": len(sums), "skipped": skipped,
+                  "failed": failed, "protocol": protocol, "method": method, "scale": scale})
     if as_json:
         click.echo(json_line({"summary": total}))
     else:
@@ -115,5 +124,11 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
         click.echo(f"{len(sums):>7} {total['rel']:>6.3f} {total['log10']:>6.3f} "
                    f"{total['rms']:>7.3f} {total['delta1']:>7.3f} {total['delta2']:>8.3f} "
                    f"{total['delta3']:>8.3f}")
+    if not total.get("n"):
+        # nothing was measured (every sample skipped, failed or without valid truth): a
+        # table of nan is no result
+        fail(f"no pixel with true depth was evaluated in {dataset} ({len(sums)} images "
+             f"with no valid truth pixel, {skipped} skipped, {failed} failed)")
+        sys.exit(1)
     if failed:
         sys.exit(1)

@@ -14,8 +14,9 @@ def _size(ctx, param, value):
         w, h = (int(v) for v in value.lower().split("x"))
     except ValueError:
         raise click.BadParameter(f"expected WIDTHxHEIGHT such as 320x240, got {value!r}") from None
-    if w < 8 or h < 8:
-        raise click.BadParameter(f"width and height must be at least 8 pixels, got {value}")
+    if w < 16 or h < 16:  # make3d.io.images.MIN_SIDE: smaller photos no command can use
+        raise click.BadParameter(f"width and height must be at least 16 pixels (the smallest "
+                                 f"photo make3d works on), got {value}")
     return w, h
 
 
@@ -29,8 +30,10 @@ def _size(ctx, param, value):
               help="Image size WIDTHxHEIGHT.")
 @click.option("--detail", type=click.IntRange(1, 8), default=8, show_default=True,
               help="Level of graphical detail (seed Fig. 4.5: 1 flat uniform ... 8 texture+shadows).")
-@click.option("--stereo", "stereo_m", type=float, default=None, callback=positive_float,
-              help="Also render a rectified right image BASELINE metres to the right.")
+@click.option("--stereo", "stereo_m", type=click.FloatRange(0.0, 10.0, min_open=True),
+              default=None, callback=positive_float,
+              help="Also render a rectified right image BASELINE metres to the right "
+                   "(0 < BASELINE <= 10).")
 @click.option("--views", type=click.IntRange(0, 99), default=0, show_default=True,
               help="Also render N views around the scene, with their poses.")
 @jobs_opt

@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, note_first_compile
+from make3d.cli.options import fail, jobs_opt, note_first_compile, warn
 from make3d.errors import InvalidInputError, Make3DError
 
 
@@ -125,11 +125,14 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @click.option("--max-images", type=click.IntRange(min=1), default=None,
               help="Use at most this many images per dataset (the first ones).")
 @click.option("--exclude-scene", multiple=True,
-              help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out tests.")
+              help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out "
+                   "tests: an exact scene name (e.g. middlebury/teddy) or a sample's last name "
+                   "part (e.g. 000001).")
 @click.option("--max-points", type=click.IntRange(min=100), default=4000, show_default=True,
               help="Training points drawn per image (memory: about 4 kB a point).")
 @click.option("--balance", is_flag=True,
-              help="Give each DATASET the same total weight, however many images it has.")
+              help="Give each DATASET the same total weight, however many of its images "
+                   "have depth.")
 @click.option("--shared-penalty", default="1e-3", metavar="NUMBER|auto", show_default=True,
               callback=_penalty,
               help="L1 penalty of theta's shared regressor, or 'auto': chosen by "
@@ -197,7 +200,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     note_first_compile()
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
-    jobs_list, names, skipped, scene_of, failed = [], [], [], {}, set()
+    jobs_list, names, skipped, scene_of, failed, matched = [], [], [], {}, set(), set()
     for spec in datasets:
         try:
             ds = open_dataset(spec)
@@ -209,11 +212,14 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             # a scene is excluded by its scene name or by its sample's last name part
             if scene in exclude_scene or name.split("/")[-1] in exclude_scene:
                 skipped.append(f"{name}: excluded (scene {scene})")
+                matched.update({scene, name.split("/")[-1]} & set(exclude_scene))
             else:
                 jobs_list.append((spec, i, settings))
                 scene_of[(spec, i)] = f"{spec}:{scene}"
-    if balance:
-        counts = collections.Counter(spec for spec, _, _ in jobs_list)
+    for scene in exclude_scene:
+        if scene not in matched:  # a typo would silently spoil a leave-scene-out test
+            warn(f"--exclude-scene {scene} matched no sample (scene names are exact and "
+                 f"case-sensitive, e.g. middlebury/teddy; or a sample's last name part)")
     t0 = time.perf_counter()
     rows, kept = [], []
     stack = contextlib.ExitStack()
@@ -233,8 +239,9 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                 kept.append(job)
     for msg in skipped:
         click.echo(f"make3d: {msg}", err=True)
-    click.echo(f"fitting on {len(rows)} photos, {sum(len(r.log_range) for r in rows)} points",
-               err=True)
+    n_points = sum(len(r.log_range) if max_points is None else min(len(r.log_range), max_points)
+                   for r in rows)
+    click.echo(f"fitting on {len(rows)} photos, {n_points} points", err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
                                      exclude_scene, jobs, max_points, balance, overrides,
@@ -242,8 +249,14 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                                      pointwise_ridge, pointwise_smoothness)}
     weights = None
     if balance:  # each dataset the same total weight, in units of images
-        weights = [len(kept) / (len(counts) * counts[spec]) for spec, _, _ in kept]
-        meta["balance"] = {spec: round(len(kept) / (len(counts) * n), 6)
+        # counted over the photos that have true depth: a dataset whose samples all lack it
+        # takes no share
+        has = [len(r.log_range) > 0 for r in rows]
+        counts = collections.Counter(job[0] for job, h in zip(kept, has) if h)
+        n_has = sum(has)
+        weights = [n_has / (len(counts) * counts[spec]) if h else 0.0
+                   for (spec, _, _), h in zip(kept, has)]
+        meta["balance"] = {spec: round(n_has / (len(counts) * n), 6)
                            for spec, n in counts.items()}
     try:
         model = train_depth_model(rows, settings=settings, rng=seed, meta=meta,

@@ -171,8 +171,9 @@ def parse_penalty(text):
         value = float(text)
     except ValueError:
         value = -1.0
-    if not value >= 0:
-        raise InvalidInputError(f"a penalty must be a number >= 0 or 'auto', got {text!r}")
+    if not (value >= 0 and math.isfinite(value)):
+        raise InvalidInputError(f"a penalty must be a finite number >= 0 or 'auto', got "
+                                f"{text!r}")
     return value
 
 
@@ -446,6 +447,10 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
         raise InvalidInputError(f"nu_from must be 'train' or 'held-out', got {nu_from!r}")
     if nu_from == "held-out" and groups is None:
         raise InvalidInputError("nu_from='held-out' needs the scene of each row (groups)")
+    for name, value in (("shared_penalty", shared_penalty), ("band_penalty", band_penalty)):
+        if not isinstance(value, str) and not (value >= 0 and math.isfinite(value)):
+            raise InvalidInputError(f"{name} must be a finite number >= 0 or 'auto', got "
+                                    f"{value!r}")
     selection = None
     if isinstance(shared_penalty, str) or isinstance(band_penalty, str):
         for name, value in (("shared_penalty", shared_penalty), ("band_penalty", band_penalty)):
