@@ -97,6 +97,26 @@ def test_no_view_repeats_the_main_one(n):
                                np.linalg.norm(poses[1][:3, 3] - world.world_from_camera[:3, 3]))
 
 
+def test_a_view_swung_into_a_wall_is_swung_less():
+    """Indoor sample 0 of ``--seed 4``: the second view's camera went through the wall
+    (median depth 0.27 m against the main view's 2.5 m)."""
+    from make3d.sim import make_world
+    from make3d.sim.synth import sample_seed
+    from make3d.sim.world import MIN_VIEW_DEPTH_RATIO
+
+    with make_world("indoor", width=96, height=72) as world:
+        main, _ = world.reset(seed=sample_seed(4, 0))
+        ref = np.nanmedian(main.depth)
+        nominal = world.view_poses(2, main.depth)
+        views = world.render_views(2, main.depth)
+        medians = [np.nanmedian(v.depth) for v in views]
+        assert min(medians) >= MIN_VIEW_DEPTH_RATIO * ref
+        # the blocked view was rendered from a nearer pose, and that is the pose returned
+        moved = [not np.allclose(v.world_from_camera, T) for v, T in zip(views, nominal)]
+        assert moved == [False, True]
+        assert not np.allclose(views[1].world_from_camera, world.world_from_camera)
+
+
 def test_stereo_and_views_files(tmp_path):
     generate(tmp_path, 1, SynthOptions("outdoor", 48, 36, stereo_baseline_m=0.12, views=2))
     rec = json.loads((tmp_path / "000000.json").read_text())

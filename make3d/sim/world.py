@@ -32,6 +32,11 @@ from make3d.sim import shapes
 from make3d.sim.shapes import add_body
 from make3d.sim.textures import N_VARIANTS, TextureBank, pooled_texture
 
+#: A view of :meth:`SimWorld.render_views` whose median depth is under this share of the
+#: main view's is taken as blocked (the camera swung into a room's wall: seen on 8 of 18
+#: small indoor samples, median 0.16-0.4 m against 2.5-6.5 m) and swung half as far.
+MIN_VIEW_DEPTH_RATIO = 0.4
+
 __all__ = ["View", "SimWorld", "DETAIL_LEVELS", "detail_flags", "MAX_PIXELS", "keypoint_visibility"]
 
 #: Largest render (pixels) a world accepts: 4096 x 4096 (TinyRenderer keeps
@@ -352,8 +357,13 @@ class SimWorld:
         point it looks at (at the median scene depth), keeping it level: the
         ``n`` angles are ``n + 1`` evenly spaced ones without the one nearest
         0, so no view repeats the main one.  ``depth`` is the main view's
-        depth if already rendered (else it is).
+        depth if already rendered (else it is).  :meth:`render_views` swings a
+        view that turns out blocked less far.
         """
+        return [pose for pose, _ in self._view_arc(n, depth)]
+
+    def _view_arc(self, n, depth):
+        """``(pose, (target, angle))`` of the views of :meth:`view_poses`."""
         T = self.world_from_camera
         if depth is None:
             depth = self.render().depth
@@ -361,20 +371,25 @@ class SimWorld:
         target = T[:3, 3] + d * T[:3, 2]
         angles = np.linspace(-math.radians(20), math.radians(20), n + 1)
         angles = np.delete(angles, np.argmin(np.abs(angles)))
-        poses = []
-        for a in angles:
-            c, s = math.cos(a), math.sin(a)
-            R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-            M = np.eye(4)
-            M[:3, :3] = R
-            M[:3, 3] = target - R @ target
-            poses.append(M @ T)
-        return poses
+        return [(self._arc_pose(target, a), (target, a)) for a in angles]
+
+    def _arc_pose(self, target, angle):
+        """The main camera turned by ``angle`` (radians) about the vertical through ``target``."""
+        c, s = math.cos(angle), math.sin(angle)
+        M = np.eye(4)
+        M[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1.0]]
+        M[:3, 3] = target - M[:3, :3] @ target
+        return M @ self.world_from_camera
 
     def render_views(self, n, depth=None):
         """``n`` views around the scene with their poses (multi-view sets).
 
         ``depth``: the main view's depth, if already rendered (saves a render).
+        A view on :meth:`view_poses`' arc whose camera ended up in or against
+        something (a room's wall: its median depth under
+        :data:`MIN_VIEW_DEPTH_RATIO` of the main view's) is rendered again
+        swung half as far, up to four times; the pose returned is the one
+        rendered.
 
         Returns
         -------
@@ -382,7 +397,23 @@ class SimWorld:
         """
         if int(n) != n or n < 1:
             raise InvalidInputError(f"views must be a positive integer, got {n!r}")
-        return [self.render(T) for T in self.view_poses(int(n), depth)]
+        if depth is None:
+            depth = self.render().depth
+        if type(self).view_poses is not SimWorld.view_poses:  # a world's own path, as given
+            return [self.render(T) for T in self.view_poses(int(n), depth)]
+        ref = float(np.nanmedian(depth)) if np.isfinite(depth).any() else None
+        views = []
+        for pose, (target, angle) in self._view_arc(int(n), depth):
+            view = self.render(pose)
+            for _ in range(4):
+                fin = np.isfinite(view.depth)
+                if ref is None or (fin.any() and
+                                   np.median(view.depth[fin]) >= MIN_VIEW_DEPTH_RATIO * ref):
+                    break
+                angle *= 0.5
+                view = self.render(self._arc_pose(target, angle))
+            views.append(view)
+        return views
 
     def project(self, points, view):
         """Pixel coordinates and depth of world points in a view.
