@@ -289,7 +289,8 @@ def test_parse_settings_types_and_round_trip():
     ("sp_k", "KEY=VALUE"), ("=3", "KEY=VALUE"), ("work_size=1200", "unknown setting"),
     ("sp_k=many", "sp_k"), ("sp_k=nan", "sp_k"), ("sp_k=-1", "sp_k"),
     ("sp_min_size=2.5", "whole number"), ("work_long=0", "work_long"),
-    ("sp_scales=0.8,,5", "sp_scales"), ("min_depth=0", "min_depth"),
+    ("sp_scales=0.8,,5", "sp_scales"), ("sp_scales=1", "3 positive numbers"),
+    ("sp_scales=1,2,3,4", "3 positive numbers"), ("min_depth=0", "min_depth"),
     ("max_depth=0.1", "max_depth")])
 def test_train_bad_setting_is_one_line_usage_error(runner, synth_dir, tmp_path, item, words):
     out = tmp_path / "m.npz"

@@ -40,9 +40,11 @@ def _setting_value(key, text):
             value = [float(v) for v in text.split(",")]
         except ValueError:
             value = None
-        if not value or not all(math.isfinite(v) and v > 0 for v in value):
-            raise InvalidInputError(f"setting {key} takes positive numbers separated by "
-                                    f"commas, such as 0.8,1.6,5, got {text!r}")
+        n = len(default)  # the pipeline needs as many (sp_scales: 3 segmentation scales)
+        if not value or not all(math.isfinite(v) and v > 0 for v in value) or len(value) != n:
+            example = ",".join(f"{v:g}" for v in default)
+            raise InvalidInputError(f"setting {key} takes {n} positive numbers separated by "
+                                    f"commas, such as {example}, got {text!r}")
         return value
     if isinstance(default, int):
         try:
