@@ -47,7 +47,12 @@ def main(out_dir, count=40, size=(320, 240), world="outdoor"):
 if __name__ == "__main__":
     if len(sys.argv) not in (2, 3):
         sys.exit("usage: python examples/synth_train.py OUT_DIR [COUNT]")
-    r = main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) == 3 else 40)
+    from make3d.errors import Make3DError
+
+    try:
+        r = main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) == 3 else 40)
+    except (Make3DError, ValueError) as exc:  # e.g. OUT_DIR holds a run with another COUNT
+        sys.exit(f"synth_train: {exc}")
     print(f"test log10 {r['metric']['log10']:.3f} rel {r['metric']['rel']:.3f} "
           f"(median-scaled {r['median']['log10']:.3f} / {r['median']['rel']:.3f}); "
           f"model {r['model']}")
