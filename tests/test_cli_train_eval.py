@@ -290,7 +290,8 @@ def test_parse_settings_types_and_round_trip():
     ("sp_k=many", "sp_k"), ("sp_k=nan", "sp_k"), ("sp_k=-1", "sp_k"),
     ("sp_min_size=2.5", "whole number"), ("work_long=0", "work_long"),
     ("sp_scales=0.8,,5", "sp_scales"), ("sp_scales=1", "3 positive numbers"),
-    ("sp_scales=1,2,3,4", "3 positive numbers"), ("min_depth=0", "min_depth"),
+    ("sp_scales=1,2,3,4", "3 positive numbers"), ("work_long=10", "at least 16"),
+    ("work_short=5000", "work_short <= work_long"), ("min_depth=0", "min_depth"),
     ("max_depth=0.1", "max_depth")])
 def test_train_bad_setting_is_one_line_usage_error(runner, synth_dir, tmp_path, item, words):
     out = tmp_path / "m.npz"
@@ -575,6 +576,12 @@ def test_eval_point_method_needs_that_kind_of_pointwise_mrf(runner, synth_dir, t
     assert r.exit_code == 2, r.output
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "gaussian-only.npz" in err[0] and "point-gaussian" in err[0]
+
+
+def test_a_dataset_given_twice_is_warned(runner, synth_dir, tmp_path):
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", f"synth:{synth_dir}", "--out",
+                            str(tmp_path / "m.npz"), "--no-pointwise", "--max-points", "100"])
+    assert r.exit_code == 0 and "is given 2 times" in r.stderr
 
 
 def test_exclude_scene_that_matches_nothing_is_warned(runner, synth_dir, tmp_path):

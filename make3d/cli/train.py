@@ -201,6 +201,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
     jobs_list, names, skipped, scene_of, failed, matched = [], [], [], {}, set(), set()
+    for spec in sorted({d for d in datasets if datasets.count(d) > 1}):
+        warn(f"{spec} is given {datasets.count(spec)} times: its photos count that many times")
     for spec in datasets:
         try:
             ds = open_dataset(spec)

@@ -32,6 +32,11 @@ DEFAULT_SETTINGS = {
 }
 
 
+#: Smallest working-copy side a setting may ask for (make3d.io.images.MIN_SIDE: photos
+#: smaller than this are refused, and the superpixel and feature stages need the room).
+MIN_WORK_SIDE = 16
+
+
 def _setting_value(key, text):
     """``text`` as the type of ``DEFAULT_SETTINGS[key]`` (InvalidInputError if it is not)."""
     default = DEFAULT_SETTINGS[key]
@@ -93,7 +98,15 @@ def parse_settings(items):
             raise InvalidInputError(f"unknown setting {key!r}; known: "
                                     f"{', '.join(sorted(DEFAULT_SETTINGS))}")
         out[key] = _setting_value(key, text)
-    lo, hi = ({**DEFAULT_SETTINGS, **out}[k] for k in ("min_depth", "max_depth"))
+    merged = {**DEFAULT_SETTINGS, **out}
+    for key in ("work_long", "work_short"):
+        if merged[key] < MIN_WORK_SIDE:  # the pipeline's smallest working copy
+            raise InvalidInputError(f"setting {key} must be at least {MIN_WORK_SIDE} pixels, "
+                                    f"got {merged[key]}")
+    if merged["work_short"] > merged["work_long"]:
+        raise InvalidInputError(f"settings need work_short <= work_long, got "
+                                f"{merged['work_short']} and {merged['work_long']}")
+    lo, hi = merged["min_depth"], merged["max_depth"]
     if not 0 < lo < hi:
         raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
                                 f" and max_depth={hi:g}")
