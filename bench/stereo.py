@@ -623,18 +623,20 @@ if __name__ == "__main__":
                          "inner leave-scene-out CV on its own training photos (instead of the "
                          "shipped model's values)")
     ap.add_argument("--fusion-size", default=None, metavar="WxH",
-                    help="working copy of the plane fusion's monocular part (default: "
-                         "make3d.core.stereo.FUSION_SETTINGS, 320x240)")
+                    help="one fixed working copy for the plane fusion's monocular part "
+                         "(default: make3d.core.stereo.fusion_settings, 0.45 of the pair, "
+                         "160-320 px); the point-wise fusion keeps FUSION_SETTINGS")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     if a.fusion_size:
-        from make3d.core.stereo import FUSION_SETTINGS
+        from make3d.core import stereo as st
 
         try:
             w, h = (int(v) for v in a.fusion_size.lower().split("x"))
         except ValueError:
             sys.exit(f"--fusion-size: expected WxH, e.g. 160x120, got {a.fusion_size!r}")
-        FUSION_SETTINGS.update(work_long=max(w, h), work_short=min(w, h))
+        fixed = {"work_long": max(w, h), "work_short": min(w, h)}
+        st.fusion_settings = lambda width, height: dict(fixed)  # the plane fusion's only
     if a.train_only:
         main_train_only(a)
     else:
