@@ -46,7 +46,7 @@ def run_size(photo, width, height, runs, solver):
     k = CameraIntrinsics.from_fov(width, height)
     totals, stages = [], []
     with threadpool_limits(1):
-        estimate_depth(img, k, model, solver=solver)  # warm-up (numba cache, imports)
+        estimate_depth(img, k, model, solver=solver)  # warm-up (imports, caches)
         for _ in range(runs):
             t0 = time.perf_counter()
             res = estimate_depth(img, k, model, solver=solver)

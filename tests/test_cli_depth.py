@@ -347,19 +347,3 @@ def test_featureless_photo_gets_a_warning(runner, photo_path, tmp_path):
     r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "p")])
     assert r.exit_code == 0 and "warning" not in r.stderr
 
-
-def test_first_run_says_the_kernels_are_being_compiled(runner, photo_path, tmp_path,
-                                                       monkeypatch):
-    import os
-
-    from make3d.core._felzenszwalb import segment_sorted
-
-    index = segment_sorted._cache._cache_file._index_path
-    real = os.path.exists
-    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "a")])
-    assert r.exit_code == 0 and "compiling" not in r.stderr      # cached by now
-    monkeypatch.setattr(os.path, "exists", lambda p: False if p == index else real(p))
-    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "b")])
-    assert r.exit_code == 0 and "compiling its numerical kernels" in r.stderr
-    r = runner.invoke(cli, ["-q", "depth", str(photo_path), "--out", str(tmp_path / "c")])
-    assert r.exit_code == 0 and "compiling" not in r.stderr

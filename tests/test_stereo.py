@@ -486,7 +486,7 @@ def test_fused_path_still_refuses_bad_pairs(motorcycle):
 
 
 def _occlusion_holes_reference(disparity, jump=3.0):
-    """occlusion_holes as numpy row scans (the implementation before the numba kernel)."""
+    """occlusion_holes as numpy row scans (the implementation before the compiled kernel)."""
     d = np.asarray(disparity, dtype=np.float32)
     H, W = d.shape
     ok = np.isfinite(d)

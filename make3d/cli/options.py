@@ -90,30 +90,6 @@ def warn(message):
     click.echo(f"make3d: warning: {message}", err=True)
 
 
-def note_first_compile():
-    """Say on stderr, once, when make3d's compiled kernels are not cached yet.
-
-    numba compiles them on first use and caches them beside the package
-    (about 15 s on the 2-core reference machine, once per install), so a
-    user's very first run would otherwise seem to hang.  Silent with ``-q``,
-    and whenever numba's cache cannot be inspected.
-    """
-    ctx = click.get_current_context(silent=True)
-    if ctx is not None and (ctx.find_root().obj or {}).get("verbosity", 0) < 0:
-        return
-    try:
-        import os
-
-        from make3d.core._felzenszwalb import segment_sorted
-
-        cached = os.path.exists(segment_sorted._cache._cache_file._index_path)
-    except Exception:  # numba internals differ: say nothing rather than guess
-        return
-    if not cached:
-        click.echo("make3d: compiling its numerical kernels on this first run (about 15 s, "
-                   "once; later runs reuse them)", err=True)
-
-
 def load_model_or_exit(path, method=None, option="--method"):
     """Load a model, or exit with one line on stderr.
 
@@ -138,7 +114,6 @@ def load_model_or_exit(path, method=None, option="--method"):
     from make3d.errors import InvalidInputError
     from make3d.io.models import load_model
 
-    note_first_compile()
     try:
         model = load_model(path)
         if method is not None:

@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, note_first_compile, warn
+from make3d.cli.options import fail, jobs_opt, warn
 from make3d.errors import InvalidInputError, Make3DError
 
 
@@ -197,7 +197,6 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     if problem:
         fail(f"cannot write {out_path}: {problem}")
         sys.exit(1)
-    note_first_compile()
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
     jobs_list, names, skipped, scene_of, failed, matched = [], [], [], {}, set(), set()

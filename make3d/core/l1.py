@@ -17,7 +17,7 @@ same problem:
     A primal-dual interior-point method (Mehrotra predictor-corrector) on the
     same dual LP.  Its Newton systems are the ``n x n`` normal equations
     ``A' D A``, factorised by a supernodal multifrontal sparse Cholesky
-    compiled with numba: the fill-reducing ordering (SuperLU's minimum degree
+    compiled (Cython): the fill-reducing ordering (SuperLU's minimum degree
     on the graph of ``A'A`` with the unknowns of a plane merged into one node)
     and the symbolic analysis are done once, each iteration assembles the
     matrix straight from the rows of ``A`` into the frontal matrices.  The
@@ -35,8 +35,8 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
 
+from make3d.core import _l1_kernels as _k
 from make3d.core._checks import check_shape
 from make3d.errors import DependencyNotInstalled, InvalidInputError, SolverError
 
@@ -322,346 +322,32 @@ def _solve_highs(A, b, w, *, nonneg, max_iter, simplex=False):
 #
 # A supernodal multifrontal Cholesky of ``A' diag(d) A + diag(e)`` for a fixed
 # sparsity pattern: the fill-reducing ordering and the symbolic analysis are
-# done once per solve; every interior-point iteration only runs `_chol_numeric`
+# done once per solve; every interior-point iteration only runs `chol_numeric`
 # (which assembles the normal matrix straight from the rows of A) and
-# `_chol_solve`.  Pivots that vanish (rank-deficient A, or unknowns pushed to a
+# `chol_solve` (compiled, in :mod:`make3d.core._l1_kernels`).  Pivots that vanish (rank-deficient A, or unknowns pushed to a
 # bound) are replaced by a huge value, which sets that component of the solution
 # to zero: the usual treatment of dependent rows in interior-point methods.
 
-#: LLVM fast-math flags of the kernels: reassociation (vectorised sums) and
-#: fused multiply-adds, but NaN and infinity semantics kept.
-_FAST = {"reassoc", "contract", "nsz", "arcp"}
-#: Pivots below this fraction of their column's diagonal count as zero.
-_PIVOT_TOL = 1e-13
 #: Amalgamate small supernodes (fewer, larger dense fronts).
 _RELAX = True
-#: Replacement of a zero pivot (its square root is 1e64).
-_HUGE_PIVOT = 1e128
+#: Largest nonzero count (and dimension) the kernels' int32 index arrays address.
+_MAX_INDEX = 2**31 - 1
 
 
-@njit(cache=True)
-def _etree(n, a_ptr, a_idx, c_ptr, c_idx, inv, perm):
-    """Elimination tree of ``P'A'AP`` for the column order ``perm`` (``inv`` its inverse).
-
-    ``A`` is given by rows (a_ptr, a_idx) and by columns (c_ptr, c_idx), unpermuted.
-    """
-    parent = np.full(n, -1, np.int64)
-    anc = np.full(n, -1, np.int64)
-    for k in range(n):
-        col = perm[k]
-        for p in range(c_ptr[col], c_ptr[col + 1]):
-            r = c_idx[p]
-            for q in range(a_ptr[r], a_ptr[r + 1]):
-                i = inv[a_idx[q]]
-                while i != -1 and i < k:
-                    nxt = anc[i]
-                    anc[i] = k
-                    if nxt == -1:
-                        parent[i] = k
-                    i = nxt
-    return parent
+def _index32(a):
+    """An index array of ``A`` (scipy's indptr/indices) as C-contiguous int32."""
+    a = np.asarray(a)
+    if a.dtype != np.int32:
+        if a.size and int(a.max()) > _MAX_INDEX:
+            raise InvalidInputError(f"the problem has more than {_MAX_INDEX} nonzeros or "
+                                    f"unknowns; the fast solver addresses at most that many")
+        a = a.astype(np.int32)
+    return np.ascontiguousarray(a)
 
 
-@njit(cache=True)
-def _children(parent):
-    """Children of each node of an elimination tree as linked lists, in increasing order.
-
-    ``head[p]`` is the first child of ``p`` and ``nxt[c]`` the next sibling of
-    ``c`` (-1 ends a list).
-    """
-    n = parent.size
-    head = np.full(n, -1, np.int64)
-    nxt = np.full(n, -1, np.int64)
-    for j in range(n - 1, -1, -1):
-        p = parent[j]
-        if p != -1:
-            nxt[j] = head[p]
-            head[p] = j
-    return head, nxt
-
-
-@njit(cache=True)
-def _postorder(parent):
-    n = parent.size
-    head, nxt = _children(parent)
-    post = np.empty(n, np.int64)
-    stack = np.empty(n, np.int64)
-    k = 0
-    for j in range(n):
-        if parent[j] != -1:
-            continue
-        top = 0
-        stack[0] = j
-        while top >= 0:
-            p = stack[top]
-            i = head[p]
-            if i == -1:
-                top -= 1
-                post[k] = p
-                k += 1
-            else:
-                head[p] = nxt[i]
-                top += 1
-                stack[top] = i
-    return post
-
-
-@njit(cache=True)
-def _col_structure(n, ap_ptr, ap_idx, at_ptr, at_idx, at_pos, parent):
-    """Row indices of every column of L, struct(j) = {j} + A_j + children's, the
-    diagonal first and the rest unsorted."""
-    head, nxt = _children(parent)
-    li = np.empty(max(16, 2 * ap_idx.size + n), np.int64)
-    lp = np.zeros(n + 1, np.int64)
-    mark = np.full(n, -1, np.int64)
-    for j in range(n):
-        pos = lp[j]
-        if pos + (n - j) > li.size:
-            grown = np.empty(max(2 * li.size, pos + n - j), np.int64)
-            grown[:pos] = li[:pos]
-            li = grown
-        li[pos] = j
-        mark[j] = j
-        cnt = 1
-        for p in range(at_ptr[j], at_ptr[j + 1]):
-            r = at_idx[p]
-            for q in range(at_pos[p] + 1, ap_ptr[r + 1]):
-                i = ap_idx[q]
-                if mark[i] != j:
-                    mark[i] = j
-                    li[pos + cnt] = i
-                    cnt += 1
-        c = head[j]
-        while c != -1:
-            for p in range(lp[c] + 1, lp[c + 1]):
-                i = li[p]
-                if mark[i] != j:
-                    mark[i] = j
-                    li[pos + cnt] = i
-                    cnt += 1
-            c = nxt[c]
-        lp[j + 1] = pos + cnt
-    return lp, li[:lp[n]].copy()
-
-
-@njit(cache=True)
-def _supernodes(n, parent, lp, li, relax):
-    """Supernodes (fundamental ones, amalgamated when ``relax``), their row
-    structures, tree, storage offsets and the front and stack sizes."""
-    cnt = lp[1:] - lp[:-1]
-    nch = np.zeros(n, np.int64)
-    for j in range(n):
-        if parent[j] >= 0:
-            nch[parent[j]] += 1
-    # Fundamental supernodes: chains j -> j + 1 with nested structures.
-    fs = np.empty(n + 1, np.int64)
-    nfund = 0
-    for j in range(n):
-        if j == 0 or not (parent[j - 1] == j and cnt[j - 1] == cnt[j] + 1 and nch[j] == 1):
-            fs[nfund] = j
-            nfund += 1
-    fs[nfund] = n
-    # Relaxed amalgamation: merge a supernode into its parent when it is the
-    # parent's last child and few explicit zeros result (CHOLMOD's rule).
-    starts = np.empty(nfund + 1, np.int64)
-    tops = np.empty(nfund, np.int64)             # first column of the top fundamental
-    S = 0
-    true_nz = 0
-    for q in range(nfund):
-        f_q, l_q = fs[q], fs[q + 1]
-        nz_q = 0
-        for j in range(f_q, l_q):
-            nz_q += cnt[j]
-        merge = False
-        if relax and S > 0 and parent[f_q - 1] == f_q:
-            g_f = starts[S - 1]
-            nc = l_q - g_f
-            nf = (f_q - g_f) + cnt[f_q]
-            stored = nc * nf - nc * (nc - 1) // 2
-            z = (stored - true_nz - nz_q) / stored
-            merge = (nc <= 4 or (nc <= 16 and z < 0.5) or (nc <= 48 and z < 0.1)
-                     or z < 0.05)
-        if merge:
-            tops[S - 1] = f_q
-            true_nz += nz_q
-        else:
-            starts[S] = f_q
-            tops[S] = f_q
-            S += 1
-            true_nz = nz_q
-    sn_start = starts[:S + 1].copy()
-    sn_start[S] = n
-    col2sn = np.empty(n, np.int64)
-    for s in range(S):
-        for j in range(sn_start[s], sn_start[s + 1]):
-            col2sn[j] = s
-    sn_parent = np.full(S, -1, np.int64)
-    rp = np.zeros(S + 1, np.int64)
-    loff = np.zeros(S + 1, np.int64)
-    for s in range(S):
-        last = sn_start[s + 1] - 1
-        if parent[last] >= 0:
-            sn_parent[s] = col2sn[parent[last]]
-        nf = (tops[s] - sn_start[s]) + cnt[tops[s]]
-        rp[s + 1] = rp[s] + nf
-        loff[s + 1] = loff[s] + nf * (sn_start[s + 1] - sn_start[s])
-    rows = np.empty(rp[S], np.int64)
-    for s in range(S):
-        f, t = sn_start[s], tops[s]
-        for j in range(f, t):
-            rows[rp[s] + j - f] = j
-        rows[rp[s] + t - f:rp[s + 1]] = li[lp[t]:lp[t + 1]]
-        rows[rp[s] + t - f:rp[s + 1]].sort()
-    chp = np.zeros(S + 1, np.int64)
-    for s in range(S):
-        if sn_parent[s] >= 0:
-            chp[sn_parent[s] + 1] += 1
-    for s in range(S):
-        chp[s + 1] += chp[s]
-    fill = chp[:-1].copy()
-    ch = np.empty(max(chp[S], 1), np.int64)
-    for s in range(S):
-        p = sn_parent[s]
-        if p >= 0:
-            ch[fill[p]] = s
-            fill[p] += 1
-    top = 0
-    stack_max = 1
-    front_max = 1
-    for s in range(S):
-        for t in range(chp[s], chp[s + 1]):
-            c = ch[t]
-            nu = (rp[c + 1] - rp[c]) - (sn_start[c + 1] - sn_start[c])
-            top -= nu * nu
-        nu = (rp[s + 1] - rp[s]) - (sn_start[s + 1] - sn_start[s])
-        top += nu * nu
-        stack_max = max(stack_max, top)
-        front_max = max(front_max, rp[s + 1] - rp[s])
-    # Position of each update-matrix row of a child in its parent's front.
-    relpos = np.zeros(rp[S], np.int64)
-    rel = np.zeros(n, np.int64)
-    for s in range(S):
-        for a in range(rp[s + 1] - rp[s]):
-            rel[rows[rp[s] + a]] = a
-        for t in range(chp[s], chp[s + 1]):
-            c = ch[t]
-            for q in range(rp[c] + sn_start[c + 1] - sn_start[c], rp[c + 1]):
-                relpos[q] = rel[rows[q]]
-    return sn_start, rp, rows, relpos, loff, chp, ch, stack_max, front_max
-
-
-@njit(cache=True, fastmath=_FAST)
-def _chol_numeric(sn_start, rp, rows, relpos, loff, chp, ch, ap_ptr, ap_idx, ap_val,
-                  at_ptr, at_idx, at_pos, d, e, lx, stack, front, rel):
-    """Numeric factorisation into ``lx``; returns the number of zero pivots replaced."""
-    S = sn_start.size - 1
-    top = 0
-    ndrop = 0
-    for s in range(S):
-        f = sn_start[s]
-        nc = sn_start[s + 1] - f
-        r0 = rp[s]
-        nf = rp[s + 1] - r0
-        nb = nf - nc
-        for a in range(nf):
-            rel[rows[r0 + a]] = a
-        F = front[:nf * nf].reshape(nf, nf)
-        for a in range(nf):
-            for b in range(min(a + 1, nc + a)):
-                F[a, b] = 0.0
-        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
-        # Columns f..f+nc-1 of A' diag(d) A (lower part) and diag(e).
-        for j in range(f, f + nc):
-            jj = j - f
-            diag = e[j]
-            for p in range(at_ptr[j], at_ptr[j + 1]):
-                r = at_idx[p]
-                q0 = at_pos[p]
-                coef = d[r] * ap_val[q0]
-                diag += coef * ap_val[q0]
-                for q in range(q0, ap_ptr[r + 1]):
-                    F[rel[ap_idx[q]], jj] += coef * ap_val[q]
-            F[jj, jj] += e[j]
-            ls[jj, jj] = diag          # kept for the pivot test below
-        # Extend-add the children's update matrices (the top of the stack).
-        for t in range(chp[s + 1] - 1, chp[s] - 1, -1):
-            c = ch[t]
-            rc0 = rp[c] + sn_start[c + 1] - sn_start[c]
-            nu = rp[c + 1] - rc0
-            base = top - nu * nu
-            for a in range(nu):
-                ra = relpos[rc0 + a]
-                ua = base + a * nu
-                for b in range(a + 1):
-                    F[ra, relpos[rc0 + b]] += stack[ua + b]
-            top = base
-        # Dense Cholesky of the supernode's columns.
-        for k in range(nc):
-            ref = ls[k, k]
-            dk = F[k, k]
-            for t in range(k):
-                dk -= ls[k, t] * ls[k, t]
-            if not dk > _PIVOT_TOL * ref:
-                dk = _HUGE_PIVOT
-                ndrop += 1
-            dk = np.sqrt(dk)
-            for t in range(k + 1, nc):
-                ls[k, t] = 0.0
-            ls[k, k] = dk
-            for i in range(k + 1, nf):
-                acc = F[i, k]
-                for t in range(k):
-                    acc -= ls[i, t] * ls[k, t]
-                ls[i, k] = acc / dk
-        # Update matrix F22 - L21 L21' (lower triangle) onto the stack.
-        if nb > 0:
-            U = stack[top:top + nb * nb].reshape(nb, nb)
-            L21 = lx[loff[s] + nc * nc:loff[s + 1]].reshape(nb, nc)
-            for a in range(nb):
-                for b in range(a + 1):
-                    acc = F[nc + a, nc + b]
-                    for t in range(nc):
-                        acc -= L21[a, t] * L21[b, t]
-                    U[a, b] = acc
-            top += nb * nb
-    return ndrop
-
-
-@njit(cache=True, fastmath=_FAST)
-def _chol_solve(sn_start, rp, rows, loff, lx, x):
-    """Solve L L' y = x in place (permuted order)."""
-    S = sn_start.size - 1
-    for s in range(S):
-        f = sn_start[s]
-        nc = sn_start[s + 1] - f
-        r0 = rp[s]
-        nf = rp[s + 1] - r0
-        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
-        for k in range(nc):
-            acc = x[f + k]
-            for t in range(k):
-                acc -= ls[k, t] * x[f + t]
-            x[f + k] = acc / ls[k, k]
-        for i in range(nc, nf):
-            acc = 0.0
-            for t in range(nc):
-                acc += ls[i, t] * x[f + t]
-            x[rows[r0 + i]] -= acc
-    for s in range(S - 1, -1, -1):
-        f = sn_start[s]
-        nc = sn_start[s + 1] - f
-        r0 = rp[s]
-        nf = rp[s + 1] - r0
-        ls = lx[loff[s]:loff[s + 1]].reshape(nf, nc)
-        for i in range(nc, nf):
-            xi = x[rows[r0 + i]]
-            for t in range(nc):
-                x[f + t] -= ls[i, t] * xi
-        for k in range(nc - 1, -1, -1):
-            acc = x[f + k]
-            for i in range(k + 1, nc):
-                acc -= ls[i, k] * x[f + i]
-            x[f + k] = acc / ls[k, k]
+def _indices32(M):
+    """(indptr, indices, data) of a CSR/CSC matrix, index arrays int32, data float64."""
+    return _index32(M.indptr), _index32(M.indices), np.ascontiguousarray(M.data, np.float64)
 
 
 def _fill_reducing_order(C):
@@ -711,8 +397,9 @@ class _NormalCholesky:
         perm = _fill_reducing_order(C)
         inv = np.empty(n, np.int64)
         inv[perm] = np.arange(n)
-        parent = _etree(n, A.indptr, A.indices, C.indptr, C.indices, inv, perm)
-        post = _postorder(parent)
+        parent = _k.etree(n, _index32(A.indptr), _index32(A.indices), _index32(C.indptr),
+                          _index32(C.indices), inv, np.ascontiguousarray(perm, np.int64))
+        post = _k.postorder(parent)
         # Relabel the tree for the postordered columns (same fill, and the
         # update matrices of the multifrontal method then form a stack).
         inv_post = np.empty(n, np.int64)
@@ -728,9 +415,9 @@ class _NormalCholesky:
         last[np.diff(A.indptr) == 0] = n
         self.row_order = np.argsort(last, kind="stable")
         ap, at = self._permuted(A[self.row_order], perm)
-        lp, li = _col_structure(n, *ap[:2], *at, parent)
+        lp, li = _k.col_structure(n, *ap[:2], *at, parent)
         (self.sn_start, self.rp, self.rows, self.relpos, self.loff, self.chp, self.ch,
-         stack_max, front_max) = _supernodes(n, parent, lp, li, _RELAX)
+         stack_max, front_max) = _k.supernodes(n, parent, lp, li, _RELAX)
         self.perm = perm
         self.ap, self.at = ap, at
         self.lx = np.zeros(self.loff[-1])
@@ -752,20 +439,20 @@ class _NormalCholesky:
                             shape=A.shape)
         pos_t = pos.T.tocsr()
         pos_t.sort_indices()
-        ap = (Ap.indptr, Ap.indices, Ap.data)
-        at = (pos_t.indptr, pos_t.indices, pos_t.data)
+        ap = _indices32(Ap)
+        at = (_index32(pos_t.indptr), _index32(pos_t.indices), _index32(pos_t.data))
         return ap, at
 
     def factor(self, d, e):
         """Factorise for row weights ``d`` (m,) and diagonal ``e`` (n,); returns #zero pivots."""
-        return _chol_numeric(self.sn_start, self.rp, self.rows, self.relpos, self.loff,
+        return _k.chol_numeric(self.sn_start, self.rp, self.rows, self.relpos, self.loff,
                              self.chp, self.ch,
-                             *self.ap, *self.at, d, e[self.perm], self.lx, self.stack,
+                             *self.ap, *self.at, d, np.ascontiguousarray(e[self.perm], np.float64), self.lx, self.stack,
                              self.front, self.rel)
 
     def solve(self, r):
-        y = r[self.perm]
-        _chol_solve(self.sn_start, self.rp, self.rows, self.loff, self.lx, y)
+        y = np.asarray(r, np.float64)[self.perm]
+        _k.chol_solve(self.sn_start, self.rp, self.rows, self.loff, self.lx, y)
         out = np.empty_like(y)
         out[self.perm] = y
         return out
@@ -781,121 +468,11 @@ class _NormalCholesky:
 # with slacks su = 2w - v, reduced costs z, zeta >= 0 (for v >= 0, v <= 2w),
 # zg >= 0 (for g), and multipliers y of the equality rows; x = -y.  The dual
 # feasibility row reads  A y + z - zeta = -b,  i.e.  z - zeta = A x - b.  The
-# kernels below fuse the length-m vector work of one iteration into single
-# passes over the rows of A.
+# kernels (``ipm_*`` in :mod:`make3d.core._l1_kernels`) fuse the length-m vector
+# work of one iteration into single passes over the rows of A.
 
 #: Fraction of the distance to the boundary that an interior-point step takes.
 _STEP_FRACTION = 0.995
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_residuals(ap_ptr, ap_idx, ap_val, at_ptr, at_idx, at_val, b, w, f, y, x, v, su,
-                   z, zeta, g, rd, rp, d, iv, isu):
-    """Residuals, objective values, mu and the scaling d of the current iterate.
-
-    Returns ``(primal, dual, complementarity)`` where ``primal = w'|Ax - b|`` and
-    ``dual = b'(v - w) + rp'x`` (a lower bound up to the infeasibility).
-    """
-    m = b.size
-    n = f.size
-    primal = 0.0
-    dual = 0.0
-    comp = 0.0
-    for k in range(m):
-        ay = 0.0
-        ax = 0.0
-        if g.size:                                  # x = max(-y, 0)
-            for q in range(ap_ptr[k], ap_ptr[k + 1]):
-                ay += ap_val[q] * y[ap_idx[q]]
-                ax += ap_val[q] * x[ap_idx[q]]
-        else:                                       # x = -y
-            for q in range(ap_ptr[k], ap_ptr[k + 1]):
-                ay += ap_val[q] * y[ap_idx[q]]
-            ax = -ay
-        rd[k] = -b[k] - ay - z[k] + zeta[k]
-        primal += w[k] * abs(ax - b[k])
-        dual += b[k] * (v[k] - w[k])
-        comp += v[k] * z[k] + su[k] * zeta[k]
-        iv[k] = 1.0 / v[k]
-        isu[k] = 1.0 / su[k]
-        d[k] = 1.0 / (z[k] * iv[k] + zeta[k] * isu[k])
-    for j in range(n):
-        acc = f[j]
-        for p in range(at_ptr[j], at_ptr[j + 1]):
-            acc -= at_val[p] * v[at_idx[p]]
-        if g.size:
-            acc -= g[j]
-        rp[j] = acc
-        dual += acc * x[j]
-    return primal, dual, comp
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_rhs(at_ptr, at_idx, at_val, r1, r2, iv, isu, d, rd, rp, h, dh, rhs):
-    """h = r1/v - r2/su - rd and rhs = rp - A'(d h) (the normal equations' right side)."""
-    for k in range(r1.size):
-        hk = r1[k] * iv[k] - r2[k] * isu[k] - rd[k]
-        h[k] = hk
-        dh[k] = d[k] * hk
-    for j in range(rhs.size):
-        acc = rp[j]
-        for p in range(at_ptr[j], at_ptr[j + 1]):
-            acc -= at_val[p] * dh[at_idx[p]]
-        rhs[j] = acc
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_back(ap_ptr, ap_idx, ap_val, dy, h, d, r1, r2, v, su, iv, isu, z, zeta, dv, dz,
-              dzeta):
-    """Recover (dv, dz, dzeta) from dy; returns the largest feasible primal and dual steps."""
-    a_p = 1.0
-    a_d = 1.0
-    for k in range(v.size):
-        acc = 0.0
-        for q in range(ap_ptr[k], ap_ptr[k + 1]):
-            acc += ap_val[q] * dy[ap_idx[q]]
-        dvk = d[k] * (acc + h[k])
-        dzk = (r1[k] - z[k] * dvk) * iv[k]
-        dek = (r2[k] + zeta[k] * dvk) * isu[k]
-        dv[k] = dvk
-        dz[k] = dzk
-        dzeta[k] = dek
-        if dvk < 0.0:
-            a_p = min(a_p, -v[k] / dvk)
-        elif dvk > 0.0:
-            a_p = min(a_p, su[k] / dvk)
-        if dzk < 0.0:
-            a_d = min(a_d, -z[k] / dzk)
-        if dek < 0.0:
-            a_d = min(a_d, -zeta[k] / dek)
-    return a_p, a_d
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_products(v, su, z, zeta, dv, dz, dzeta, a_p, a_d):
-    """Sum of the complementarity products after a trial step."""
-    total = 0.0
-    for k in range(v.size):
-        total += ((v[k] + a_p * dv[k]) * (z[k] + a_d * dz[k])
-                  + (su[k] - a_p * dv[k]) * (zeta[k] + a_d * dzeta[k]))
-    return total
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_corrector_rhs(v, su, z, zeta, dv, dz, dzeta, target, r1, r2):
-    """Mehrotra's corrector right sides from the affine direction."""
-    for k in range(v.size):
-        r1[k] = target - v[k] * z[k] - dv[k] * dz[k]
-        r2[k] = target - su[k] * zeta[k] + dv[k] * dzeta[k]
-
-
-@njit(cache=True, fastmath=_FAST)
-def _ipm_update(a_p, a_d, v, su, z, zeta, dv, dz, dzeta):
-    for k in range(v.size):
-        v[k] += a_p * dv[k]
-        su[k] -= a_p * dv[k]
-        z[k] += a_d * dz[k]
-        zeta[k] += a_d * dzeta[k]
 
 
 def _step_to_bound(x, dx):
@@ -928,8 +505,8 @@ def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
     A.sort_indices()
     At = sp.csr_matrix(A.T)
     At.sort_indices()
-    ap = (A.indptr, A.indices, A.data)
-    at = (At.indptr, At.indices, At.data)
+    ap = _indices32(A)
+    at = _indices32(At)
     f = At @ w
     p0 = float(w @ np.abs(b))                      # objective at x = 0
     x = x0.copy()
@@ -958,13 +535,13 @@ def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
 
     def direction(r3, out):
         """Newton direction for the complementarity right sides r1, r2 (buffers), r3."""
-        _ipm_rhs(*at, r1, r2, iv, isu, d, rd, rp, h, dh, rhs)
+        _k.ipm_rhs(*at, r1, r2, iv, isu, d, rd, rp, h, dh, rhs)
         if nonneg:
             hg = r3 / g - rdg
             dy = chol.solve(rhs - dg * hg)
         else:
             dy = chol.solve(rhs)
-        a_p, a_d = _ipm_back(*ap, dy, h, d, r1, r2, v, su, iv, isu, z, zeta, *out)
+        a_p, a_d = _k.ipm_back(*ap, dy, h, d, r1, r2, v, su, iv, isu, z, zeta, *out)
         if nonneg:
             dgg = dg * (dy + hg)
             dzg = (r3 - zg * dgg) / g
@@ -976,7 +553,7 @@ def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
 
     for it in range(max_iter + 1):
         x = np.maximum(-y, 0.0) if nonneg else -y
-        primal, dual, comp = _ipm_residuals(*ap, *at, b, w, f, y, x, v, su, z, zeta, g,
+        primal, dual, comp = _k.ipm_residuals(*ap, *at, b, w, f, y, x, v, su, z, zeta, g,
                                             rd, rp, d, iv, isu)
         gap = primal - dual
         if not np.isfinite(gap):
@@ -1000,17 +577,17 @@ def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
         aff, main = bufs
         small, a_p, a_d = direction(-g * zg, aff)
         dy, dgg, dzg = small
-        mu_aff = (_ipm_products(v, su, z, zeta, *aff, a_p, a_d)
+        mu_aff = (_k.ipm_products(v, su, z, zeta, *aff, a_p, a_d)
                   + float((g + a_p * dgg) @ (zg + a_d * dzg))) / ncomp
         sigma = min(1.0, (mu_aff / mu) ** 3)
         target = sigma * mu
         # Mehrotra's corrector.
-        _ipm_corrector_rhs(v, su, z, zeta, *aff, target, r1, r2)
+        _k.ipm_corrector_rhs(v, su, z, zeta, *aff, target, r1, r2)
         r3 = target - g * zg - dgg * dzg
         small, a_p, a_d = direction(r3, main)
         a_p *= _STEP_FRACTION
         a_d *= _STEP_FRACTION
-        _ipm_update(a_p, a_d, v, su, z, zeta, *main)
+        _k.ipm_update(a_p, a_d, v, su, z, zeta, *main)
         y = y + a_d * small[0]
         if nonneg:
             g = g + a_p * small[1]

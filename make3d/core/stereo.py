@@ -69,9 +69,9 @@ import math
 import time
 
 import cv2
-from numba import njit
 import numpy as np
 
+from make3d.core import _stereo_kernels as _sk
 from make3d.core._checks import check_image_values, check_options
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
 from make3d.core.model import check_model
@@ -1018,37 +1018,8 @@ def occlusion_holes(disparity, jump=3.0):
     d = np.ascontiguousarray(disparity, dtype=np.float32)
     mask = np.zeros(d.shape, bool)
     background = np.full(d.shape, np.nan, np.float32)
-    _occlusion_rows(d, np.float32(jump), mask, background)
+    _sk.occlusion_rows(d, float(jump), mask.view(np.uint8), background)
     return mask, background
-
-
-@njit(cache=True, nogil=True)
-def _occlusion_rows(d, jump, mask, background):
-    """:func:`occlusion_holes` in one pass per row (float32 arithmetic, as numpy's)."""
-    H, W = d.shape
-    for i in range(H):
-        row = d[i]
-        # nearest valid disparity to the right (and its column), filled from the right
-        rv = np.float32(np.nan)
-        ri = W
-        right = np.empty(W, np.float32)
-        right_at = np.empty(W, np.int64)
-        for j in range(W - 1, -1, -1):
-            if np.isfinite(row[j]):
-                rv = row[j]
-                ri = j
-            right[j] = rv
-            right_at[j] = ri
-        lv = np.float32(np.nan)
-        for j in range(W):
-            v = row[j]
-            if np.isfinite(v):
-                lv = v
-                continue
-            r = right[j]
-            if r > lv + jump and right_at[j] - j <= r - lv + np.float32(1.0):
-                mask[i, j] = True
-                background[i, j] = lv
 
 
 def _merge(stereo_disp, stereo_sigma, fused_disp, fused_sigma, keep_px, occlusion=True):
@@ -1885,7 +1856,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     image = _as_rgb(left)
     scene = mono_mrf = None
     if overlap:
-        # the matcher (OpenCV, or numpy) and the superpixels (numba, nogil) release the
+        # the matcher (OpenCV, or numpy) and the superpixels (compiled, nogil) release the
         # GIL: match in a second thread while the checks and the monocular analysis run
         from concurrent.futures import ThreadPoolExecutor
 
