@@ -266,7 +266,19 @@ class IndoorWorld(SimWorld):
                 parts.append(_box_at((0.06, 0.012, 0.01), (hx + hinge_side * 0.05, sy * 0.07, 1.0)))
             body = self.add(_move(shapes.merge(parts), R, centre), rgba=leaf_col,
                             texture="wood" if self._otex else None)
-            self._classes["door"].append(body)
+            # Door stops (3 cm strips in the jambs and the head, on both sides of the leaf)
+            # and a threshold flush with the floor: they close the leaf's 1 cm clearance,
+            # through which the renderer saw out of the room (1-47 NaN pixels per view).
+            s, ht = 0.03, WALL_T / 2
+            depth = (ht - 0.022) / 2
+            stops = [_box_at((w / 2, ht, 0.01), (0, 0, -0.01))]            # threshold
+            for sy in (-1, 1):
+                y = sy * (0.022 + depth)
+                stops += [_box_at((s / 2, depth, t / 2), (sx * (w / 2 - s / 2), y, t / 2))
+                          for sx in (-1, 1)]
+                stops.append(_box_at((w / 2, depth, s / 2), (0, y, t - s / 2)))
+            frame = self.add(_move(shapes.merge(stops), R, centre), rgba=(0.92, 0.92, 0.9, 1))
+            self._classes["door"] += [body, frame]
             hinge = centre + along * hinge_side * w / 2
             self._doors.append({"body": int(body), "state": "closed",
                                 "centre": (centre + [0, 0, t / 2]).round(4).tolist(), "width": w,
