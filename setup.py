@@ -16,8 +16,10 @@ from setuptools.command.build_ext import build_ext
 #: semantics; the segmentation keeps exact float32 arithmetic (it must order
 #: edges exactly as scikit-image does).
 _FLAGS = {
-    "make3d.core._felzenszwalb": ["-O2"],          # measured 8-15% faster than -O3 here
-    "make3d.core._stereo_kernels": ["-O3"],
+    # -O2 measured 8-15% faster than -O3 here; no contraction into FMAs, which would
+    # make the float32 edge costs (and the order of near-ties) depend on the target
+    "make3d.core._felzenszwalb": ["-O2", "-ffp-contract=off"],
+    "make3d.core._stereo_kernels": ["-O3", "-ffp-contract=off"],
     "make3d.core._l1_kernels": ["-O3", "-fassociative-math", "-fno-signed-zeros",
                                 "-fno-trapping-math", "-freciprocal-math",
                                 "-ffp-contract=fast"],
@@ -30,7 +32,8 @@ class BuildExt(build_ext):
     def build_extensions(self):
         if self.compiler.compiler_type == "unix":
             for ext in self.extensions:
-                ext.extra_compile_args = list(ext.extra_compile_args) + _FLAGS[ext.name]
+                # -g0: no debug symbols (Python's own CFLAGS ask for them; 4 MB of 4.2)
+                ext.extra_compile_args = list(ext.extra_compile_args) + _FLAGS[ext.name] + ["-g0"]
         super().build_extensions()
 
 

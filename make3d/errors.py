@@ -36,3 +36,23 @@ class DeviceError(Make3DError, OSError):
 
 class DependencyNotInstalled(Make3DError, ImportError):
     """Raised when an optional dependency is needed but not installed."""
+
+
+class KernelsNotBuilt(DependencyNotInstalled):
+    """Raised when make3d runs from a source checkout whose compiled kernels are not built."""
+
+    def __init__(self, module, cause=None):
+        super().__init__(
+            f"make3d's compiled kernels ({module}) are not built in this copy of make3d "
+            f"({cause}); run `pip install -e .` in the checkout, or install make3d with "
+            f"`pip install .` and run it from outside the checkout")
+
+
+def import_kernels(name):
+    """Import the compiled module ``make3d.core.<name>``, or raise :class:`KernelsNotBuilt`."""
+    import importlib
+
+    try:
+        return importlib.import_module(f"make3d.core.{name}")
+    except ImportError as e:
+        raise KernelsNotBuilt(f"make3d.core.{name}", e) from e

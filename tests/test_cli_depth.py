@@ -347,3 +347,24 @@ def test_featureless_photo_gets_a_warning(runner, photo_path, tmp_path):
     r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "p")])
     assert r.exit_code == 0 and "warning" not in r.stderr
 
+
+
+def test_unbuilt_kernels_are_one_line(runner, photo_path, tmp_path, monkeypatch):
+    """A source checkout without its compiled kernels says how to build them."""
+    import importlib
+
+    from make3d.errors import KernelsNotBuilt, import_kernels
+
+    with pytest.raises(KernelsNotBuilt, match="pip install -e"):
+        import_kernels("_no_such_kernels")
+    real = importlib.import_module
+
+    def missing(name, *a, **k):
+        if name == "make3d.cli.depth":
+            import_kernels("_no_such_kernels")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib, "import_module", missing)
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1 and r.stderr.count("\n") == 1 and "not built" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()

@@ -516,6 +516,12 @@ def test_occlusion_holes_match_the_row_scans():
         np.testing.assert_array_equal(bg, ref_bg)
 
 
+def test_occlusion_holes_rejects_other_shapes():
+    for d in (np.ones(5), np.ones((1, 2, 3))):
+        with pytest.raises(InvalidInputError, match=r"\(H, W\)"):
+            st.occlusion_holes(d)
+
+
 def test_merge_in_the_holes_equals_the_whole_image_merge():
     """fuse_plane evaluates the planes only in the holes: the same maps as on every pixel."""
     from make3d.core.camera import CameraIntrinsics

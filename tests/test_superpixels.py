@@ -347,6 +347,13 @@ def test_graph_single_superpixel():
     assert g.edge_length.shape == (0,) and g.bnd_edge.shape == (0,)
 
 
+def test_huge_point_counts_mean_all_points():
+    lab = np.zeros((4, 4), np.int64)
+    lab[:, 2:] = 1
+    assert build_graph(lab, max_points_per_edge=2**63).bnd_edge.size == 4     # every pair
+    assert sample_points(lab, 2**63)[0].size == 16                           # every pixel
+
+
 def test_graph_rejects_gaps():
     with pytest.raises(InvalidInputError, match="relabel"):
         build_graph(np.array([[0, 2], [2, 0]]))

@@ -13,6 +13,7 @@ from importlib.metadata import entry_points
 import click
 
 from make3d import __version__
+from make3d.errors import KernelsNotBuilt
 
 #: name -> "module:function" of the built-in subcommands.
 COMMANDS = {
@@ -48,7 +49,11 @@ class LazyGroup(click.Group):
                     return ep.load()
             return None
         module, attr = target.split(":")
-        return getattr(importlib.import_module(module), attr)
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except KernelsNotBuilt as e:  # a source checkout without its build: one line
+            click.echo(f"make3d: error: {e}", err=True)
+            ctx.exit(1)
 
     def format_commands(self, ctx, formatter):
         rows = [(name, _HELP.get(name, "")) for name in self.list_commands(ctx)]

@@ -36,9 +36,11 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from make3d.core import _l1_kernels as _k
 from make3d.core._checks import check_shape
-from make3d.errors import DependencyNotInstalled, InvalidInputError, SolverError
+from make3d.errors import (DependencyNotInstalled, InvalidInputError, SolverError,
+                           import_kernels)
+
+_k = import_kernels("_l1_kernels")
 
 log = logging.getLogger(__name__)
 

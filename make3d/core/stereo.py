@@ -71,11 +71,12 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core import _stereo_kernels as _sk
 from make3d.core._checks import check_image_values, check_options
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
 from make3d.core.model import check_model
-from make3d.errors import InvalidInputError
+from make3d.errors import InvalidInputError, import_kernels
+
+_sk = import_kernels("_stereo_kernels")
 
 log = logging.getLogger(__name__)
 
@@ -1016,6 +1017,8 @@ def occlusion_holes(disparity, jump=3.0):
     ([[0, 0, 1, 1, 1, 1, 1, 0]], 2.0)
     """
     d = np.ascontiguousarray(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise InvalidInputError(f"disparity must be an (H, W) array, got shape {d.shape}")
     mask = np.zeros(d.shape, bool)
     background = np.full(d.shape, np.nan, np.float32)
     _sk.occlusion_rows(d, float(jump), mask.view(np.uint8), background)

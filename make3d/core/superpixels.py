@@ -30,9 +30,10 @@ import numbers
 import cv2
 import numpy as np
 
-from make3d.core import _felzenszwalb as _fh
 from make3d.core._checks import check_image_values, check_shape
-from make3d.errors import InvalidInputError
+from make3d.errors import InvalidInputError, import_kernels
+
+_fh = import_kernels("_felzenszwalb")
 
 log = logging.getLogger(__name__)
 
@@ -636,7 +637,8 @@ def build_graph(labels, *, max_points_per_edge=6):
     deterministic and spread along the boundary.
     """
     lab, K, areas, centroids = _check_labels(labels)
-    maxp = _check_int(max_points_per_edge, "max_points_per_edge", 1)
+    # more than 2**62 points per edge means all of them (and fits the kernel's int64)
+    maxp = min(_check_int(max_points_per_edge, "max_points_per_edge", 1), 2**62)
     H, W = lab.shape
     lo, hi, pix_lo, pix_hi = _fh.boundary_pairs(lab)
     key = lo * K + hi
@@ -688,7 +690,7 @@ def sample_points(labels, n_per_superpixel=10):
         Pixel coordinates (integer-valued; the pixel's centre).
     """
     lab, K, _, centroids = _check_labels(labels)
-    n = _check_int(n_per_superpixel, "n_per_superpixel", 1)
+    n = min(_check_int(n_per_superpixel, "n_per_superpixel", 1), 2**62)   # (see build_graph)
     W = lab.shape[1]
     order, starts = _fh.group_by_label(lab.ravel(), K)
     sp, pix = _fh.pick_sample_points(order, starts, W, centroids, n)
