@@ -124,6 +124,18 @@ cdef inline int32_t _find(int32_t* parent, int32_t x) noexcept nogil:
         x = gp
 
 
+cdef inline int32_t _link(int32_t* parent, int32_t ra, int32_t rb) noexcept nogil:
+    """Join the components of roots ``ra != rb``, union by size; returns the new root."""
+    cdef int32_t sa = -parent[ra], sb = -parent[rb], tmp
+    if sa < sb:
+        tmp = ra
+        ra = rb
+        rb = tmp
+    parent[ra] = -(sa + sb)
+    parent[rb] = ra
+    return ra
+
+
 def segment_sorted(const uint64_t[::1] keys, Py_ssize_t n_pix, Py_ssize_t width,
                    const double[::1] thresholds, const int64_t[::1] min_sizes):
     """Felzenszwalb-Huttenlocher merging at several thresholds over one sorted edge list.
@@ -178,8 +190,8 @@ def segment_sorted(const uint64_t[::1] keys, Py_ssize_t n_pix, Py_ssize_t width,
     offsets[3] = <int32_t>(width - 1)
     cdef Py_ssize_t s, p, e
     cdef double k
-    cdef int64_t m, n, n_small
-    cdef int32_t code, a, b, ra, rb, tmp, r, lab, n_lab, sa, sb
+    cdef int64_t m, n_small
+    cdef int32_t code, a, b, ra, rb, r, lab, n_lab, sa, sb
     cdef float w
     if n_pix == 0:
         return labels_arr, counts_arr
@@ -207,16 +219,8 @@ def segment_sorted(const uint64_t[::1] keys, Py_ssize_t n_pix, Py_ssize_t width,
                     continue
                 w = _cost(kp[e])
                 if w < th[ra] and w < th[rb]:
-                    sa = -parent[ra]
-                    sb = -parent[rb]
-                    if sa < sb:
-                        tmp = ra
-                        ra = rb
-                        rb = tmp
-                    n = sa + sb
-                    parent[rb] = ra
-                    parent[ra] = <int32_t>(-n)
-                    th[ra] = <float>(<double>w + k / <double>n)
+                    ra = _link(parent, ra, rb)
+                    th[ra] = <float>(<double>w + k / <double>(-parent[ra]))
             # Post-processing: absorb components with fewer than m pixels, cheapest
             # edge first.  An edge whose two ends start in components of >= m
             # pixels can never qualify (sizes only grow), so it is skipped without
@@ -248,15 +252,9 @@ def segment_sorted(const uint64_t[::1] keys, Py_ssize_t n_pix, Py_ssize_t width,
                     n_small -= 1
                 if sb < m:
                     n_small -= 1
-                if sa < sb:
-                    tmp = ra
-                    ra = rb
-                    rb = tmp
-                n = sa + sb
-                parent[rb] = ra
-                parent[ra] = <int32_t>(-n)
-                if n < m:
+                if sa + sb < m:
                     n_small += 1
+                _link(parent, ra, rb)
             # Number the roots in raster order.
             for p in range(n_pix):
                 lof[p] = -1

@@ -100,6 +100,16 @@ def postorder(const int64_t[::1] parent):
     return post_arr
 
 
+cdef inline int64_t _push(int64_t[::1] li, int64_t[::1] mark, int64_t at, int64_t i,
+                          int64_t j) noexcept nogil:
+    """Append row ``i`` to column ``j``'s structure at ``li[at]`` unless it is there; 1 if added."""
+    if mark[i] == j:
+        return 0
+    mark[i] = j
+    li[at] = i
+    return 1
+
+
 def col_structure(Py_ssize_t n, const int32_t[::1] ap_ptr, const int32_t[::1] ap_idx,
                   const int32_t[::1] at_ptr, const int32_t[::1] at_idx,
                   const int32_t[::1] at_pos, const int64_t[::1] parent):
@@ -129,19 +139,11 @@ def col_structure(Py_ssize_t n, const int32_t[::1] ap_ptr, const int32_t[::1] ap
             for p in range(at_ptr[j], at_ptr[j + 1]):
                 r = at_idx[p]
                 for q in range(at_pos[p] + 1, ap_ptr[r + 1]):
-                    i = ap_idx[q]
-                    if mark[i] != j:
-                        mark[i] = j
-                        li[pos + cnt] = i
-                        cnt += 1
+                    cnt += _push(li, mark, pos + cnt, ap_idx[q], j)
             c = head[j]
             while c != -1:
                 for p in range(lp[c] + 1, lp[c + 1]):
-                    i = li[p]
-                    if mark[i] != j:
-                        mark[i] = j
-                        li[pos + cnt] = i
-                        cnt += 1
+                    cnt += _push(li, mark, pos + cnt, li[p], j)
                 c = nxt[c]
             lp[j + 1] = pos + cnt
     return lp_arr, li_arr[:lp[n]].copy()
