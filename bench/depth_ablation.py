@@ -219,9 +219,11 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
 
 
 if __name__ == "__main__":
+    from _common import at_least, run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="+")
-    ap.add_argument("--folds", type=int, default=4)
+    ap.add_argument("--folds", type=at_least(2), default=4)
     ap.add_argument("--max-images", type=int, default=None)
     ap.add_argument("--no-pointwise", action="store_true")
     ap.add_argument("--json", action="store_true")
@@ -263,7 +265,7 @@ if __name__ == "__main__":
     except InvalidInputError as exc:
         print(f"depth_ablation: error: --setting: {exc}", file=sys.stderr)
         sys.exit(2)
-    main(a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
+    run("depth_ablation", main, a.data, a.folds, a.max_images, a.json, not a.no_pointwise,
          shared_penalty=a.shared_penalty, band_penalty=a.band_penalty,
          extra_train=a.extra_train, max_extra=a.max_extra, max_points=a.max_points,
          extra_weight=a.extra_weight, overrides=overrides, penalty_folds=a.penalty_folds,

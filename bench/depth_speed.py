@@ -123,7 +123,8 @@ def main(photo=None, runs=5, solver="fast"):
     for w, h in ((640, 480), (2272, 1704)):
         cmd = [sys.executable, __file__, photo, "--runs", str(runs), "--solver", solver,
                "--size", f"{w}x{h}"]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+        # stderr passes through: a failing child's one-line reason reaches the user
+        out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True,
                              env=dict(os.environ, OMP_NUM_THREADS="1")).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
     print(f"{'size':>10} {'pipeline':>9} {'w/ files':>9} {'command':>8} {'peak MB':>8} "
@@ -141,15 +142,18 @@ def main(photo=None, runs=5, solver="fast"):
 
 
 if __name__ == "__main__":
+    from _common import at_least, run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("photo", nargs="?")
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=at_least(1), default=5)
     ap.add_argument("--solver", default="fast", choices=["fast", "highs"])
     ap.add_argument("--size", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.size:
         w, h = map(int, a.size.split("x"))
-        print(json.dumps(run_size(a.photo or HERE.parent / "examples" / "outdoor_rocket.jpg",
-                                  w, h, a.runs, a.solver)))
+        print(json.dumps(run("depth_speed", run_size,
+                             a.photo or HERE.parent / "examples" / "outdoor_rocket.jpg",
+                             w, h, a.runs, a.solver)))
     else:
-        main(a.photo, a.runs, a.solver)
+        run("depth_speed", main, a.photo, a.runs, a.solver)

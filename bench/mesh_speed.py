@@ -142,4 +142,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(0 if main() else 1)
+    from _common import run
+
+    sys.exit(0 if run("mesh_speed", main) else 1)

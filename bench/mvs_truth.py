@@ -110,6 +110,8 @@ def main(folder, out, scale=0.25, neighbours=2, agree=0.01, min_pairs=2):
 
 
 if __name__ == "__main__":
+    from _common import run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder")
     ap.add_argument("--out", required=True)
@@ -120,6 +122,6 @@ if __name__ == "__main__":
     ap.add_argument("--min-pairs", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    res = main(a.folder, a.out, a.scale, a.neighbours, a.agree, a.min_pairs)
+    res = run("mvs_truth", main, a.folder, a.out, a.scale, a.neighbours, a.agree, a.min_pairs)
     if a.json:
         print(json.dumps(res))

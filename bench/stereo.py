@@ -604,10 +604,12 @@ def main(a):
 
 
 if __name__ == "__main__":
+    from _common import at_least, run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data")
     ap.add_argument("--cache", default=str(Path.home() / ".cache" / "make3d" / "bench_stereo"))
-    ap.add_argument("--folds", type=int, default=4)
+    ap.add_argument("--folds", type=at_least(2), default=4)
     ap.add_argument("--train-data", action="append", default=None,
                     help="training dataset (repeatable; default DATA and its sibling rgbd/)")
     ap.add_argument("--seed", type=int, default=0)
@@ -637,7 +639,4 @@ if __name__ == "__main__":
             sys.exit(f"--fusion-size: expected WxH, e.g. 160x120, got {a.fusion_size!r}")
         fixed = {"work_long": max(w, h), "work_short": min(w, h)}
         st.fusion_settings = lambda width, height: dict(fixed)  # the plane fusion's only
-    if a.train_only:
-        main_train_only(a)
-    else:
-        main(a)
+    run("stereo", main_train_only if a.train_only else main, a)

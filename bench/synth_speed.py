@@ -66,11 +66,13 @@ def main(world="outdoor", n=30, repeats=3, sizes=((320, 240), (640, 480)), as_js
 
 
 if __name__ == "__main__":
+    from _common import at_least, run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--world", default="outdoor")
-    ap.add_argument("--n", type=int, default=30)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--n", type=at_least(1), default=30)
+    ap.add_argument("--repeats", type=at_least(1), default=3)
     ap.add_argument("--detail", type=int, default=8)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    main(a.world, a.n, a.repeats, as_json=a.json, detail=a.detail)
+    run("synth_speed", main, a.world, a.n, a.repeats, as_json=a.json, detail=a.detail)

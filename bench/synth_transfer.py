@@ -99,10 +99,12 @@ def main(train_specs, test_specs, max_train=None, as_json=False, seed=0, max_poi
 
 
 if __name__ == "__main__":
+    from _common import run
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", nargs="+", required=True)
     ap.add_argument("--test", nargs="+", required=True)
     ap.add_argument("--max-train", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    main(a.train, a.test, a.max_train, a.json)
+    run("synth_transfer", main, a.train, a.test, a.max_train, a.json)
