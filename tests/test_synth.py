@@ -2,6 +2,7 @@
 
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -247,6 +248,17 @@ def test_cli_unwritable_folder(runner, tmp_path, monkeypatch):
     r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(ro)])
     assert r.exit_code == 1 and "not writable" in r.stderr
     assert os.listdir(ro) == []
+
+
+def test_without_pybullet_nothing_is_written(runner, tmp_path, monkeypatch):
+    """The rerun after installing pybullet must not find a half-made dataset."""
+    import make3d.sim.camera as cam
+
+    monkeypatch.setattr(cam, "_PYBULLET", None)
+    monkeypatch.setitem(sys.modules, "pybullet", None)       # import pybullet fails
+    r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(tmp_path / "d")])
+    assert r.exit_code == 1 and "make3d[sim]" in r.stderr and "Traceback" not in r.output
+    assert not (tmp_path / "d").exists()
 
 
 def test_stereo_weight_learned_on_synthetic_pairs(tmp_path):

@@ -251,6 +251,8 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
     FormatError
         If the folder cannot be made or written, or holds samples and neither
         ``resume`` nor ``overwrite`` is given.
+    DependencyNotInstalled
+        Without pybullet (checked before anything is written).
     """
     options = options or SynthOptions()
     if not isinstance(count, (int, np.integer)) or not 0 <= count <= MAX_COUNT:
@@ -259,6 +261,9 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
         raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
     if not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise InvalidInputError(f"jobs must be a positive integer, got {jobs!r}")
+    from make3d.sim.camera import import_pybullet
+
+    import_pybullet()            # before the folder and its index exist: nothing left behind
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
