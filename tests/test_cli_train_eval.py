@@ -535,6 +535,8 @@ def test_eval_reports_skipped_samples_and_fails_when_nothing_was_measured(runner
     assert r.exit_code == 1 and "no pixel with true depth was evaluated" in r.stderr
     summary = strict_json(r.stdout.strip().splitlines()[-1])["summary"]
     assert summary["n"] == 0
+    r = runner.invoke(cli, ["eval", f"synth:{data}", "--max-images", "1"])
+    assert r.exit_code == 1 and r.stdout == ""            # no table of nan
     # a good dataset: each image line says which truth it is
     r = runner.invoke(cli, ["eval", f"synth:{synth_dir}", "--max-images", "1"])
     assert r.exit_code == 0 and "(z-depth truth" in r.stderr

@@ -33,7 +33,7 @@ def _eval_one(args):
     try:
         s = open_dataset(spec)[index]
         if s.depth is None:
-            return {"name": s.name, "skipped": "no true depth"}
+            return {"name": s.name, "skipped": True, "reason": "no true depth"}
         t0 = time.perf_counter()
         res = estimate_depth(s.image, s.intrinsics, _W["model"], method=method, solver=solver)
         sec = time.perf_counter() - t0
@@ -101,7 +101,7 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
                 continue
             if "skipped" in r:
                 skipped += 1
-                click.echo(f"{r['name']}: skipped, {r['skipped']}", err=True)
+                click.echo(f"{r['name']}: skipped, {r['reason']}", err=True)
                 if as_json:
                     click.echo(json_line(r))
                 continue
@@ -116,17 +116,18 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
     total = summarise(sums)
     total.update({"dataset": dataset, "images": len(sums), "skipped": skipped,
                   "failed": failed, "protocol": protocol, "method": method, "scale": scale})
+    measured = bool(total.get("n"))
     if as_json:
-        click.echo(json_line({"summary": total}))
-    else:
+        click.echo(json_line({"summary": total}))      # counts even when nothing was measured
+    elif measured:
         click.echo(f"{'images':>7} {'rel':>6} {'log10':>6} {'rms(m)':>7} {'d<1.25':>7} "
                    f"{'d<1.25^2':>8} {'d<1.25^3':>8}")
         click.echo(f"{len(sums):>7} {total['rel']:>6.3f} {total['log10']:>6.3f} "
                    f"{total['rms']:>7.3f} {total['delta1']:>7.3f} {total['delta2']:>8.3f} "
                    f"{total['delta3']:>8.3f}")
-    if not total.get("n"):
+    if not measured:
         # nothing was measured (every sample skipped, failed or without valid truth): a
-        # table of nan is no result
+        # table of nan is no result, so none is printed
         fail(f"no pixel with true depth was evaluated in {dataset} ({len(sums)} images "
              f"with no valid truth pixel, {skipped} skipped, {failed} failed)")
         sys.exit(1)
