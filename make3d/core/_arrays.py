@@ -20,6 +20,8 @@ def grouped_median(values, groups, n_groups):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core._arrays import grouped_median
     >>> grouped_median(np.array([3.0, 1.0, 2.0, 10.0]), np.array([0, 0, 0, 2]), 3)
     array([ 2., nan, 10.])
     """

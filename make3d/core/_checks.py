@@ -72,6 +72,8 @@ def check_image_values(image, name="image"):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core._checks import check_image_values
     >>> check_image_values(np.full((2, 2, 3), 200, np.uint8)).dtype
     dtype('uint8')
     >>> check_image_values(np.full((2, 2, 3), 200.0))
@@ -121,6 +123,7 @@ def check_options(fn, options, name, *, exclude=()):
 
     Examples
     --------
+    >>> from make3d.core._checks import check_options
     >>> def f(a, *, b=1, c=2):
     ...     pass
     >>> check_options(f, {"b": 3}, "options", exclude=("a",))

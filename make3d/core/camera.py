@@ -67,6 +67,7 @@ class CameraIntrinsics:
 
         Examples
         --------
+        >>> from make3d.core.camera import CameraIntrinsics
         >>> k = CameraIntrinsics.from_fov(640, 480, 90.0)
         >>> round(k.fx, 3)
         320.0

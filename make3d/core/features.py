@@ -97,6 +97,7 @@ def feature_names():
 
     Examples
     --------
+    >>> from make3d.core.features import feature_names
     >>> names = feature_names()
     >>> len(names), names[0], names[170], names[-1]
     (524, 'fine_self_L3L3_Y_k2', 'medium_self_L3L3_Y_k2', 'n_neighbours')
@@ -381,6 +382,7 @@ def superpixel_features(responses, segmentations, *, graphs=None):
     Examples
     --------
     >>> import numpy as np
+    >>> from make3d.core.features import superpixel_features
     >>> resp = np.ones((4, 6, 17), np.float32)
     >>> seg = np.repeat([[0, 0, 0, 1, 1, 1]], 4, axis=0)
     >>> X = superpixel_features(resp, [seg, seg, np.zeros_like(seg)])
@@ -501,6 +503,7 @@ def boundary_features(edges, bnd_edge, bnd_pix_i, bnd_pix_j, boundary_segs):
     Examples
     --------
     >>> import numpy as np
+    >>> from make3d.core.features import boundary_features
     >>> seg = np.array([[0, 0, 1, 1]] * 2)
     >>> eps = boundary_features(np.array([[0, 1]]), np.array([0, 0]),
     ...                         np.array([[0, 1], [1, 0]]), np.array([[0, 2], [1, 1]]),

@@ -143,6 +143,7 @@ def rgb_to_ycbcr(image):
     Examples
     --------
     >>> import numpy as np
+    >>> from make3d.core.filters import rgb_to_ycbcr
     >>> ycc = rgb_to_ycbcr(np.full((2, 2, 3), 0.25, np.float32))
     >>> [round(float(v), 4) for v in ycc[0, 0]]
     [0.25, 0.5, 0.5]
@@ -180,6 +181,7 @@ def filter_bank(image):
     Examples
     --------
     >>> import numpy as np
+    >>> from make3d.core.filters import filter_bank
     >>> r = filter_bank(np.full((8, 8, 3), 0.5, np.float32))
     >>> r.shape, float(r[4, 4, 0]), float(abs(r[..., 1:9]).max())
     ((8, 8, 17), 8.0, 0.0)

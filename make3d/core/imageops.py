@@ -35,6 +35,7 @@ def fit_size(width, height, max_long, max_short):
 
     Examples
     --------
+    >>> from make3d.core.imageops import fit_size
     >>> fit_size(4000, 3000, 1200, 900)
     (1200, 900)
     >>> fit_size(3000, 4000, 1200, 900)
@@ -83,6 +84,9 @@ def resize_image(image, intrinsics, width, height):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.imageops import resize_image
     >>> img = np.zeros((30, 40, 3), np.float32)
     >>> k = CameraIntrinsics.from_fov(40, 30, 60.0)
     >>> small, k2 = resize_image(img, k, 20, 15)

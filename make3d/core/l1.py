@@ -142,6 +142,8 @@ def l1_objective(A, b, w, x):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.l1 import l1_objective
     >>> l1_objective(np.eye(2), [1.0, 2.0], [1.0, 3.0], [0.0, 0.0])
     7.0
     """
@@ -207,6 +209,9 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.l1 import solve_weighted_l1
+
     A robust line fit: the gross outlier at x = 3 is ignored.
 
     >>> t = np.arange(5.0)

@@ -198,6 +198,7 @@ def straight_lines(image, *, min_length_px=None):
     Examples
     --------
     >>> import numpy as np, cv2
+    >>> from make3d.core.lines import straight_lines
     >>> img = np.full((120, 160), 200, np.uint8)
     >>> _ = cv2.line(img, (10, 60), (150, 60), 40, 3)
     >>> lines = straight_lines(img)
@@ -281,6 +282,7 @@ def colinear_terms(labels, lines, *, step_px=2.0, side_offset_px=0.0):
     Examples
     --------
     >>> import numpy as np
+    >>> from make3d.core.lines import colinear_terms
     >>> labels = np.repeat(np.arange(3), 10)[None, :].repeat(5, axis=0)   # 3 stripes
     >>> t = colinear_terms(labels, np.array([[2.0, 0.0, 2.0, 29.0, 0.8]]))
     >>> t.i.tolist(), t.j.tolist()

@@ -195,6 +195,7 @@ def to_y_up(points):
 
     Examples
     --------
+    >>> from make3d.core.mesh import to_y_up
     >>> to_y_up([[1.0, 2.0, 3.0]]).tolist()
     [[1.0, -2.0, -3.0]]
     """
@@ -206,6 +207,7 @@ def grid_step(height, width, max_cells=MAX_CELLS):
 
     Examples
     --------
+    >>> from make3d.core.mesh import grid_step
     >>> grid_step(480, 640, 40_000)
     3
     >>> grid_step(480, 640, 10**6)
@@ -336,6 +338,10 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import mesh_from_planes
+
     Two superpixels on one plane at z = 2 m share their boundary vertices:
 
     >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
@@ -579,6 +585,9 @@ def point_cloud_from_planes(labels, alpha, intrinsics, image, *, step=None,
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import point_cloud_from_planes
     >>> k = CameraIntrinsics.from_fov(4, 3, 60.0)
     >>> pc = point_cloud_from_planes(np.zeros((3, 4), np.int32), [[0, 0, 0.5]], k,
     ...                              np.ones((3, 4, 3)))
@@ -633,6 +642,8 @@ def project_uv(vertices, intrinsics):
 
     Examples
     --------
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import project_uv
     >>> k = CameraIntrinsics.from_fov(4, 2, 90.0)
     >>> project_uv([[0.0, 0.0, 1.0]], k).tolist()
     [[0.5, 0.5]]
@@ -797,6 +808,9 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import build_mesh
     >>> k = CameraIntrinsics.from_fov(64, 48, 60.0)
     >>> m = build_mesh(np.zeros((48, 64), np.int32), [[0, 0, 0.5]], k, max_faces=500,
     ...                simplify="grid")
@@ -867,6 +881,9 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import planes_from_depth
     >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
     >>> lab, a = planes_from_depth(np.zeros((6, 8), np.int32), np.full((6, 8), 4.0), k)
     >>> np.round(a, 6).tolist()
@@ -938,6 +955,8 @@ def occlusion_edges(depth, *, jump=0.1, contrast=4.0):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.mesh import occlusion_edges
     >>> d = np.full((3, 6), 2.0); d[:, 3:] = 4.0
     >>> occlusion_edges(d)[0].tolist()
     [False, False, True, True, False, False]
@@ -1060,6 +1079,9 @@ def open_seams(mesh, depth, *, jump=0.1, contrast=4.0, tolerance=None):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import mesh_from_planes, open_seams
     >>> k = CameraIntrinsics.from_fov(8, 6, 60.0)
     >>> lab = np.zeros((6, 8), np.int32); lab[:, 4:] = 1
     >>> z = np.full((6, 8), 2.0); z[:, 4:] = 4.0
@@ -1278,6 +1300,9 @@ def surface_distances(points, depth, intrinsics, *, jump=0.1, contrast=4.0):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import surface_distances
     >>> k = CameraIntrinsics.from_fov(40, 30, 60.0)
     >>> surface_distances([[0.1, 0.05, 2.5], [0.0, 0.0, 2.0]], np.full((30, 40), 2.0), k)
     array([0.5, 0. ])

@@ -194,6 +194,7 @@ def check_model(model, caller):
 
     Examples
     --------
+    >>> from make3d.core.model import check_model
     >>> check_model(None, "estimate_depth")
     Traceback (most recent call last):
     ...

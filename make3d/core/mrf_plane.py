@@ -182,6 +182,7 @@ class PlaneMRF:
 
         Examples
         --------
+        >>> from make3d.core.mrf_plane import PlaneMRF
         >>> PlaneMRF.empty(4).n_data, PlaneMRF.empty(4).n_pairs
         (0, 0)
         """
@@ -262,6 +263,8 @@ def add_pairs(mrf, i, j, ray_i, ray_j, dhat, weight):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.mrf_plane import PlaneMRF, add_pairs
     >>> m = PlaneMRF.empty(2)
     >>> r = np.array([[0.0, 0.0, 1.0]])
     >>> add_pairs(m, [0], [1], r, r, [5.0], 1.0).n_pairs
@@ -302,6 +305,7 @@ def build_system(mrf):
 
     Examples
     --------
+    >>> from make3d.core.mrf_plane import PlaneMRF, add_data_terms, build_system
     >>> m = add_data_terms(PlaneMRF.empty(1), [0], [[0.0, 0.0, 1.0]], [2.0], [1.0])
     >>> A, b, w = build_system(m)
     >>> A.toarray(), b, w
@@ -434,6 +438,8 @@ def solve_plane_mrf(mrf, *, solver="fast", x0=None, tol=1e-6):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.mrf_plane import PlaneMRF, add_data_terms, solve_plane_mrf
     >>> r = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 0.6, 0.8]])
     >>> m = add_data_terms(PlaneMRF.empty(1), [0, 0, 0], r, [4.0, 5.0, 5.0], 1.0)
     >>> res = solve_plane_mrf(m)
@@ -502,6 +508,7 @@ def synthetic_plane_problem(K, points_per_plane, rng=None, *, noise=0.15, outlie
 
     Examples
     --------
+    >>> from make3d.core.mrf_plane import synthetic_plane_problem
     >>> mrf, alpha = synthetic_plane_problem(50, 5, rng=0)
     >>> mrf.n_planes, mrf.n_data, alpha.shape
     (50, 250, (50, 3))

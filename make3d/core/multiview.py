@@ -60,6 +60,9 @@ def relative_pose(world_from_a, world_from_b):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.multiview import relative_pose
+
     Camera b 0.5 m to the right of a, same orientation: a point sits 0.5 m
     further left in b's frame.
 
@@ -236,6 +239,8 @@ def consensus_depth(depths, *, agree=0.01, min_count=2):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.multiview import consensus_depth
     >>> a = np.array([[2.0, 2.0]]); b = np.array([[2.01, 3.0]])
     >>> z, n = consensus_depth([a, b], agree=0.01, min_count=2)
     >>> z.round(3).tolist(), n.tolist()

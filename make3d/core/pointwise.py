@@ -338,6 +338,8 @@ def pointwise_features(responses, grid_shape=GRID_SHAPE):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.pointwise import pointwise_features
     >>> f = pointwise_features(np.zeros((90, 90, 17), np.float32), (9, 9))
     >>> f.absolute.shape, [r.shape for r in f.relative]
     ((81, 646), [(81, 170), (9, 170), (1, 170)])
@@ -422,6 +424,8 @@ def patch_log_depth(depth, grid_shape=GRID_SHAPE, *, min_valid=0.5):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.pointwise import patch_log_depth
     >>> round(float(patch_log_depth(np.full((18, 18), np.e), (9, 9))[0, 0]), 6)
     1.0
     """
@@ -1349,6 +1353,8 @@ def pointwise_depth_map(log_depth_grid, out_shape):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.pointwise import pointwise_depth_map
     >>> pointwise_depth_map(np.zeros((9, 9), np.float32), (4, 6)).shape
     (4, 6)
     """

@@ -148,6 +148,8 @@ class StereoCalib:
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import StereoCalib
     >>> c = StereoCalib.from_focal_baseline(700.0, 0.12, 640, 480)
     >>> round(float(c.depth(np.float32(42.0))), 3)
     2.0
@@ -297,6 +299,8 @@ def disparity_to_depth(disparity, calib):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import StereoCalib, disparity_to_depth
     >>> c = StereoCalib.from_focal_baseline(100.0, 0.5, 8, 8)
     >>> disparity_to_depth(np.array([[10.0, 0.0, np.nan]]), c)
     array([[ 5., nan, nan]], dtype=float32)
@@ -327,6 +331,8 @@ def log_depth_sigma(disparity, calib, sigma_g=SIGMA_G):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import StereoCalib, log_depth_sigma
     >>> c = StereoCalib.from_focal_baseline(100.0, 0.5, 8, 8)
     >>> log_depth_sigma(np.array([20.0, 2.0]), c).round(3)
     array([0.01, 0.1 ], dtype=float32)
@@ -524,6 +530,7 @@ def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
 
     Examples
     --------
+    >>> from make3d.core.stereo import disparity_range
     >>> disparity_range(640, min_disparity=0, max_disparity=60)
     (0, 64)
     """
@@ -586,6 +593,8 @@ def calib_search_limits(calib, width, min_disparity=None, max_disparity=None):
 
     Examples
     --------
+    >>> from dataclasses import replace
+    >>> from make3d.core.stereo import StereoCalib, calib_search_limits
     >>> c = StereoCalib.from_focal_baseline(500.0, 0.1, 640, 480)
     >>> calib_search_limits(replace(c, ndisp=100), 640)
     (0, 100.0)
@@ -692,6 +701,9 @@ def match_sad(left, right, min_disparity=0, num_disparities=64, *, window=7,
 
     Examples
     --------
+    >>> import cv2
+    >>> import numpy as np
+    >>> from make3d.core.stereo import match_sad
     >>> rng = np.random.default_rng(0)
     >>> tex = cv2.GaussianBlur(rng.uniform(0, 1, (40, 80)).astype(np.float32), (0, 0), 1)
     >>> m = match_sad(tex[:, :64], tex[:, 5:69], 0, 16)   # right(x) = left(x + 5)
@@ -903,6 +915,8 @@ def fill_holes(disparity):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import fill_holes
     >>> fill_holes(np.array([[np.nan, 4.0, np.nan, np.nan, 2.0, np.nan]]))
     array([[4., 4., 2., 2., 2., 2.]], dtype=float32)
     """
@@ -1011,6 +1025,8 @@ def occlusion_holes(disparity, jump=3.0):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import occlusion_holes
     >>> d = np.array([[2.0] + [np.nan] * 6 + [6.0]])
     >>> m, bg = occlusion_holes(d)
     >>> m.astype(int).tolist(), float(bg[0, 2])
@@ -1172,6 +1188,7 @@ def fusion_settings(width, height):
 
     Examples
     --------
+    >>> from make3d.core.stereo import fusion_settings
     >>> fusion_settings(741, 497), fusion_settings(450, 375), fusion_settings(284, 216)
     ({'work_long': 320, 'work_short': 240}, {'work_long': 202, 'work_short': 152}, \
 {'work_long': 160, 'work_short': 120})
@@ -1787,6 +1804,9 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
 
     Examples
     --------
+    >>> import cv2
+    >>> import numpy as np
+    >>> from make3d.core.stereo import StereoCalib, estimate_stereo_depth
     >>> rng = np.random.default_rng(1)
     >>> tex = cv2.GaussianBlur(rng.uniform(0, 1, (64, 112, 3)).astype(np.float32), (0, 0), 1)
     >>> calib = StereoCalib.from_focal_baseline(100.0, 0.1, 96, 64)

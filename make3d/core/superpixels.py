@@ -233,6 +233,8 @@ def felzenszwalb(image, scale=100.0, sigma=0.5, min_size=100):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.superpixels import felzenszwalb
     >>> img = np.zeros((20, 21)); img[:10, 10:] = 0.2; img[10:, :10] = 0.4
     >>> img[10:, 10:] = 0.6
     >>> int(felzenszwalb(img, scale=1.0, sigma=0, min_size=20).max()) + 1

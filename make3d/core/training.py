@@ -162,6 +162,7 @@ def parse_penalty(text):
 
     Examples
     --------
+    >>> from make3d.core.training import parse_penalty
     >>> parse_penalty("1e-2"), parse_penalty("auto")
     (0.01, 'auto')
     """
@@ -237,6 +238,7 @@ def scene_folds(groups, n_folds):
 
     Examples
     --------
+    >>> from make3d.core.training import scene_folds
     >>> scene_folds(["b", "a", "c", "a"], 2).tolist()
     [1, 0, 0, 0]
     """

@@ -53,6 +53,7 @@ def load_error_reason(path, exc):
 
     Examples
     --------
+    >>> from make3d.io._npy import load_error_reason
     >>> load_error_reason("/nonexistent", EOFError("No data left in file"))
     'empty or cut short'
     """

@@ -624,7 +624,9 @@ def read_middlebury_calib(path):
 
     Examples
     --------
+    >>> from pathlib import Path
     >>> import tempfile
+    >>> from make3d.io.datasets import read_middlebury_calib
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     p = Path(tmp) / "calib.txt"
     ...     _ = p.write_text("cam0=[100 0 50; 0 100 40; 0 0 1]\\n"

@@ -85,6 +85,8 @@ def write_depth_npy(path, depth):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.depthmaps import write_depth_npy
     >>> write_depth_npy("depth.npy", np.full((4, 5), 2.5))          # doctest: +SKIP
     """
     arr = _check_depth(depth)
@@ -136,6 +138,8 @@ def write_depth_png(path, depth):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.depthmaps import read_depth_png, write_depth_png
     >>> write_depth_png("depth.png", np.full((4, 5), 2.5))          # doctest: +SKIP
     >>> read_depth_png("depth.png")[0, 0]                           # doctest: +SKIP
     2.5
@@ -265,6 +269,8 @@ def colorize_depth(depth, *, vmin=None, vmax=None):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.depthmaps import colorize_depth
     >>> d = np.array([[1.0, 2.0], [4.0, np.nan]])
     >>> rgb = colorize_depth(d, vmin=1.0, vmax=4.0)
     >>> rgb.shape, rgb.dtype, rgb[1, 1].tolist()
@@ -485,6 +491,9 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.io.depthmaps import read_planes, write_planes
     >>> k = CameraIntrinsics.from_fov(4, 3, 60.0)
     >>> write_planes("p.npz", labels=np.zeros((3, 4), np.int32),
     ...              alpha=np.array([[0.0, 0.0, 0.5]]), intrinsics=k,
@@ -654,6 +663,8 @@ def json_line(obj):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.depthmaps import json_line
     >>> json_line({"rel": float("nan"), "n": np.int64(3)})
     '{"rel": null, "n": 3}'
     """
@@ -682,6 +693,8 @@ def write_json(path, obj, *, indent=2):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.depthmaps import write_json
     >>> write_json("summary.json", {"median_depth_m": np.float32(3.5)})  # doctest: +SKIP
     """
     text = json.dumps(_jsonable(obj), indent=indent, allow_nan=False, ensure_ascii=False)

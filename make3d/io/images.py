@@ -156,6 +156,7 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
 
     Examples
     --------
+    >>> from make3d.io.images import read_image
     >>> photo = read_image("street.jpg")                    # doctest: +SKIP
     >>> photo.image.shape, photo.focal_source               # doctest: +SKIP
     ((3000, 4000, 3), 'exif:FocalLengthIn35mmFilm')
@@ -640,6 +641,8 @@ def write_image(path, image, *, quality=95):
 
     Examples
     --------
+    >>> import numpy as np
+    >>> from make3d.io.images import write_image
     >>> write_image("out.png", np.zeros((16, 16, 3), np.float32))   # doctest: +SKIP
     """
     path = Path(path)

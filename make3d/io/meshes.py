@@ -95,6 +95,7 @@ def mesh_format(path):
 
     Examples
     --------
+    >>> from make3d.io.meshes import mesh_format
     >>> mesh_format("scene.GLB")
     'glb'
     """
@@ -110,6 +111,7 @@ def output_files(path, *, point_cloud=False):
 
     Examples
     --------
+    >>> from make3d.io.meshes import output_files
     >>> [p.name for p in output_files("out/scene.obj")]
     ['scene.obj', 'scene.mtl', 'scene_texture.jpg']
     >>> [p.name for p in output_files("out/scene.obj", point_cloud=True)]
@@ -387,8 +389,10 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     Examples
     --------
     >>> import tempfile
+    >>> import numpy as np
     >>> from make3d.core.camera import CameraIntrinsics
     >>> from make3d.core.mesh import mesh_from_planes
+    >>> from make3d.io.meshes import read_mesh, write_mesh
     >>> k = CameraIntrinsics.from_fov(32, 24, 60.0)
     >>> mesh = mesh_from_planes(np.zeros((24, 32), np.int32), [[0, 0, 0.5]], k)
     >>> with tempfile.TemporaryDirectory() as tmp:
@@ -481,6 +485,7 @@ def planes_stem(path):
 
     Examples
     --------
+    >>> from make3d.io.meshes import planes_stem
     >>> planes_stem("d/photo.planes.npz")
     'photo'
     """

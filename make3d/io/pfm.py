@@ -50,6 +50,8 @@ def read_pfm(path):
     Examples
     --------
     >>> import tempfile, os
+    >>> import numpy as np
+    >>> from make3d.io.pfm import read_pfm, write_pfm
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     write_pfm(os.path.join(tmp, "d.pfm"), np.array([[1.0, np.inf]], dtype=np.float32))
     ...     read_pfm(os.path.join(tmp, "d.pfm"))
