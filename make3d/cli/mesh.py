@@ -182,7 +182,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
         if not (~mesh.backdrop).any():
             raise _no_depth(src, data["max_depth"])
         summary.update(vertices=mesh.n_vertices, faces=mesh.n_faces,
-                       backdrop_faces=int(mesh.backdrop.sum()), grid_step=mesh.step,
+                       backdrop_faces=int(mesh.backdrop.sum()),
+                       grid_step=mesh.step or None,       # null: simplified (--max-faces)
                        open_nodes=mesh.stats.get("open_nodes"),
                        y_open_nodes=mesh.stats.get("y_open_nodes"),
                        simplify=mesh.stats.get("simplify"))
@@ -299,7 +300,8 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
                    "FILE's extension gives it; the two must agree).")
 @click.option("--photo", type=click.Path(exists=True), default=None,
               help="Photo (or folder of photos NAME.jpg) to texture plane files with "
-                   "(default: found beside the plane file, or its depth preview).")
+                   "(default: the photo the plane file names, else NAME.jpg beside it, "
+                   "else its depth preview).")
 @click.option("--sky", type=click.Choice(["drop", "backdrop"]), default="backdrop",
               show_default=True,
               help="Regions with no plane or beyond range (past the model's 80 m, or behind "
@@ -340,8 +342,8 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
     """Build a textured 3D model of each PHOTO, or of each PLANES file from `make3d depth`.
 
     Plane files (NAME.planes.npz) are meshed without recomputing depth; their
-    texture is the photo (--photo, NAME.jpg beside the file, or the photo half
-    of NAME.preview.png). Models are in metres, +Y up, with the photo's
+    texture is the photo (--photo, else the photo the plane file names, else
+    NAME.jpg beside it, else the photo half of NAME.preview.png). Models are in metres, +Y up, with the photo's
     camera at the origin looking down -Z (a camera node in glTF). `-` reads
     input paths from stdin.
 

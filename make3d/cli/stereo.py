@@ -104,7 +104,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                                         f"it or choose another --out")
     found = existing(family.values())  # any of them: outputs of two runs must not mix
     if found and not overwrite:
-        return {"left": str(left_path), "right": str(right_path), "skipped": True,
+        return {"input": str(left_path), "left": str(left_path), "right": str(right_path), "skipped": True,
                 "reason": skip_reason(found), "existing": [str(p) for p in found]}
     left = read_image(left_path)
     right = read_image(right_path)
@@ -150,11 +150,11 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                 elif suffix == ".confidence.png":
                     write_image(path, np.round(res.confidence * 255).astype(np.uint8))
     except WrittenMeanwhile as exc:  # another run, started alongside, was first
-        return {"left": str(left_path), "right": str(right_path), "skipped": True,
+        return {"input": str(left_path), "left": str(left_path), "right": str(right_path), "skipped": True,
                 "reason": exc.reason, "existing": [str(exc.path)]}
     if overwrite:  # e.g. the planes of an earlier --fusion plane run: they would not match
         remove_stale(p for s, p in family.items() if s not in paths)
-    return {"left": str(left_path), "right": str(right_path),
+    return {"input": str(left_path), "left": str(left_path), "right": str(right_path),
             "outputs": {k.lstrip("."): str(p) for k, p in paths.items()},
             "width": W, "height": H, "method": res.method, "calibration": calib.to_dict(),
             "disparity_range": [res.stereo.min_disparity,

@@ -168,6 +168,9 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
           setting_items, overwrite, jobs):
     """Train a depth model on each DATASET (e.g. rgbd:DIR, middlebury:DIR, synth:DIR).
 
+    Progress goes to stderr; at the end one JSON line on stdout sums up the
+    model (its path, seconds, and the fit summary of its metadata).
+
     \b
     Example:
       make3d train middlebury:../shared/data/stereo/middlebury2014Q \\
