@@ -15,8 +15,9 @@ A world follows the Gymnasium ``Env`` conventions (``../shared/STYLE.md``
 Subclasses implement the hook :meth:`SimWorld.build_scene` (add bodies,
 choose the camera, the light and the labels) and may override
 :meth:`SimWorld.finish_view` (sky, haze, exposure) and
-:meth:`SimWorld.view_labels` (labels projected into a view).  The robot
-environments of ``make3d.robots`` add ``step`` on top.
+:meth:`SimWorld.view_labels` (labels projected into a view).  Robot
+environments (a planned ``make3d.robots`` layer, not built yet) would add
+``step`` on top.
 """
 
 from dataclasses import dataclass, field
