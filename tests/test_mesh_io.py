@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 import shutil
 import struct
 import subprocess
@@ -90,30 +91,44 @@ def test_gltf_has_the_camera_unlit_material_and_frame(scene, tmp_path):
     np.testing.assert_allclose(loaded.camera_transform, np.eye(4), atol=1e-9)
 
 
-def _gltf_validator():
-    """(node, folder holding gltf-validator) or None: set MAKE3D_GLTF_VALIDATOR to the folder
-    of an ``npm install gltf-validator`` (its node_modules parent) to run the validator."""
+#: The Khronos glTF validator from the npm registry (pinned: the same checks every run).
+GLTF_VALIDATOR = "gltf-validator@2.0.0-dev.3.10"
+
+
+def _has_validator(node, folder):
+    r = subprocess.run([node, "-e", "require.resolve('gltf-validator')"], cwd=folder,
+                       capture_output=True)
+    return r.returncode == 0
+
+
+@pytest.fixture(scope="module")
+def gltf_validator(tmp_path_factory):
+    """(node, folder holding gltf-validator): from MAKE3D_GLTF_VALIDATOR (the parent of an
+    ``npm install gltf-validator``'s node_modules), else installed with npm into a temporary
+    folder; the test is skipped only without node/npm or when the registry cannot be reached."""
     node = shutil.which("node")
     if node is None:
-        return None
-    for folder in (os.environ.get("MAKE3D_GLTF_VALIDATOR"), os.getcwd()):
-        if not folder:
-            continue
-        r = subprocess.run([node, "-e", "require.resolve('gltf-validator')"], cwd=folder,
-                           capture_output=True)
-        if r.returncode == 0:
-            return node, folder
-    return None
+        pytest.skip("node is not installed: no glTF validator")
+    given = os.environ.get("MAKE3D_GLTF_VALIDATOR")
+    if given and _has_validator(node, given):
+        return node, given
+    npm = shutil.which("npm")
+    if npm is None:
+        pytest.skip("npm is not installed: cannot fetch the glTF validator")
+    folder = tmp_path_factory.mktemp("gltf-validator")
+    try:
+        r = subprocess.run([npm, "install", "--silent", "--no-audit", "--no-fund", "--prefix",
+                            str(folder), GLTF_VALIDATOR], capture_output=True, text=True,
+                           timeout=180)
+    except subprocess.TimeoutExpired:
+        pytest.skip("npm install gltf-validator timed out (no registry?)")
+    if r.returncode != 0 or not _has_validator(node, folder):
+        pytest.skip(f"npm install {GLTF_VALIDATOR} failed: {r.stderr.strip()[-200:]}")
+    return node, str(folder)
 
 
-@pytest.mark.parametrize("ext", ["glb", "gltf"])
-def test_gltf_passes_the_khronos_validator(scene, tmp_path, ext):
-    found = _gltf_validator()
-    if found is None:
-        pytest.skip("gltf-validator (npm) not installed; set MAKE3D_GLTF_VALIDATOR")
-    node, folder = found
-    k, lab, alpha, photo, mesh = scene
-    path = write_mesh(tmp_path / f"scene.{ext}", mesh, photo)[0]
+def _validate(validator, path):
+    node, folder = validator
     script = ("const v=require('gltf-validator');const fs=require('fs');"
               "v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))"
               ".then(r=>{console.log(JSON.stringify(r.issues))},e=>{console.error(e);"
@@ -121,7 +136,28 @@ def test_gltf_passes_the_khronos_validator(scene, tmp_path, ext):
     r = subprocess.run([node, "-e", script, str(path)], cwd=folder, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    issues = json.loads(r.stdout)
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("ext", ["glb", "gltf"])
+def test_gltf_passes_the_khronos_validator(scene, tmp_path, ext, gltf_validator):
+    k, lab, alpha, photo, mesh = scene
+    path = write_mesh(tmp_path / f"scene.{ext}", mesh, photo)[0]
+    issues = _validate(gltf_validator, path)
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+
+
+def test_make3d_mesh_output_passes_the_khronos_validator(tmp_path, gltf_validator):
+    """What users get: `make3d mesh` of the example photo, camera node, backdrop and all."""
+    from click.testing import CliRunner
+
+    from make3d.cli.main import cli
+
+    photo = Path(__file__).resolve().parents[1] / "examples" / "outdoor_rocket.jpg"
+    out = tmp_path / "rocket.glb"
+    r = CliRunner().invoke(cli, ["-q", "mesh", str(photo), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    issues = _validate(gltf_validator, out)
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
 
 
