@@ -337,6 +337,16 @@ def label_stats(const int32_t[:, ::1] lab, Py_ssize_t n_labels):
     return areas_arr, sums_arr
 
 
+cdef inline void _put_pair(int64_t[::1] lo, int64_t[::1] hi, int64_t[::1] pix_lo,
+                           int64_t[::1] pix_hi, Py_ssize_t q, int64_t a, int64_t b, int64_t pa,
+                           int64_t pb) noexcept nogil:
+    """Pair ``q``: labels ``a != b`` at pixels ``pa, pb``, the smaller label first."""
+    if a < b:
+        lo[q] = a; hi[q] = b; pix_lo[q] = pa; pix_hi[q] = pb
+    else:
+        lo[q] = b; hi[q] = a; pix_lo[q] = pb; pix_hi[q] = pa
+
+
 def boundary_pairs(const int32_t[:, ::1] lab):
     """Every 4-neighbour pixel pair with different labels, in raster order.
 
@@ -348,7 +358,7 @@ def boundary_pairs(const int32_t[:, ::1] lab):
         Flat index ``row * W + col`` of the pixel labelled ``lo`` and ``hi``.
     """
     cdef Py_ssize_t H = lab.shape[0], W = lab.shape[1], r, c, q = 0
-    cdef int64_t a, b, p, pb
+    cdef int64_t a, p
     with nogil:
         for r in range(H):
             for c in range(W):
@@ -368,24 +378,12 @@ def boundary_pairs(const int32_t[:, ::1] lab):
                 a = lab[r, c]
                 p = r * W + c
                 # right neighbour, then the one below (raster order of the pairs)
-                if c + 1 < W:
-                    b = lab[r, c + 1]
-                    pb = p + 1
-                    if a != b:
-                        if a < b:
-                            lo[q] = a; hi[q] = b; pix_lo[q] = p; pix_hi[q] = pb
-                        else:
-                            lo[q] = b; hi[q] = a; pix_lo[q] = pb; pix_hi[q] = p
-                        q += 1
-                if r + 1 < H:
-                    b = lab[r + 1, c]
-                    pb = p + W
-                    if a != b:
-                        if a < b:
-                            lo[q] = a; hi[q] = b; pix_lo[q] = p; pix_hi[q] = pb
-                        else:
-                            lo[q] = b; hi[q] = a; pix_lo[q] = pb; pix_hi[q] = p
-                        q += 1
+                if c + 1 < W and a != lab[r, c + 1]:
+                    _put_pair(lo, hi, pix_lo, pix_hi, q, a, lab[r, c + 1], p, p + 1)
+                    q += 1
+                if r + 1 < H and a != lab[r + 1, c]:
+                    _put_pair(lo, hi, pix_lo, pix_hi, q, a, lab[r + 1, c], p, p + W)
+                    q += 1
     return lo_arr, hi_arr, plo_arr, phi_arr
 
 
