@@ -126,7 +126,9 @@ def _assert_failed_cleanly(r, out, match, code=1):
     assert "Traceback" not in r.output
     err = [ln for ln in r.stderr.strip().splitlines() if ln]
     assert len(err) == 1 and match in err[0], r.stderr
-    assert r.stdout == ""
+    if r.stdout:  # with --json: one line naming the error, as make3d depth prints
+        lines = r.stdout.strip().splitlines()
+        assert len(lines) == 1 and match in json.loads(lines[0])["error"], r.stdout
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -164,6 +166,7 @@ def test_calibration_missing(runner, pair, tmp_path):
 @pytest.mark.parametrize("kw, match", [
     (dict(focal1=150.0), "inconsistent calibration"),
     (dict(doffs=0.0, w=640, h=480), "calibration is for 640x480"),
+    (dict(baseline_mm=0.1), "in millimetres"),                # a baseline in metres
 ])
 def test_calibration_inconsistent(runner, pair, tmp_path, kw, match):
     left, right, _ = pair
@@ -172,6 +175,98 @@ def test_calibration_inconsistent(runner, pair, tmp_path, kw, match):
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
                             "--out", str(out)])
     _assert_failed_cleanly(r, out, match)
+    assert "bad_calib.txt" in r.stderr                        # the message names the file
+
+
+def test_calibration_of_another_size_without_size_lines(runner, pair, tmp_path):
+    """A full-size calib.txt with a quarter-size pair: its principal point gives it away."""
+    left, right, _ = pair
+    calib = write_calib(tmp_path / "big.txt", w=704, h=480)
+    calib.write_text("".join(ln + "\n" for ln in calib.read_text().splitlines()
+                             if not ln.startswith(("width", "height"))))
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "principal point")
+
+
+def _kitti_calib(path, *, names=("P2", "P3"), focal=FOCAL, baseline=0.1, w=176, h=120,
+                 size=None):
+    cx, cy = (w - 1) / 2, (h - 1) / 2
+    lines = [f"{names[0]}: {focal} 0 {cx} 0 0 {focal} {cy} 0 0 0 1 0",
+             f"{names[1]}: {focal} 0 {cx} {-focal * baseline} 0 {focal} {cy} 0 0 0 1 0"]
+    if size is not None:
+        lines.append(f"S_rect_02: {size[0]} {size[1]}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_kitti_calibrations(runner, pair, tmp_path):
+    left, right, _ = pair
+    ref = None
+    for i, kw in enumerate([dict(), dict(names=("P0", "P1")),
+                            dict(names=("P_rect_02", "P_rect_03"), size=(176, 120))]):
+        calib = _kitti_calib(tmp_path / f"k{i}.txt", **kw)
+        r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                                "--out", str(tmp_path / f"o{i}"), "--json", "--fusion", "none"])
+        assert r.exit_code == 0, r.output
+        median = json.loads(r.stdout)["median_m"]
+        ref = median if ref is None else ref
+        assert median == pytest.approx(ref) and median == pytest.approx(FOCAL * 0.1 / DISP,
+                                                                        rel=0.05)
+    calib = _kitti_calib(tmp_path / "ksize.txt", names=("P_rect_02", "P_rect_03"),
+                         size=(1242, 375))
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "1242x375")
+
+
+def test_a_failed_pair_prints_a_json_error_line(runner, tmp_path):
+    left, right = write_pair(tmp_path / "in", right_size=(160, 120))
+    calib = write_calib(tmp_path / "in" / "calib.txt")
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(tmp_path / "o"), "--json"])
+    assert r.exit_code == 1
+    line = json.loads(r.stdout)
+    assert line["input"] == str(left) and "one rectified pair" in line["error"]
+
+
+def test_a_baseline_in_millimetres_by_mistake_is_warned_about(runner, pair, tmp_path):
+    left, right, _ = pair
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--focal-px", str(FOCAL),
+                            "--baseline-m", "100", "--fusion", "none",
+                            "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0 and "warning" in r.stderr and "takes metres" in r.stderr
+
+
+def test_the_planes_file_names_its_photo_and_the_searched_depths(runner, pair, tmp_path):
+    """`make3d mesh` of a stereo result finds the photo, and stays within the searched range."""
+    from make3d.io.depthmaps import read_planes
+    from make3d.io.meshes import read_mesh
+
+    left, right, calib = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out), "--no-preview", "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    pl = read_planes(out / "left.planes.npz")
+    assert pl.meta["source"] == str(left.resolve())
+    from make3d.io.models import load_model
+
+    limits = load_model().settings
+    lo, hi = info["disparity_range"]                # doffs = 0 here
+    fb = FOCAL * 0.1
+    assert pl.meta["max_depth"] == pytest.approx(
+        min(limits["max_depth"], fb / lo) if lo > 0 else limits["max_depth"])
+    assert pl.meta["min_depth"] == pytest.approx(max(fb / hi, limits["min_depth"]))
+    model = tmp_path / "m.ply"
+    r = runner.invoke(cli, ["mesh", str(out / "left.planes.npz"), "--out", str(model),
+                            "--sky", "drop"])
+    assert r.exit_code == 0, r.output
+    z = -read_mesh(model).vertices[:, 2]           # +Y up, camera looking down -Z
+    assert z.max() <= pl.meta["max_depth"] * 1.001
 
 
 def test_calibration_in_no_known_format(runner, pair, tmp_path):

@@ -548,9 +548,17 @@ def test_merge_in_the_holes_equals_the_whole_image_merge():
         ref_depth = st.disparity_to_depth(ref[0], calib)
         bad = ~np.isfinite(ref_depth)
         assert bad.any()
+        # past infinity (g + doffs <= 0): the plane's depth, with its disparity and sigma,
+        # so that the disparity map (the PFM) and the depth agree
         ref_depth[bad] = z_plane[bad]
+        ref_disp, ref_sigma, ref_src = (x.copy() for x in ref)
+        ref_disp[bad] = st.depth_to_disparity(z_plane[bad], calib)
+        ref_sigma[bad] = sp_sigma[full][bad]
+        ref_src[bad] = np.where(np.isfinite(z_plane[bad]), 2, 0)
+        np.testing.assert_allclose(st.disparity_to_depth(ref_disp[bad], calib), z_plane[bad],
+                                   rtol=1e-5)
         got = st._merge_holes(disp, sig, full, alpha, sp_sigma, calib, s, occlusion)
-        for a, b in zip(got, ref + (ref_depth,)):
+        for a, b in zip(got, (ref_disp, ref_sigma, ref_src, ref_depth)):
             assert a.dtype == b.dtype
             np.testing.assert_array_equal(a, b)
 

@@ -67,7 +67,8 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
                 write_planes(stage.path(paths[".planes.npz"]), labels=res.labels,
                              alpha=res.alpha, intrinsics=res.work_intrinsics,
                              image_shape=d.shape, extra={"edges": res.edges, "y": res.y},
-                             source=src)
+                             source=src, depth_range=(model.settings["min_depth"],
+                                                      model.settings["max_depth"]))
     except WrittenMeanwhile as exc:  # another run, started alongside, was first
         return {"input": str(src), "skipped": True, "reason": exc.reason,
                 "existing": [str(exc.path)]}

@@ -35,11 +35,13 @@ def output_paths(left, out_dir, *, preview=True, planes=True):
     return {s: folder / (left.stem + s) for s in SUFFIXES if s not in skip}
 
 
-def read_calibration(path, width, height):
+def read_calibration(path, width, height, *, grey=False):
     """A :class:`~make3d.core.stereo.StereoCalib` from a Middlebury or KITTI calibration file.
 
     Middlebury ``calib.txt`` (``cam0=[...]``) and KITTI files (``P2:`` /
-    ``P_rect_02:``) are told apart by their content.
+    ``P_rect_02:``, or the grey cameras' ``P0:`` / ``P_rect_00:``, preferred
+    for a grey pair, ``grey=True``) are told apart by their content.  Errors
+    name the file.
 
     Raises
     ------
@@ -59,13 +61,33 @@ def read_calibration(path, width, height):
                           f"or --focal-px and --baseline-m") from None
     except OSError as exc:
         raise FormatError(f"cannot read calibration {path}: {exc.strerror or exc}") from None
-    if "cam0" in text:
-        return StereoCalib.from_middlebury(read_middlebury_calib(path), width, height)
-    if "P2:" in text or "P_rect_02:" in text:
-        return StereoCalib.from_kitti(read_kitti_calib(path), width, height)
+    from make3d.errors import InvalidInputError
+
+    try:
+        if "cam0" in text:
+            return StereoCalib.from_middlebury(read_middlebury_calib(path), width, height)
+        if any(key in text for key in ("P2:", "P_rect_02:", "P0:", "P_rect_00:")):
+            return StereoCalib.from_kitti(read_kitti_calib(path), width, height, grey=grey)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{path}: {exc}") from None
     raise FormatError(f"{path} is neither a Middlebury calib.txt (cam0=..., cam1=..., "
-                      f"baseline=..., doffs=...) nor a KITTI calibration (P2:/P3: or "
-                      f"P_rect_02:/P_rect_03:)")
+                      f"baseline=..., doffs=...) nor a KITTI calibration (P2:/P3:, "
+                      f"P_rect_02:/P_rect_03:, or the grey cameras' P0:/P1:)")
+
+
+def searched_depth_range(res, calib, model):
+    """(min, max) z-depth in metres that the searched disparity range spans, within the
+    model's depth limits: a plane extrapolated past it is no evidence (``make3d mesh``
+    treats what lies beyond as out of range, as it does for single photos)."""
+    from make3d.core.model import DEFAULT_SETTINGS
+
+    s = model.settings if model is not None else DEFAULT_SETTINGS
+    lo_d = res.stereo.min_disparity + calib.doffs
+    hi_d = res.stereo.min_disparity + res.stereo.num_disparities + calib.doffs
+    fb = calib.fx * calib.baseline_m
+    near = max(float(s["min_depth"]), fb / hi_d if hi_d > 0 else float(s["min_depth"]))
+    far = min(float(s["max_depth"]), fb / lo_d if lo_d > 0 else float(s["max_depth"]))
+    return near, max(far, near * (1 + 1e-6))
 
 
 def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, doffs, out_dir,
@@ -104,8 +126,9 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                                         f"it or choose another --out")
     found = existing(family.values())  # any of them: outputs of two runs must not mix
     if found and not overwrite:
-        return {"input": str(left_path), "left": str(left_path), "right": str(right_path), "skipped": True,
-                "reason": skip_reason(found), "existing": [str(p) for p in found]}
+        return {"input": str(left_path), "left": str(left_path), "right": str(right_path),
+                "skipped": True, "reason": skip_reason(found),
+                "existing": [str(p) for p in found]}
     left = read_image(left_path)
     right = read_image(right_path)
     H, W = left.image.shape[:2]
@@ -114,7 +137,9 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
             f"{left_path} is {W}x{H} but {right_path} is {right.image.shape[1]}x"
             f"{right.image.shape[0]} px; give the two views of one rectified pair")
     if calib_path is not None:
-        calib = read_calibration(calib_path, W, H)
+        img = left.image                 # (H, W, 3); a grey photo has three equal channels
+        grey = bool((img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all())
+        calib = read_calibration(calib_path, W, H, grey=grey)
     else:
         calib = StereoCalib.from_focal_baseline(focal_px, baseline_m, W, H, doffs=doffs)
     res = estimate_stereo_depth(left.image, right.image, calib, model, backend=backend,
@@ -144,14 +169,15 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                 elif suffix == ".planes.npz":
                     write_planes(path, labels=res.labels, alpha=res.alpha,
                                  intrinsics=res.work_intrinsics, image_shape=d.shape,
-                                 extra={"edges": res.edges, "y": res.y})
+                                 extra={"edges": res.edges, "y": res.y}, source=left_path,
+                                 depth_range=searched_depth_range(res, calib, model))
                 elif suffix == ".disparity.pfm":
                     write_pfm(path, res.disparity)
                 elif suffix == ".confidence.png":
                     write_image(path, np.round(res.confidence * 255).astype(np.uint8))
     except WrittenMeanwhile as exc:  # another run, started alongside, was first
-        return {"input": str(left_path), "left": str(left_path), "right": str(right_path), "skipped": True,
-                "reason": exc.reason, "existing": [str(exc.path)]}
+        return {"input": str(left_path), "left": str(left_path), "right": str(right_path),
+                "skipped": True, "reason": exc.reason, "existing": [str(exc.path)]}
     if overwrite:  # e.g. the planes of an earlier --fusion plane run: they would not match
         remove_stale(p for s, p in family.items() if s not in paths)
     return {"input": str(left_path), "left": str(left_path), "right": str(right_path),
@@ -173,7 +199,8 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
 @click.argument("left", type=click.Path(dir_okay=False))
 @click.argument("right", type=click.Path(dir_okay=False))
 @click.option("--calib", "calib_path", type=click.Path(dir_okay=False), default=None,
-              help="Calibration file: Middlebury calib.txt or KITTI (P2/P3, P_rect_02/03).")
+              help="Calibration file: Middlebury calib.txt or KITTI (P2/P3, P_rect_02/03; "
+                   "the grey cameras' P0/P1 for a grey pair).")
 @click.option("--focal-px", type=float, default=None, callback=positive_float,
               help="Focal length in pixels (instead of --calib; with --baseline-m).")
 @click.option("--baseline-m", type=float, default=None, callback=positive_float,
@@ -227,6 +254,11 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         if not os.path.isfile(p):
             fail(f"{p}: no such file; check the path")
             sys.exit(1)
+    from make3d.core.stereo import LARGE_BASELINE_M
+
+    if baseline_m is not None and baseline_m > LARGE_BASELINE_M:
+        warn(f"--baseline-m {baseline_m:g} is over {LARGE_BASELINE_M:g} m; it takes metres "
+             f"(millimetres would be 1000 times smaller)")
     prepare_out_dir(out_dir)
     model = load_model_or_exit(
         model_path, "point-laplacian" if fusion == "point-laplacian" else None,
@@ -238,11 +270,13 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
                      fusion=fusion, min_disparity=min_disparity, max_disparity=max_disparity,
                      sigma_g=sigma_g, solver=solver, preview=not no_preview,
                      overwrite=overwrite)
-    except Make3DError as exc:
-        fail(str(exc))
-        sys.exit(1)
-    except MemoryError:
-        fail("out of memory; try smaller images or a smaller --max-disparity")
+    except (Make3DError, MemoryError) as exc:
+        message = (str(exc) if isinstance(exc, Make3DError) else
+                   "out of memory; try smaller images or a smaller --max-disparity")
+        fail(message)
+        if as_json:
+            click.echo(json_line({"input": str(left), "left": str(left), "right": str(right),
+                                  "error": message}))
         sys.exit(1)
     if r.get("skipped"):
         if verbosity >= 0:

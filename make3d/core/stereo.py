@@ -66,6 +66,7 @@ Choices where the seed is silent (digest, Chapter 3 open points 1-3)
 from dataclasses import dataclass, field, replace
 import logging
 import math
+import numbers
 import time
 
 import cv2
@@ -113,6 +114,13 @@ FUSION_SCALE = 0.45
 FUSION_MIN_LONG = 160
 #: Reference fractional error of the confidence map: confidence = 1 / (1 + sigma / this).
 CONFIDENCE_SIGMA = 0.05
+
+#: Smallest plausible stereo baseline (metres): a Middlebury calib.txt's baseline is in
+#: millimetres, and one under 1 mm is a value in metres written there.
+MIN_BASELINE_M = 1e-3
+#: Largest baseline (metres) ``--baseline-m`` takes without a warning (a value in
+#: millimetres by mistake would be 1000 times too large).
+LARGE_BASELINE_M = 10.0
 
 #: Rectification check: a pair is rejected when the median vertical offset of
 #: matched features is larger than this (pixels) ...
@@ -170,12 +178,18 @@ class StereoCalib:
             v = getattr(self, name)
             if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"calibration {name} must be positive and finite, "
-                                        f"got {v!r}")
+                                        f"got {float(v) if isinstance(v, numbers.Real) else v!r}")
         if not (math.isfinite(self.doffs) and math.isfinite(self.cx) and math.isfinite(self.cy)):
-            raise InvalidInputError("calibration cx, cy and doffs must be finite")
+            raise InvalidInputError(f"calibration cx, cy and doffs must be finite, got "
+                                    f"{float(self.cx)}, {float(self.cy)}, {float(self.doffs)}")
         if int(self.width) < 1 or int(self.height) < 1:
             raise InvalidInputError(f"calibration size must be positive, got "
                                     f"{self.width}x{self.height}")
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            raise InvalidInputError(
+                f"the calibration's principal point ({float(self.cx):g}, {float(self.cy):g}) "
+                f"lies outside the {self.width}x{self.height} image: it is for another image "
+                f"size; use the calibration of this resolution")
 
     @classmethod
     def from_focal_baseline(cls, focal_px, baseline_m, width, height, *, doffs=0.0):
@@ -221,6 +235,9 @@ class StereoCalib:
                 f"of a rectified pair, got f={K0[0, 0]:g}/{K1[0, 0]:g}, "
                 f"cy={K0[1, 2]:g}/{K1[1, 2]:g}; check the calib.txt")
         doffs = float(calib["doffs"])
+        if not np.isfinite(K0).all() or not np.isfinite(K1).all() or not math.isfinite(doffs):
+            raise InvalidInputError(f"the calibration has non-finite numbers: cam0 "
+                                    f"{K0.tolist()}, cam1 {K1.tolist()}, doffs {doffs}")
         if abs((K1[0, 2] - K0[0, 2]) - doffs) > 0.5:
             raise InvalidInputError(
                 f"inconsistent calibration: doffs={doffs:g} but cam1 cx - cam0 cx = "
@@ -229,37 +246,58 @@ class StereoCalib:
         if not baseline > 0:
             raise InvalidInputError(f"calibration baseline must be positive millimetres, got "
                                     f"{calib['baseline']!r}")
+        if baseline < MIN_BASELINE_M:
+            raise InvalidInputError(
+                f"calibration baseline={float(calib['baseline']):g} is in millimetres, and "
+                f"{float(calib['baseline']):g} mm is no stereo rig's baseline; give it in "
+                f"millimetres (a value in metres would be 1000 times smaller)")
         nd = calib.get("ndisp")
         return cls(K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2], baseline, W, H, doffs,
                    int(nd) if isinstance(nd, (int, float)) and nd > 0 else None)
 
     @classmethod
-    def from_kitti(cls, calib, width, height):
+    def from_kitti(cls, calib, width, height, *, grey=False):
         """From :func:`make3d.io.datasets.read_kitti_calib` output.
 
         Uses the rectified projections of the colour cameras, ``P2``/``P3``
         (object and odometry calibration files) or ``P_rect_02``/``P_rect_03``
-        (``calib_cam_to_cam.txt``): ``f = P2[0, 0]``, ``B = (P2[0, 3] -
-        P3[0, 3]) / f``.
+        (``calib_cam_to_cam.txt``), or of the grey cameras, ``P0``/``P1`` or
+        ``P_rect_00``/``P_rect_01`` (preferred for a grey pair, ``grey=True``,
+        and used when the colour ones are missing): ``f = P2[0, 0]``,
+        ``B = (P2[0, 3] - P3[0, 3]) / f``.  A rectified size given for the
+        cameras (``S_rect_02`` ...) must be the pair's.
 
         Raises
         ------
         InvalidInputError
-            If neither pair of projections is present or they disagree.
+            If no pair of projections is present, they disagree, or the
+            calibration is for another image size.
         """
-        for a, b in (("P2", "P3"), ("P_rect_02", "P_rect_03")):
+        colour = (("P2", "P3", "02"), ("P_rect_02", "P_rect_03", "02"))
+        mono = (("P0", "P1", "00"), ("P_rect_00", "P_rect_01", "00"))
+        for a, b, cam in (mono + colour) if grey else (colour + mono):
             if a in calib and b in calib:
                 break
         else:
             raise InvalidInputError(
-                f"KITTI calibration needs P2 and P3 (or P_rect_02 and P_rect_03), got keys "
-                f"{sorted(calib)}; pass calib_cam_to_cam.txt or an object/odometry calib file")
+                f"KITTI calibration needs P2 and P3 (or P_rect_02/P_rect_03, or the grey "
+                f"cameras' P0/P1, P_rect_00/P_rect_01), got keys {sorted(calib)}; pass "
+                f"calib_cam_to_cam.txt or an object/odometry calib file")
+        size = calib.get(f"S_rect_{cam}")
+        if size is not None:
+            sw, sh = (int(round(float(v))) for v in np.asarray(size, float).reshape(-1)[:2])
+            if (sw, sh) != (int(width), int(height)):
+                raise InvalidInputError(
+                    f"the calibration is for {sw}x{sh} images (S_rect_{cam}) but the pair is "
+                    f"{width}x{height}; use the calibration of this resolution")
         P2 = np.asarray(calib[a], float).reshape(-1)
         P3 = np.asarray(calib[b], float).reshape(-1)
         if P2.size != 12 or P3.size != 12:
             raise InvalidInputError(f"KITTI {a}/{b} must have 12 numbers, got "
                                     f"{P2.size}/{P3.size}")
         P2, P3 = P2.reshape(3, 4), P3.reshape(3, 4)
+        if not (np.isfinite(P2).all() and np.isfinite(P3).all()):
+            raise InvalidInputError(f"KITTI {a}/{b} hold non-finite numbers")
         f = P2[0, 0]
         if abs(P3[0, 0] - f) > 1e-3 * f or abs(P3[1, 2] - P2[1, 2]) > 0.5:
             raise InvalidInputError(
@@ -543,9 +581,18 @@ def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
             f"(median {np.median(dx):.1f} px); the left and right images look swapped")
     lo = (0 if not enough else min(0, int(math.floor(np.percentile(dx, 1))) - 4)) \
         if min_disparity is None else int(math.floor(min_disparity))
+    if lo <= -width:
+        raise InvalidInputError(
+            f"min disparity {lo} px is beyond the {width} px wide image (below -{width}): no "
+            f"pixel could match; give a larger --min-disparity")
+    room = 16 * ((width - 9 - lo) // 16)    # the widest search that fits (multiple of 16)
+    if room < 16:
+        raise InvalidInputError(
+            f"a {width} px wide pair is too narrow to match from disparity {lo}: the search "
+            f"spans at least 16 px (OpenCV's unit) and needs {lo + 25} px of width")
     if max_disparity is None:
         hi = 64 if not enough else int(math.ceil(1.15 * np.percentile(dx, 99))) + 8
-        hi = max(hi, lo + 16)
+        hi = min(max(hi, lo + 16), lo + room)  # a default range shrinks to fit the image
     else:
         hi = int(math.ceil(max_disparity))
     if hi <= lo:
@@ -554,7 +601,8 @@ def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
     if lo + num >= width - 8:
         raise InvalidInputError(
             f"disparity out of range: searching {lo}..{lo + num} px leaves no room in a "
-            f"{width} px wide image; give a smaller maximum disparity (--max-disparity)")
+            f"{width} px wide image; give a maximum disparity of at most {lo + room} "
+            f"(--max-disparity)")
     if enough and (min_disparity is not None or max_disparity is not None):
         out = (dx > hi + 2) | (dx < lo - 2)
         if np.mean(out) > 0.05:
@@ -1099,8 +1147,12 @@ def _merge_holes(stereo_disp, stereo_sigma, full_labels, alpha, sp_sigma, calib,
     src[fill] = np.where(np.isfinite(g_fill), 2, 0)
     depth = disparity_to_depth(disp, calib)
     bad = np.flatnonzero(~np.isfinite(depth))
-    if bad.size:  # planes past infinity in disparity: keep the plane depth
-        depth.reshape(-1)[bad] = _plane_depth_at(bad, lab, alpha, calib, settings)
+    if bad.size:  # disparity + doffs <= 0 (past infinity): the plane's depth, and its disparity
+        z_bad = _plane_depth_at(bad, lab, alpha, calib, settings)
+        depth.reshape(-1)[bad] = z_bad
+        flat[bad] = depth_to_disparity(z_bad, calib)     # the PFM matches the depth map
+        sigma.reshape(-1)[bad] = sp_sigma[lab[bad]].astype(np.float32)
+        src[bad] = np.where(np.isfinite(z_bad), 2, 0)
     return disp, sigma, source, depth
 
 

@@ -458,7 +458,8 @@ class Planes:
             raise AttributeError(f"Planes has no field or extra array {name!r}") from None
 
 
-def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, source=None):
+def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, source=None,
+                 depth_range=None):
     """Write a piecewise-planar model to a compressed ``.npz``, atomically.
 
     Parameters
@@ -481,6 +482,11 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
     source : str or Path, optional
         The photo the planes were estimated from, stored as ``meta["source"]``
         (absolute), so ``make3d mesh`` finds its texture without a recompute.
+    depth_range : (float, float), optional
+        ``(min_depth, max_depth)`` metres the planes are valid in, stored as
+        ``meta["min_depth"]`` and ``meta["max_depth"]``: ``make3d mesh``
+        treats planes beyond them as out of range (sky).  Without it, readers
+        assume the model defaults.
 
     Raises
     ------
@@ -540,6 +546,16 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
             "extra": sorted(arrays)}
     if source is not None:
         meta["source"] = os.path.abspath(os.fspath(source))
+    if depth_range is not None:
+        try:
+            near, far = (float(v) for v in depth_range)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"depth_range must be (min, max) metres, got "
+                                    f"{depth_range!r}") from None
+        if not (0 <= near < far < math.inf):
+            raise InvalidInputError(f"depth_range must have 0 <= min < max < inf, got "
+                                    f"({near}, {far})")
+        meta["min_depth"], meta["max_depth"] = near, far
     with atomic_write(path) as fh:
         np.savez_compressed(fh, labels=lab.astype(np.int32), alpha=a,
                             meta=np.array(json.dumps(meta)), **arrays)
