@@ -453,18 +453,20 @@ def test_parallel_and_serial_fusion_agree():
 def test_fusion_working_copy_follows_the_pair_size():
     from make3d.io.models import load_model
 
-    # 0.45 of the pair, long side clamped to 160..320, 4:3 like FUSION_SETTINGS
+    # long side 120 up to 450 px pairs, 320 from 720 px on, linear between; 4:3 always
     assert st.fusion_settings(2000, 1500) == st.FUSION_SETTINGS
-    assert st.fusion_settings(100, 80) == {"work_long": 160, "work_short": 120}
-    assert st.fusion_settings(450, 375) == {"work_long": 202, "work_short": 152}
+    assert st.fusion_settings(720, 480) == st.FUSION_SETTINGS
+    assert st.fusion_settings(100, 80) == {"work_long": 120, "work_short": 90}
+    assert st.fusion_settings(450, 375) == {"work_long": 120, "work_short": 90}
+    assert st.fusion_settings(585, 400) == {"work_long": 220, "work_short": 165}
     assert st.fusion_settings(375, 450) == st.fusion_settings(450, 375)
     left, right = shifted_pair(9, h=270, w=360)
     calib = st.StereoCalib.from_focal_baseline(300.0, 0.1, 360, 270)
     res = st.estimate_stereo_depth(left, right, calib, load_model(), min_disparity=0,
                                    max_disparity=32)
-    # the plane fusion's superpixels live on a 162 x 122 copy (0.45 of 360 x 270)
-    assert res.labels.shape == (122, 162)
-    assert res.work_intrinsics.width == 162
+    # the plane fusion's superpixels live on a 120 x 90 copy (a small pair)
+    assert res.labels.shape == (90, 120)
+    assert res.work_intrinsics.width == 120
     # an explicit setting still wins
     res = st.estimate_stereo_depth(left, right, calib, load_model(), min_disparity=0,
                                    max_disparity=32, settings=st.FUSION_SETTINGS)

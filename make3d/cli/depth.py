@@ -2,7 +2,6 @@
 
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import click
@@ -153,8 +152,9 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
             _WORKER["model"] = model
             yield from in_order(map(_work, todo))
         else:
-            with ProcessPoolExecutor(jobs, initializer=_init_worker,
-                                     initargs=(model_path,)) as ex:
+            from make3d.workers import process_pool
+
+            with process_pool(jobs, initializer=_init_worker, initargs=(model_path,)) as ex:
                 yield from in_order(ex.map(_work, todo))
 
     from make3d.cli.progress import Progress

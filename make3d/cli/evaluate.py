@@ -3,12 +3,12 @@
 import contextlib
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import click
 
 from make3d.cli.options import (fail, jobs_opt, json_opt, load_model_or_exit, method_opt,
                                 model_opt, solver_opt)
+from make3d.workers import process_pool
 from make3d.errors import Make3DError
 
 _W = {}
@@ -91,8 +91,8 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
         if jobs == 1:
             results = map(_eval_one, args)
         else:
-            pool = stack.enter_context(ProcessPoolExecutor(jobs, initializer=_init,
-                                                           initargs=(model_path,)))
+            pool = stack.enter_context(process_pool(jobs, initializer=_init,
+                                                    initargs=(model_path,)))
             results = pool.map(_eval_one, args)
         for r in results:
             if "error" in r:

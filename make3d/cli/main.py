@@ -55,6 +55,47 @@ class LazyGroup(click.Group):
             click.echo(f"make3d: error: {e}", err=True)
             ctx.exit(1)
 
+    def invoke(self, ctx):
+        """Run the command; Ctrl-C or SIGTERM ends it with one line (exit 130 or 143)."""
+        from make3d.workers import Interrupted
+
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as exc:  # the with-blocks on the way out have cleaned up
+            code = exc.exit_code if isinstance(exc, Interrupted) else 130
+            click.echo("make3d: interrupted" if code == 130 else "make3d: terminated",
+                       err=True)
+            ctx.exit(code)
+
+    def main(self, *args, **kwargs):
+        """As click's, but a usage error is one line on stderr (exit 2), naming the help."""
+        from make3d.workers import install_signal_handlers
+
+        install_signal_handlers()
+        if kwargs.get("standalone_mode", True) is False:
+            return super().main(*args, **kwargs)
+        try:
+            rv = super().main(*args, **{**kwargs, "standalone_mode": False})
+        except click.exceptions.NoArgsIsHelpError as exc:
+            click.echo(exc.ctx.get_help() if exc.ctx else str(exc), err=True)
+            sys.exit(2)
+        except click.UsageError as exc:
+            hint = ""
+            if exc.ctx is not None:
+                hint = f" (see '{exc.ctx.command_path} --help')"
+            click.echo(f"make3d: error: {exc.format_message()}{hint}", err=True)
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click.exceptions.Exit as exc:
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("make3d: interrupted", err=True)
+            sys.exit(130)
+        # without standalone mode click returns ctx.exit()'s code instead of exiting
+        sys.exit(rv if isinstance(rv, int) else 0)
+
     def format_commands(self, ctx, formatter):
         rows = [(name, _HELP.get(name, "")) for name in self.list_commands(ctx)]
         if rows:

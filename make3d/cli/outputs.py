@@ -182,6 +182,56 @@ def remove_stale(paths):
     return removed
 
 
+#: Name prefix of the hidden staging folders (then the writing process's id).
+STAGING_PREFIX = ".make3d-"
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True                       # someone else's process: leave its files alone
+    return True
+
+
+def sweep_stale_staging(folder):
+    """Remove staging folders in ``folder`` left by runs that were killed (their process is gone).
+
+    A run stopped by SIGKILL, or by a power cut, cannot remove its hidden
+    ``.make3d-PID-*.tmp`` folder; the next run writing into the same folder does.
+    Folders of live processes, and anything not named so, are left alone.
+    """
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(STAGING_PREFIX) and name.endswith(".tmp")):
+            continue
+        pid = name[len(STAGING_PREFIX):].split("-", 1)[0]
+        if pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(os.path.join(folder, name), ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _folder_lock(folder):
+    """An exclusive advisory lock on ``folder`` (POSIX flock on the folder itself: no lock
+    file is left behind); a no-op where that is not available."""
+    try:
+        import fcntl
+        fd = os.open(folder, os.O_RDONLY)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)                      # releases the lock
+
+
 class Staging:
     """Write a set of outputs under temporary names and move them into place together.
 
@@ -217,6 +267,7 @@ class Staging:
 
     def __init__(self, *, overwrite=False, family=()):
         self._dirs = {}
+        self._made = []          # folders this set created (removed again if left empty)
         self._asked = []
         self._overwrite = bool(overwrite)
         self._family = [Path(p) for p in family]
@@ -229,8 +280,16 @@ class Staging:
         tmp = self._dirs.get(folder)
         if tmp is None:
             try:
+                missing = []
+                parent = folder
+                while not parent.exists() and parent != parent.parent:
+                    missing.append(parent)
+                    parent = parent.parent
                 os.makedirs(folder, exist_ok=True)
-                tmp = Path(tempfile.mkdtemp(prefix=".make3d-", suffix=".tmp", dir=folder))
+                self._made += missing            # deepest first
+                sweep_stale_staging(folder)
+                tmp = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-",
+                                            suffix=".tmp", dir=folder))
             except OSError as exc:
                 raise FormatError(f"cannot write {final}: {exc.strerror or exc}; check that "
                                   f"the folder exists and is writable") from None
@@ -242,12 +301,18 @@ class Staging:
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        committed = False
         try:
             if exc_type is None:
                 self._commit()
+                committed = True
         finally:
             for tmp in self._dirs.values():
                 shutil.rmtree(tmp, ignore_errors=True)
+            if not committed:    # a failed or interrupted set leaves no empty --out behind
+                for folder in self._made:
+                    with contextlib.suppress(OSError):
+                        os.rmdir(folder)
         return False
 
     def _commit(self):
@@ -264,9 +329,13 @@ class Staging:
         existed = {dst: os.path.lexists(dst) for _, dst in moves}
         done = []
         try:
-            for src, dst in moves:
-                os.replace(src, dst)
-                done.append(dst)
+            # one set at a time per folder: two --overwrite runs must not interleave
+            with contextlib.ExitStack() as locks:
+                for folder in sorted(self._dirs):
+                    locks.enter_context(_folder_lock(folder))
+                for src, dst in moves:
+                    os.replace(src, dst)
+                    done.append(dst)
         except OSError as exc:
             for dst in done:  # take the new files away again (replaced ones cannot come back)
                 if not existed[dst]:

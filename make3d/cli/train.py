@@ -5,11 +5,11 @@ import contextlib
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import click
 
 from make3d.cli.options import fail, jobs_opt, warn
+from make3d.workers import process_pool
 from make3d.errors import InvalidInputError, Make3DError
 
 
@@ -227,7 +227,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     t0 = time.perf_counter()
     rows, kept = [], []
     stack = contextlib.ExitStack()
-    mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+    mapper = map if jobs == 1 else stack.enter_context(process_pool(jobs)).map
     with stack, click.progressbar(length=len(jobs_list), label="features",
                                   file=sys.stderr) as bar:
         for job, (r, msg, bad) in zip(jobs_list, mapper(_rows_of, jobs_list)):
@@ -277,7 +277,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
 
         # the same photos as the plane model: not the excluded or skipped ones
         with contextlib.ExitStack() as stack:
-            mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+            mapper = map if jobs == 1 else stack.enter_context(process_pool(jobs)).map
             pw = []
             for (p, msg), (spec, i, _) in zip(mapper(_pointwise_rows, kept), kept):
                 if msg is not None:
@@ -321,7 +321,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         model.meta["pointwise_smoothness"] = {k: getattr(pm, f"smoothness_{k}") for k in pm.kinds}
         # the stereo term's weight in the fused model (Eq. 3.2), on the training pairs
         with contextlib.ExitStack() as stack:
-            mapper = map if jobs == 1 else stack.enter_context(ProcessPoolExecutor(jobs)).map
+            mapper = map if jobs == 1 else stack.enter_context(process_pool(jobs)).map
             pairs = [j for j, has in zip(kept, mapper(_has_stereo, kept)) if has]
             pairs = [pairs[i] for i in spread_subset(len(pairs), STEREO_WEIGHT_MAX_PAIRS)]
             cases = [c for c in mapper(_stereo_case, [(*j, pm.grid_shape) for j in pairs])

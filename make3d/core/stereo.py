@@ -81,7 +81,7 @@ _sk = import_kernels("_stereo_kernels")
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_SCALE", "FUSION_MIN_LONG",
+__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_LONG_SIDES",
            "fusion_settings", "BACKENDS", "FUSIONS", "StereoCalib",
            "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
            "feature_disparities", "disparity_range", "calib_search_limits", "match_sad",
@@ -108,10 +108,10 @@ FUSIONS = ("plane", "point-laplacian", "none")
 #: (:func:`fusion_settings`); the point-wise fusion always uses it (its stereo
 #: weight is learned on it).
 FUSION_SETTINGS = {"work_long": 320, "work_short": 240}
-#: The plane fusion's monocular working copy as a fraction of the pair's size
-#: (:func:`fusion_settings`), and the smallest long side it is given.
-FUSION_SCALE = 0.45
-FUSION_MIN_LONG = 160
+#: The plane fusion's monocular working copy (:func:`fusion_settings`): its long side
+#: for pairs of these long sides, (pair px, copy px), linear in between and constant
+#: beyond.
+FUSION_LONG_SIDES = ((450, 120), (650, 320))
 #: Reference fractional error of the confidence map: confidence = 1 / (1 + sigma / this).
 CONFIDENCE_SIGMA = 0.05
 
@@ -1216,17 +1216,19 @@ def _robust_planes(sp_, rays, z, w, K, iters=5, min_points=6):
 def fusion_settings(width, height):
     """Working copy of the plane fusion's monocular part for a ``width`` x ``height`` pair.
 
-    The monocular analysis runs on a copy :data:`FUSION_SCALE` times the
-    pair's size, its long side between :data:`FUSION_MIN_LONG` and
-    :data:`FUSION_SETTINGS`' 320 pixels, so that its superpixels cover the
-    same share of the scene whatever the pair's resolution, and its cost
-    grows with the pair's as the matcher's does.  Measured with
-    ``bench/stereo.py --fusion-size`` (2026-12-18): on the 2001/2003
-    Middlebury pairs (284-450 px wide) a 160 x 120 copy is as accurate as
-    320 x 240 (fused bad-2 within 0.1 points on eight of nine pairs, one
-    3.6 points better) at 2-3 times the speed; on the 2014 quarter-size
-    pairs (about 700 px) 320 x 240 fills stereo's holes better (bad-2 there
-    38.9 % against 40.4 % over all pairs).
+    The monocular analysis runs on a copy whose long side is 120 pixels for
+    pairs up to 450 px on their long side, 320 (:data:`FUSION_SETTINGS`) from
+    720 px on, and linear in between (:data:`FUSION_LONG_SIDES`): stereo
+    carries the detail, and on small pairs the copy's fixed costs would
+    otherwise dwarf the matcher's.  Measured with ``bench/stereo.py
+    --fusion-size`` (2026-12-18, leave-scene-out): on the 2001/2003 Middlebury
+    pairs and the small 2014 ones (284-450 px wide) a 120 x 90 copy is as
+    accurate as the 160-202 px copies of 0.45 times the pair's size used
+    before (fused bad-2 over those 11 pairs 5.1 % against 5.2 %, each within
+    0.6 points; log10 0.0162 both); on the 2014 quarter-size pairs (650-740
+    px) 320 x 240 fills stereo's holes better (bad-2 14.6 % against 15.0 % at
+    120 x 90).  An earlier measurement: 160 x 120 against 320 x 240 on the
+    2001/2003 pairs, within 0.1 points on eight of nine.
 
     Parameters
     ----------
@@ -1241,12 +1243,13 @@ def fusion_settings(width, height):
     Examples
     --------
     >>> from make3d.core.stereo import fusion_settings
-    >>> fusion_settings(741, 497), fusion_settings(450, 375), fusion_settings(284, 216)
-    ({'work_long': 320, 'work_short': 240}, {'work_long': 202, 'work_short': 152}, \
-{'work_long': 160, 'work_short': 120})
+    >>> fusion_settings(741, 497), fusion_settings(659, 497), fusion_settings(450, 375)
+    ({'work_long': 320, 'work_short': 240}, {'work_long': 275, 'work_short': 206}, \
+{'work_long': 120, 'work_short': 90})
     """
     top = FUSION_SETTINGS["work_long"]
-    long_side = int(min(top, max(FUSION_MIN_LONG, round(FUSION_SCALE * max(width, height)))))
+    (p0, c0), (p1, c1) = FUSION_LONG_SIDES
+    long_side = int(min(top, round(np.interp(max(width, height), (p0, p1), (c0, c1)))))
     short = FUSION_SETTINGS["work_short"] * long_side / top
     return {"work_long": long_side, "work_short": int(round(short))}
 

@@ -179,6 +179,14 @@ def _init_worker(options, texture_root=None):
     _WORKER["options"] = options
 
 
+def _init_pool_worker(options, texture_root):
+    """A pool worker: Ctrl-C is the main process's to handle, and it ends with its parent."""
+    from make3d.workers import worker_guard
+
+    worker_guard()
+    _init_worker(options, texture_root)
+
+
 def _work(job):
     folder, index, seed = job
     world, options = _WORKER["world"], _WORKER["options"]
@@ -329,7 +337,7 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
         # the pool terminates its workers without World.close: their texture files go into
         # one folder of ours, removed however the run ends
         with tempfile.TemporaryDirectory(prefix="make3d-tex-") as texture_root, \
-                ctx.Pool(min(jobs, len(todo)), initializer=_init_worker,
+                ctx.Pool(min(jobs, len(todo)), initializer=_init_pool_worker,
                          initargs=(options, texture_root)) as pool:
             for res in pool.imap_unordered(_work, jobs_list, chunksize=4):
                 done += 1

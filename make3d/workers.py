@@ -1,0 +1,99 @@
+"""Worker processes for ``--jobs N`` and what a signal does to a run.
+
+Ctrl-C (SIGINT) and SIGTERM stop a run the same way: the main process raises
+:class:`Interrupted` (a ``KeyboardInterrupt``), so every ``with`` block on
+the way out cleans up (staging folders, half-written files), the pool's
+pending inputs are cancelled and its workers stopped at once, and the command
+ends with one line on stderr and exit status 130 (SIGINT) or 143 (SIGTERM).
+Workers ignore SIGINT (the terminal sends it to the whole process group: only
+the main process acts on it) and end themselves if the main process dies
+without stopping them (SIGKILL), instead of running on as orphans.
+"""
+
+import contextlib
+import os
+import signal
+import threading
+
+__all__ = ["Interrupted", "install_signal_handlers", "process_pool", "worker_guard"]
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main process by SIGTERM (as KeyboardInterrupt is by SIGINT)."""
+
+    def __init__(self, signum=signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self):
+        """128 + the signal number, the shell's convention (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
+def install_signal_handlers():
+    """In the main process: SIGTERM raises :class:`Interrupted`, as SIGINT raises
+    KeyboardInterrupt (only from the main thread; elsewhere nothing is changed)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_interrupted)
+
+
+def _watch_parent(parent):
+    """Exit this worker once its parent is gone (re-parented: getppid changes)."""
+    import time
+
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def worker_guard():
+    """Call first in a worker process: ignore SIGINT, default SIGTERM, and end with the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _guarded(initializer, initargs):
+    worker_guard()
+    if initializer is not None:
+        initializer(*initargs)
+
+
+class _Pool:
+    """The part of an executor the commands use: ``map`` (lazy, in input order)."""
+
+    def __init__(self, pool):
+        self._pool = pool
+
+    def map(self, fn, iterable):
+        """``fn`` of each item, in order, as the workers finish them."""
+        return self._pool.imap(fn, iterable, chunksize=1)
+
+
+@contextlib.contextmanager
+def process_pool(jobs, initializer=None, initargs=()):
+    """``jobs`` guarded worker processes (:func:`worker_guard`); ``.map(fn, items)`` on them.
+
+    On leaving the block by an exception (Ctrl-C, SIGTERM, an error) the
+    workers are terminated at once and nothing more is started, instead of
+    finishing everything already handed out; otherwise they are joined.
+    """
+    import multiprocessing
+
+    pool = multiprocessing.Pool(jobs, initializer=_guarded,
+                                initargs=(initializer, tuple(initargs)))
+    try:
+        yield _Pool(pool)
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    else:
+        pool.close()
+        pool.join()
