@@ -453,12 +453,12 @@ def test_parallel_and_serial_fusion_agree():
 def test_fusion_working_copy_follows_the_pair_size():
     from make3d.io.models import load_model
 
-    # long side 120 up to 450 px pairs, 320 from 720 px on, linear between; 4:3 always
+    # long side 120 up to 450 px pairs, 320 from 650 px on, linear between; 4:3 always
     assert st.fusion_settings(2000, 1500) == st.FUSION_SETTINGS
-    assert st.fusion_settings(720, 480) == st.FUSION_SETTINGS
+    assert st.fusion_settings(650, 480) == st.FUSION_SETTINGS
     assert st.fusion_settings(100, 80) == {"work_long": 120, "work_short": 90}
     assert st.fusion_settings(450, 375) == {"work_long": 120, "work_short": 90}
-    assert st.fusion_settings(585, 400) == {"work_long": 220, "work_short": 165}
+    assert st.fusion_settings(550, 400) == {"work_long": 220, "work_short": 165}
     assert st.fusion_settings(375, 450) == st.fusion_settings(450, 375)
     left, right = shifted_pair(9, h=270, w=360)
     calib = st.StereoCalib.from_focal_baseline(300.0, 0.1, 360, 270)

@@ -1218,17 +1218,17 @@ def fusion_settings(width, height):
 
     The monocular analysis runs on a copy whose long side is 120 pixels for
     pairs up to 450 px on their long side, 320 (:data:`FUSION_SETTINGS`) from
-    720 px on, and linear in between (:data:`FUSION_LONG_SIDES`): stereo
+    650 px on, and linear in between (:data:`FUSION_LONG_SIDES`): stereo
     carries the detail, and on small pairs the copy's fixed costs would
-    otherwise dwarf the matcher's.  Measured with ``bench/stereo.py
-    --fusion-size`` (2026-12-18, leave-scene-out): on the 2001/2003 Middlebury
-    pairs and the small 2014 ones (284-450 px wide) a 120 x 90 copy is as
-    accurate as the 160-202 px copies of 0.45 times the pair's size used
-    before (fused bad-2 over those 11 pairs 5.1 % against 5.2 %, each within
-    0.6 points; log10 0.0162 both); on the 2014 quarter-size pairs (650-740
-    px) 320 x 240 fills stereo's holes better (bad-2 14.6 % against 15.0 % at
-    120 x 90).  An earlier measurement: 160 x 120 against 320 x 240 on the
-    2001/2003 pairs, within 0.1 points on eight of nine.
+    otherwise dwarf the matcher's.  Measured with ``bench/stereo.py``
+    (2026-12-18, leave-scene-out, against the copies of 0.45 times the pair's
+    size, 160-320 px, used before): on the 2001/2003 Middlebury pairs and the
+    small 2014 ones (284-450 px wide) the 120 x 90 copy is as accurate (fused
+    bad-2 over those 11 pairs 5.1 % against 5.2 %, each within 0.6 points;
+    log10 0.0162 both); on the 2014 quarter-size pairs (659-741 px) the full
+    320 x 240 copy for all is a little better than 0.45 times their size
+    (bad-2 14.55 % against 14.62 %, log10 0.0110 against 0.0113), and 120 x 90
+    worse (15.0 %).  Over all 25 pairs: bad-2 10.39 % against 10.48 %.
 
     Parameters
     ----------
@@ -1243,8 +1243,8 @@ def fusion_settings(width, height):
     Examples
     --------
     >>> from make3d.core.stereo import fusion_settings
-    >>> fusion_settings(741, 497), fusion_settings(659, 497), fusion_settings(450, 375)
-    ({'work_long': 320, 'work_short': 240}, {'work_long': 275, 'work_short': 206}, \
+    >>> fusion_settings(741, 497), fusion_settings(550, 400), fusion_settings(450, 375)
+    ({'work_long': 320, 'work_short': 240}, {'work_long': 220, 'work_short': 165}, \
 {'work_long': 120, 'work_short': 90})
     """
     top = FUSION_SETTINGS["work_long"]
