@@ -6,8 +6,10 @@ the way out cleans up (staging folders, half-written files), the pool's
 pending inputs are cancelled and its workers stopped at once, and the command
 ends with one line on stderr and exit status 130 (SIGINT) or 143 (SIGTERM).
 Workers ignore SIGINT (the terminal sends it to the whole process group: only
-the main process acts on it) and end themselves if the main process dies
-without stopping them (SIGKILL), instead of running on as orphans.
+the main process acts on it), leave through their with-blocks when the pool
+stops them (SIGTERM), and end themselves if the main process dies without
+stopping them (SIGKILL), instead of running on as orphans; what a killed
+process leaves is swept by the next run (:func:`make3d.cli.outputs.sweep_stale_staging`).
 """
 
 import contextlib
@@ -43,19 +45,27 @@ def install_signal_handlers():
 
 
 def _watch_parent(parent):
-    """Exit this worker once its parent is gone (re-parented: getppid changes)."""
+    """End this worker once its parent is gone (re-parented: getppid changes): through
+    SIGTERM's clean exit first, at once if that has not worked within 10 s."""
     import time
 
-    while True:
+    while os.getppid() == parent:
         time.sleep(1.0)
-        if os.getppid() != parent:
-            os._exit(1)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(10.0)
+    os._exit(1)
+
+
+def _exit_cleanly(signum, frame):
+    raise SystemExit(128 + signum)     # unwinds the with-blocks (staging folders), silently
 
 
 def worker_guard():
-    """Call first in a worker process: ignore SIGINT, default SIGTERM, and end with the parent."""
+    """Call first in a worker process: ignore SIGINT; on SIGTERM (the pool being stopped)
+    leave through the with-blocks, so what the worker was writing is cleaned up; and end
+    with the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, _exit_cleanly)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
 

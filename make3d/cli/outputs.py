@@ -27,7 +27,9 @@ import contextlib
 import errno
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 from make3d.errors import FormatError, Make3DError
@@ -216,6 +218,21 @@ def sweep_stale_staging(folder):
 
 
 @contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM until the block ends (where the platform can): making or
+    removing a staging folder is not cut in half, which would leave it behind."""
+    block = getattr(signal, "pthread_sigmask", None)
+    if block is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = block(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        block(signal.SIG_SETMASK, old)    # a signal that came meanwhile is handled now
+
+
+@contextlib.contextmanager
 def _folder_lock(folder):
     """An exclusive advisory lock on ``folder`` (POSIX flock on the folder itself: no lock
     file is left behind); a no-op where that is not available."""
@@ -285,15 +302,16 @@ class Staging:
                 while not parent.exists() and parent != parent.parent:
                     missing.append(parent)
                     parent = parent.parent
-                os.makedirs(folder, exist_ok=True)
-                self._made += missing            # deepest first
-                sweep_stale_staging(folder)
-                tmp = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-",
-                                            suffix=".tmp", dir=folder))
+                with _signals_deferred():        # made and recorded, or neither
+                    os.makedirs(folder, exist_ok=True)
+                    self._made += missing        # deepest first
+                    sweep_stale_staging(folder)
+                    tmp = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-",
+                                                suffix=".tmp", dir=folder))
+                    self._dirs[folder] = tmp
             except OSError as exc:
                 raise FormatError(f"cannot write {final}: {exc.strerror or exc}; check that "
                                   f"the folder exists and is writable") from None
-            self._dirs[folder] = tmp
         self._asked.append(folder / final.name)
         return tmp / final.name
 
@@ -304,15 +322,17 @@ class Staging:
         committed = False
         try:
             if exc_type is None:
-                self._commit()
+                with _signals_deferred():        # the set goes into place whole
+                    self._commit()
                 committed = True
         finally:
-            for tmp in self._dirs.values():
-                shutil.rmtree(tmp, ignore_errors=True)
-            if not committed:    # a failed or interrupted set leaves no empty --out behind
-                for folder in self._made:
-                    with contextlib.suppress(OSError):
-                        os.rmdir(folder)
+            with _signals_deferred():
+                for tmp in self._dirs.values():
+                    shutil.rmtree(tmp, ignore_errors=True)
+                if not committed:    # a failed or interrupted set leaves no empty --out behind
+                    for folder in self._made:
+                        with contextlib.suppress(OSError):
+                            os.rmdir(folder)
         return False
 
     def _commit(self):
