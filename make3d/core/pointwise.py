@@ -349,8 +349,9 @@ def pointwise_features(responses, grid_shape=GRID_SHAPE):
     H, W = responses.shape[:2]
     if H < R or W < C:
         raise InvalidInputError(
-            f"responses of {W}x{H} px are smaller than the {C}x{R} patch grid; "
-            f"use a larger image or a smaller grid_shape")
+            f"responses of {W}x{H} px are smaller than the {C}x{R} patch grid of the "
+            f"point-wise model: it needs an image of at least {C}x{R} px (the plane MRF, "
+            f"make3d's default, takes smaller ones; in the library, a smaller grid_shape)")
     a = np.abs(np.asarray(responses, dtype=np.float32))
     if not np.isfinite(a).all():
         raise InvalidInputError("responses contain NaN or infinite values; "
