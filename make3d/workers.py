@@ -37,11 +37,20 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
+@contextlib.contextmanager
 def install_signal_handlers():
-    """In the main process: SIGTERM raises :class:`Interrupted`, as SIGINT raises
-    KeyboardInterrupt (only from the main thread; elsewhere nothing is changed)."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_interrupted)
+    """For the block, in the main process: SIGTERM raises :class:`Interrupted`, as SIGINT
+    raises KeyboardInterrupt; the handler before is put back afterwards (a program that
+    calls the command line in-process keeps its own).  Elsewhere than in the main thread
+    nothing is changed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _watch_parent(parent):

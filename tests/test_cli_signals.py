@@ -83,6 +83,18 @@ def test_a_failed_set_leaves_no_empty_out_folder(tmp_path):
     assert not (tmp_path / "new").exists()
 
 
+def test_an_in_process_run_keeps_the_callers_sigterm_handler(runner):
+    def mine(signum, frame):
+        pass
+
+    old = signal.signal(signal.SIGTERM, mine)
+    try:
+        assert runner.invoke(cli, ["depth", "--help"]).exit_code == 0
+        assert signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 @pytest.mark.parametrize("args, words", [
     (["depth", "--out"], "requires an argument"),
     (["synth", "outdoor", "--size", "10x10", "--out", "x"], "at least 16 pixels"),

@@ -71,7 +71,11 @@ class LazyGroup(click.Group):
         """As click's, but a usage error is one line on stderr (exit 2), naming the help."""
         from make3d.workers import install_signal_handlers
 
-        install_signal_handlers()
+        with install_signal_handlers():
+            return self._main(*args, **kwargs)
+
+    def _main(self, *args, **kwargs):
+        """click's main without its standalone handling, which this replaces."""
         if kwargs.get("standalone_mode", True) is False:
             return super().main(*args, **kwargs)
         try:
