@@ -125,7 +125,7 @@ def main(photo=None, runs=5, solver="fast"):
                "--size", f"{w}x{h}"]
         # stderr passes through: a failing child's one-line reason reaches the user
         out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True,
-                             env=dict(os.environ, OMP_NUM_THREADS="1")).stdout
+                             env=dict(os.environ, OMP_NUM_THREADS="1", MAKE3D_THREADS="1")).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
     print(f"{'size':>10} {'pipeline':>9} {'w/ files':>9} {'command':>8} {'peak MB':>8} "
           f"{'K':>5}  stages (median s)")

@@ -71,10 +71,11 @@ def _exit_cleanly(signum, frame):
 
 def worker_guard():
     """Call first in a worker process: ignore SIGINT; on SIGTERM (the pool being stopped)
-    leave through the with-blocks, so what the worker was writing is cleaned up; and end
-    with the parent."""
+    leave through the with-blocks, so what the worker was writing is cleaned up; analyse
+    photos in one thread (``MAKE3D_THREADS``); and end with the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_cleanly)
+    os.environ["MAKE3D_THREADS"] = "1"   # the pool already uses the cores: one thread each
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
 

@@ -128,6 +128,23 @@ def test_fast_and_highs_solvers_agree(scene, model):
     assert plane_mrf_objective(mrf, exact.alpha) == pytest.approx(exact.objective, rel=1e-9)
 
 
+def test_one_or_two_threads_give_the_same_analysis(photo, model, monkeypatch):
+    from make3d.core.depth import analysis_threads
+
+    image, intr = photo
+    one = analyse_image(image, intr, model.settings, threads=1)
+    two = analyse_image(image, intr, model.settings, threads=2)
+    for a, b in zip(one.segmentations, two.segmentations):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(one.X, two.X)
+    np.testing.assert_array_equal(one.E, two.E)
+    monkeypatch.setenv("MAKE3D_THREADS", "1")
+    assert analysis_threads() == 1
+    monkeypatch.setenv("MAKE3D_THREADS", "many")
+    with pytest.raises(InvalidInputError, match="MAKE3D_THREADS"):
+        analysis_threads()
+
+
 def test_two_runs_give_identical_depth(photo, model):
     image, intr = photo
     a = estimate_depth(image, intr, model)

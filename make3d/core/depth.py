@@ -17,8 +17,10 @@
 §2.4-2.6 instead (:mod:`make3d.core.pointwise`).
 """
 
+import contextlib
 from dataclasses import dataclass, field
 import logging
+import os
 import time
 
 import cv2
@@ -137,7 +139,22 @@ def _check_image(image):
         image = image.astype(np.float32) / np.iinfo(image.dtype).max
     return np.ascontiguousarray(image, dtype=np.float32)
 
-def analyse_image(image, intrinsics, settings=None, *, callback=None):
+def analysis_threads():
+    """Threads one photo's analysis may use: ``MAKE3D_THREADS`` if set, else 2 on a machine
+    with more than one core (the boundary segmentations run beside the filters and the fine
+    segmentation), else 1.  ``make3d.workers`` sets it to 1 in ``--jobs`` workers, which
+    already use every core."""
+    text = os.environ.get("MAKE3D_THREADS", "").strip()
+    if text:
+        try:
+            return max(1, int(text))
+        except ValueError:
+            raise InvalidInputError(f"MAKE3D_THREADS must be a whole number, got "
+                                    f"{text!r}") from None
+    return 2 if (os.cpu_count() or 1) > 1 else 1
+
+
+def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=None):
     """Compute everything the plane MRF needs from the photo alone.
 
     Parameters
@@ -150,6 +167,10 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
         Pipeline settings (:data:`make3d.core.model.DEFAULT_SETTINGS`).
     callback : callable, optional
         ``callback(stage_name)`` after each stage.
+    threads : int, optional
+        Threads to use (default :func:`analysis_threads`); with 2 or more the
+        14 boundary segmentations run in a second thread (the compiled kernels
+        release the GIL).  The result is the same either way.
 
     Returns
     -------
@@ -179,13 +200,20 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None):
 
     t0 = time.perf_counter()
     work, wk = working_copy(image, intrinsics, s["work_long"], s["work_short"])
-    responses = filter_bank(work)
-    stage("filters", t0)
+    with contextlib.ExitStack() as stack:
+        pending = None
+        if (analysis_threads() if threads is None else int(threads)) > 1:
+            from concurrent.futures import ThreadPoolExecutor
 
-    t0 = time.perf_counter()
-    segs = segment_superpixels(work, scales=tuple(s["sp_scales"]), k=s["sp_k"],
-                               sigma=s["sp_sigma"], min_size=s["sp_min_size"])
-    bsegs = boundary_segmentations(work)
+            pending = stack.enter_context(ThreadPoolExecutor(1)).submit(
+                boundary_segmentations, work)
+        responses = filter_bank(work)
+        stage("filters", t0)
+
+        t0 = time.perf_counter()
+        segs = segment_superpixels(work, scales=tuple(s["sp_scales"]), k=s["sp_k"],
+                                   sigma=s["sp_sigma"], min_size=s["sp_min_size"])
+        bsegs = boundary_segmentations(work) if pending is None else pending.result()
     graph = build_graph(segs[0], max_points_per_edge=s["boundary_points_per_edge"])
     pts_sp, pts_rows, pts_cols = sample_points(segs[0], s["points_per_superpixel"])
     stage("superpixels", t0)

@@ -1952,7 +1952,8 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
 
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match_then_check)
-            scene = analyse_image(image, calib.intrinsics, s, callback=callback)
+            # one thread: the matcher already runs in the other
+            scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1)
             mono_mrf = build_plane_mrf(scene, model)
             if checks is not None:
                 # whichever thread is free first runs the check; its error comes first
