@@ -164,37 +164,35 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
     bar = Progress(len(paths), "depth", enabled=len(paths) > 1 and verbosity >= 0)
     lines = verbosity > 0 or not bar.tty  # on a terminal the bar replaces the per-photo lines
     failed = 0
-    try:
-        # closed on the way out of an interrupt or error: the worker pool inside stops at once
-        with contextlib.closing(results()) as done:
-            for k, r in enumerate(done, 1):
-                prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 and not bar.tty else ""
-                if "error" in r:
-                    failed += 1
-                    bar.write(f"make3d: error: {r['error']}")
-                elif r.get("skipped"):
-                    if verbosity >= 0:  # even on a terminal: the user asked for outputs not written
-                        bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")
-                else:
-                    if verbosity >= 0 and lines:
-                        bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
-                                  f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
-                                  f"{r['focal_source']}, {r['seconds']:.2f} s")
-                    n_sp = r.get("superpixels")
-                    if verbosity >= 0 and n_sp is not None and n_sp < FEW_SUPERPIXELS:
-                        bar.write(f"make3d: warning: {r['input']}: only {n_sp} superpixel"
-                                  f"{'s' if n_sp != 1 else ''} (a featureless or tiny photo): its "
-                                  f"depth is little more than a guess")
-                if bar.tty:
-                    bar.update(k)
-                if as_json:
-                    click.echo(json_line(r))
-                    sys.stdout.flush()
-    except BaseException:  # the workers are stopped by now: sweep what a stopped one left
-        from make3d.cli.outputs import sweep_stale_staging
 
-        for folder in {Path(out_dir)} if out_dir else {Path(p).parent for p in paths}:
-            sweep_stale_staging(folder)
-        raise
+    def report(k, r):
+        prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 and not bar.tty else ""
+        if "error" in r:
+            bar.write(f"make3d: error: {r['error']}")
+        elif r.get("skipped"):
+            if verbosity >= 0:  # even on a terminal: the user asked for outputs not written
+                bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")
+        else:
+            if verbosity >= 0 and lines:
+                bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
+                          f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
+                          f"{r['focal_source']}, {r['seconds']:.2f} s")
+            n_sp = r.get("superpixels")
+            if verbosity >= 0 and n_sp is not None and n_sp < FEW_SUPERPIXELS:
+                bar.write(f"make3d: warning: {r['input']}: only {n_sp} superpixel"
+                          f"{'s' if n_sp != 1 else ''} (a featureless or tiny photo): its "
+                          f"depth is little more than a guess")
+        if bar.tty:
+            bar.update(k)
+        if as_json:
+            click.echo(json_line(r))
+            sys.stdout.flush()
+
+    # closed on the way out of an interrupt or error, so the worker pool inside stops at once
+    # (not when the traceback that holds the generator is freed)
+    with contextlib.closing(results()) as done:
+        for k, r in enumerate(done, 1):
+            failed += "error" in r
+            report(k, r)
     if failed:
         sys.exit(1)

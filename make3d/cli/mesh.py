@@ -343,9 +343,9 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
 
     Plane files (NAME.planes.npz) are meshed without recomputing depth; their
     texture is the photo (--photo, else the photo the plane file names, else
-    NAME.jpg beside it, else the photo half of NAME.preview.png). Models are in metres, +Y up, with the photo's
-    camera at the origin looking down -Z (a camera node in glTF). `-` reads
-    input paths from stdin.
+    NAME.jpg beside it, else the photo half of NAME.preview.png). Models are
+    in metres, +Y up, with the photo's camera at the origin looking down -Z
+    (a camera node in glTF). `-` reads input paths from stdin.
 
     \b
     Examples:

@@ -35,7 +35,7 @@ from pathlib import Path
 from make3d.errors import FormatError, Make3DError
 
 __all__ = ["check_folder", "existing", "skip_reason", "find_collisions", "remove_stale",
-           "Staging", "WrittenMeanwhile"]
+           "Staging", "WrittenMeanwhile", "STAGING_PREFIX", "sweep_stale_staging"]
 
 
 class WrittenMeanwhile(Make3DError, FileExistsError):
@@ -193,9 +193,14 @@ def _pid_alive(pid):
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except (PermissionError, OSError):
-        return True                       # someone else's process: leave its files alone
+    except OSError:                       # e.g. someone else's process: leave its files alone
+        return True
     return True
+
+
+#: Folders this process has swept already (once per folder is enough: a batch of many
+#: photos into one folder would list it again for every photo).
+_SWEPT = set()
 
 
 def sweep_stale_staging(folder):
@@ -305,7 +310,9 @@ class Staging:
                 with _signals_deferred():        # made and recorded, or neither
                     os.makedirs(folder, exist_ok=True)
                     self._made += missing        # deepest first
-                    sweep_stale_staging(folder)
+                    if _key(folder) not in _SWEPT:
+                        _SWEPT.add(_key(folder))
+                        sweep_stale_staging(folder)
                     tmp = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-",
                                                 suffix=".tmp", dir=folder))
                     self._dirs[folder] = tmp
