@@ -88,11 +88,23 @@ def test_train_writes_a_model_with_provenance(trained, synth_dir):
     assert td["images"] == names and td["datasets"] == [f"synth:{synth_dir}"]
     cmd = model.meta["command"]
     assert cmd.startswith("make3d ") and " train " in cmd
-    assert f"synth:{synth_dir}" in cmd and "--no-pointwise" in cmd and str(out) in cmd
-    assert "--seed 4" in cmd
+    assert f"synth:{synth_dir}" in cmd and "--no-pointwise" in cmd and f"--out {out.name}" in cmd
+    assert "--seed 4" in cmd and str(out.parent) not in cmd
     assert model.meta["fit"]["train_images"] == len(SCENES)
     line = json.loads(r.stdout.strip().splitlines()[-1])
     assert line["model"] == str(out) and line["train_images"] == len(SCENES)
+
+
+@pytest.mark.slow
+def test_train_same_model_bytes_wherever_written_and_with_any_jobs(runner, synth_dir, tmp_path):
+    # the metadata records what changes the model, not the output folder or the worker count
+    small = ["--no-pointwise", "--setting", "work_long=128", "--setting", "work_short=96"]
+    a, b = tmp_path / "a" / "m.npz", tmp_path / "b" / "m.npz"
+    a.parent.mkdir(), b.parent.mkdir()
+    assert run_train(runner, synth_dir, a, *small).exit_code == 0
+    r = run_train(runner, synth_dir, b, *small, "--jobs", "2")
+    assert r.exit_code == 0, r.output
+    assert a.read_bytes() == b.read_bytes()
 
 
 @pytest.mark.slow

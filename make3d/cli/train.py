@@ -5,6 +5,7 @@ import contextlib
 import shlex
 import sys
 import time
+from pathlib import Path
 
 import click
 
@@ -80,14 +81,19 @@ def _penalty(ctx, param, value):
         raise click.BadParameter(str(exc)) from None
 
 
-def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene, jobs,
+def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene,
                   max_points=4000, balance=False, overrides=None, penalties=(1e-3, 1e-2),
                   penalty_folds=4, pointwise_ridge=10.0, pointwise_smoothness=1.0):
-    """The ``make3d train`` command that reproduces this run (for the model's metadata)."""
+    """The ``make3d train`` command that reproduces this run (for the model's metadata).
+
+    Only what changes the model is recorded: ``--out`` by its file name, ``--jobs`` not at
+    all, so two models trained alike are the same bytes wherever they are written and with
+    however many workers (same seed, same output).
+    """
     from make3d.core.model import format_setting
 
     parts = ["make3d"] + (["--seed", str(seed)] if seed else []) + ["train", *datasets,
-                                                                     "--out", out_path]
+                                                                     "--out", Path(out_path).name]
     if not pointwise:
         parts.append("--no-pointwise")
     if max_images is not None:
@@ -111,8 +117,6 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
         parts += ["--penalty-folds", str(penalty_folds)]
     for key, value in (overrides or {}).items():
         parts += ["--setting", format_setting(key, value)]
-    if jobs != 1:
-        parts += ["--jobs", str(jobs)]
     return " ".join(shlex.quote(str(a)) for a in parts)
 
 
@@ -248,7 +252,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     click.echo(f"fitting on {len(rows)} photos, {n_points} points", err=True)
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
-                                     exclude_scene, jobs, max_points, balance, overrides,
+                                     exclude_scene, max_points, balance, overrides,
                                      (shared_penalty, band_penalty), penalty_folds,
                                      pointwise_ridge, pointwise_smoothness)}
     weights = None
