@@ -408,7 +408,7 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
 
     Notes
     -----
-    Runs with one BLAS thread (``threadpoolctl.threadpool_limits(1)``,
+    Runs with one BLAS thread (``threadpoolctl``,
     process-wide while it runs); use processes (``make3d depth --jobs``) to
     use more cores.
     """
@@ -422,12 +422,12 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
             f"intrinsics are for {intrinsics.width}x{intrinsics.height} but the image is {W}x{H}")
     if method == "plane" and (isinstance(terms, str) or not set(terms) <= set(TERMS)):
         raise InvalidInputError(f"terms must be a subset of {TERMS}, got {terms!r}")
-    from threadpoolctl import threadpool_limits
+    from make3d.core._blas import one_blas_thread
 
     # One BLAS thread (as make3d.core.stereo and the model fits): the products are small, and
     # a second OpenBLAS thread spinning for work slows them on a busy machine (0.53 against
     # 0.65 s per 640x480 photo, 2026-12-18); with --jobs the processes have the cores.
-    with threadpool_limits(1):
+    with one_blas_thread():
         if method != "plane":
             return _estimate_pointwise(image, intrinsics, model, method, solver, callback)
         return _estimate_plane(image, intrinsics, model, solver, terms, callback)

@@ -170,12 +170,12 @@ def l1_regression(A, b, w, *, tol=1e-5, max_iter=30):
     x : ndarray of shape (n,)
     """
     from scipy.linalg import cho_factor, cho_solve, LinAlgError
-    from threadpoolctl import threadpool_limits
+    from make3d.core._blas import one_blas_thread
 
     # One BLAS thread: on a busy machine multi-threaded OpenBLAS spins (a 525x525
     # Cholesky took 0.6 s with 2 threads against 2.4 ms with 1), and these
     # matrices are too small for threads to pay off.
-    with threadpool_limits(1):
+    with one_blas_thread():
         return _l1_regression(A, b, w, tol, max_iter, cho_factor, cho_solve, LinAlgError)
 
 

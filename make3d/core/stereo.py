@@ -1853,7 +1853,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
 
     Notes
     -----
-    The call runs with one BLAS thread (``threadpoolctl.threadpool_limits(1)``,
+    The call runs with one BLAS thread (``threadpoolctl``,
     process-wide while it runs): the matching thread has the other core, and
     the model's small matrix products gain nothing from threads.
 
@@ -1891,12 +1891,12 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         fuse = fuse_plane if fusion == "plane" else fuse_pointwise
         fusion_options = check_options(fuse, fusion_options, "fusion_options",
                                        exclude=_FUSE_ARGS)
-    from threadpoolctl import threadpool_limits
+    from make3d.core._blas import one_blas_thread
 
     # One BLAS thread (as make3d.core.learning's fits): the matching thread has the other
     # core, and the matrices are small; with 2 threads OpenBLAS wakes and spins a helper
     # thread, which on a busy machine made a 12k-term dot product take 8 ms (10 us alone).
-    with threadpool_limits(1):
+    with one_blas_thread():
         return _stereo_depth(left, right, calib, model, backend, fusion, min_disparity,
                              max_disparity, sigma_g, keep_px, check_rectification, solver,
                              settings, matcher_options, fusion_options, parallel, callback)
