@@ -127,6 +127,10 @@ LARGE_BASELINE_M = 10.0
 MAX_ROW_OFFSET_PX = 2.0
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20
+#: ORB features the check looks for on a pair whose long side is 480 px or more; a smaller
+#: pair gets as many per pixel (at least half as many), so it is checked about twice as fast
+#: (ranges as before on all 25 pairs of bench/stereo.py; Map 336 -> 171 matches).
+CHECK_FEATURES = 800
 
 
 # --------------------------------------------------------------------------- calibration
@@ -487,7 +491,8 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
 
     The vertical offsets ``dy`` of matched ORB features are searched for the
     3 px window that holds most of them (wrong matches scatter; right ones
-    agree on one offset, 0 on a rectified pair).
+    agree on one offset, 0 on a rectified pair).  :data:`CHECK_FEATURES`
+    features are looked for, fewer on a pair smaller than 480 px.
 
     Parameters
     ----------
@@ -511,7 +516,9 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
         offset is above ``max_row_offset``, or no 3 px window holds
         ``min_inliers`` of the matches (the views are rotated or not a pair).
     """
-    dx, dy = feature_disparities(left_gray, right_gray)
+    share = min(1.0, max((max(np.shape(left_gray)) / 480) ** 2, 0.5))
+    dx, dy = feature_disparities(left_gray, right_gray,
+                                 n_features=int(round(CHECK_FEATURES * share)))
     n = dx.size
     info = {"matches": int(n), "row_offset_px": None, "dx": dx[np.abs(dy) <= 1.5]}
     if n < MIN_FEATURE_MATCHES:
