@@ -368,3 +368,74 @@ def test_unbuilt_kernels_are_one_line(runner, photo_path, tmp_path, monkeypatch)
     r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "o")])
     assert r.exit_code == 1 and r.stderr.count("\n") == 1 and "not built" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_focal_options_conflict_and_nan_are_usage_errors(runner, photo_path, tmp_path):
+    for extra in (["--focal-px", "300", "--fov-deg", "50"], ["--fov-deg", "nan"]):
+        r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "o"), *extra])
+        assert r.exit_code == 2, r.output
+        assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_focal_override_beyond_any_photo_fails_that_photo(runner, photo_path, tmp_path):
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "o"),
+                            "--focal-px", "1e-9"])
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines() == [
+        f"make3d: error: {photo_path}: --focal-px 1e-09 gives a 192x144 photo a field of view "
+        f"of 180.00 deg along its long side; it must be within 1..179 (photos have 10..150)"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_strip_photos_are_processed(runner, photo_path, tmp_path):
+    # a 3000x16 strip has a working copy of 16 rows, not 3 (which crashed the line detector)
+    img = Image.open(photo_path)
+    for w, h in ((3000, 16), (16, 2000)):
+        img.resize((w, h)).save(tmp_path / f"s{w}x{h}.png")
+    r = runner.invoke(cli, ["depth", str(tmp_path / "s3000x16.png"), str(tmp_path / "s16x2000.png"),
+                            "--out", str(tmp_path / "o"), "--no-preview", "--json"])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(x) for x in r.stdout.strip().splitlines()]
+    assert [(x["width"], x["height"]) for x in lines] == [(3000, 16), (16, 2000)]
+    assert np.load(tmp_path / "o" / "s16x2000.depth.npy").shape == (2000, 16)
+
+
+def test_a_bug_fails_its_photo_in_one_line_and_the_batch_goes_on(runner, photo_path, tmp_path,
+                                                                  monkeypatch):
+    import make3d.core.depth as core_depth
+
+    real = core_depth.estimate_depth
+    seen = []
+
+    def flaky(image, *args, **kwargs):
+        seen.append(1)
+        if len(seen) == 1:
+            raise RuntimeError("boom\nsecond line")
+        return real(image, *args, **kwargs)
+
+    monkeypatch.setattr(core_depth, "estimate_depth", flaky)
+    other = tmp_path / "other.png"
+    Image.open(photo_path).save(other)
+    r = runner.invoke(cli, ["depth", str(photo_path), str(other), "--out", str(tmp_path / "o"),
+                            "--no-preview"])
+    assert r.exit_code == 1
+    err = [x for x in r.stderr.splitlines() if "error" in x]
+    assert err == [f"make3d: error: {photo_path}: internal error (RuntimeError: boom second "
+                   f"line); this is a bug, please report it with the output of 'make3d -vv'"]
+    assert "Traceback" not in r.stderr
+    assert (tmp_path / "o" / "other.depth.npy").is_file()
+    assert not (tmp_path / "o" / "scene.depth.npy").exists()
+
+
+def test_library_warnings_are_one_line(runner, tmp_path):
+    tifffile = pytest.importorskip("tifffile")
+
+    rng = np.random.default_rng(0)
+    tifffile.imwrite(tmp_path / "f.tif", (rng.random((60, 80)) * 255).astype(np.float32))
+    r = runner.invoke(cli, ["depth", str(tmp_path / "f.tif"), "--out", str(tmp_path / "o"),
+                            "--no-preview"])
+    assert r.exit_code == 0, r.output
+    warn = [x for x in r.stderr.splitlines() if "floating-point" in x]
+    assert len(warn) == 1 and warn[0].startswith("make3d: warning: ")
+    assert "UserWarning" not in r.stderr

@@ -342,7 +342,10 @@ def test_focal_35mm_on_4000x3000(tmp_path):
     _jpeg_with_exif(tmp_path / "f.jpg", 4000, 3000, {0xA405: 26})
     p = read_image(tmp_path / "f.jpg")
     assert p.focal_source == "exif:FocalLengthIn35mmFilm"
-    assert p.intrinsics.fx == pytest.approx(26 / 36 * 4000)
+    # the equivalent is by the diagonal (CIPA DC-008): 43.27 mm of full frame over the
+    # 5000 px diagonal, 4 % longer than 36 mm over the long side on a 4:3 photo (a 4.2 mm
+    # lens on a 5.6 mm wide 4032 px sensor, 26 mm equivalent, has 3024 px; 36 mm: 2912)
+    assert p.intrinsics.fx == pytest.approx(26 / math.hypot(36, 24) * 5000)
     assert p.intrinsics.fy == p.intrinsics.fx
     assert p.exif == {"FocalLengthIn35mmFilm": 26.0}
 
@@ -351,7 +354,7 @@ def test_focal_35mm_portrait(tmp_path):
     _jpeg_with_exif(tmp_path / "f.jpg", 400, 300, {0xA405: 26}, orientation=6)
     p = read_image(tmp_path / "f.jpg")
     assert p.image.shape == (400, 300, 3)
-    assert p.intrinsics.fx == pytest.approx(26 / 36 * 400)
+    assert p.intrinsics.fx == pytest.approx(26 / math.hypot(36, 24) * 500)
 
 
 def test_focal_from_focal_plane_resolution(tmp_path):
@@ -379,7 +382,7 @@ def test_35mm_preferred_over_focal_plane(tmp_path):
     _jpeg_with_exif(tmp_path / "f.jpg", 400, 300, tags)
     p = read_image(tmp_path / "f.jpg")
     assert p.focal_source == "exif:FocalLengthIn35mmFilm"
-    assert p.intrinsics.fx == pytest.approx(28 / 36 * 400)
+    assert p.intrinsics.fx == pytest.approx(28 / math.hypot(36, 24) * 500)
 
 
 @pytest.mark.parametrize("f35", [0, 1, 2000])
@@ -424,6 +427,49 @@ def test_overrides(tmp_path):
         read_image(tmp_path / "f.jpg", focal_px=-3)
     with pytest.raises(InvalidInputError, match="fov_deg"):
         read_image(tmp_path / "f.jpg", fov_deg=180)
+
+
+def test_overrides_out_of_photo_range(tmp_path):
+    Image.new("RGB", (640, 16)).save(tmp_path / "s.png")
+    with pytest.raises(InvalidInputError, match=r"--focal-px 1e-09 .* 180.00 deg .* 1\.\.179"):
+        read_image(tmp_path / "s.png", focal_px=1e-9)
+    with pytest.raises(InvalidInputError, match=r"--focal-px 100000 .* 0.37 deg"):
+        read_image(tmp_path / "s.png", focal_px=1e5)
+    p = read_image(tmp_path / "s.png", fov_deg=170)        # allowed, but said to be unusual
+    assert p.focal_source == "--fov-deg (a field of view of 170.0 deg, unusual for a photo)"
+    assert p.intrinsics.fx == pytest.approx(320 / math.tan(math.radians(85)))
+
+
+def test_default_and_fov_deg_span_the_long_side(tmp_path):
+    # a portrait photo gets the focal of its landscape twin, not a 60 deg field across its width
+    Image.new("RGB", (300, 400)).save(tmp_path / "p.png")
+    Image.new("RGB", (400, 300)).save(tmp_path / "l.png")
+    portrait, landscape = read_image(tmp_path / "p.png"), read_image(tmp_path / "l.png")
+    assert portrait.intrinsics.fx == pytest.approx(landscape.intrinsics.fx)
+    assert landscape.intrinsics.fx == pytest.approx(200 / math.tan(math.radians(30)))
+    assert read_image(tmp_path / "p.png", fov_deg=90).intrinsics.fx == pytest.approx(200)
+
+
+def test_focal_plane_of_a_resized_photo_is_rejected(tmp_path):
+    # the EXIF describes a 4000 px wide 6.17 mm sensor, but the file is 400 px wide and says
+    # nothing of the resize: the implied 0.62 mm sensor is not believed
+    tags = {0x920A: 4.25, 0xA20E: 4000 / 6.17, 0xA210: 4}
+    _jpeg_with_exif(tmp_path / "f.jpg", 400, 300, tags)
+    p = read_image(tmp_path / "f.jpg")
+    assert p.focal_source.startswith("default-fov (rejected exif:FocalPlaneResolution")
+    assert "0.62 mm sensor" in p.focal_source and "resized" in p.focal_source
+
+
+def test_unusable_focal_length_is_named(tmp_path):
+    _jpeg_with_exif(tmp_path / "a.jpg", 400, 300, {0x920A: 4.2})
+    p = read_image(tmp_path / "a.jpg")
+    assert p.focal_source == ("default-fov (rejected exif:FocalLength=4.2 mm: no "
+                              "FocalLengthIn35mmFilm or FocalPlaneXResolution to convert it "
+                              "to pixels)")
+    _jpeg_with_exif(tmp_path / "u.jpg", 400, 300, {0x920A: 4.2, 0xA20E: 97.0, 0xA210: 7})
+    p = read_image(tmp_path / "u.jpg")
+    assert "unknown FocalPlaneResolutionUnit 7" in p.focal_source
+    assert "not positive" not in p.focal_source
 
 
 def test_exif_is_json_friendly(tmp_path):

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import (expand_inputs, focal_opts, jobs_opt, json_opt,
-                                load_model_or_exit, method_opt, model_opt, out_opt,
-                                overwrite_opt, prepare_out_dir, solver_opt)
+from make3d.cli.options import (expand_inputs, focal_opts, internal_error, jobs_opt, json_opt,
+                                load_model_or_exit, method_opt, model_opt, out_opt, overwrite_opt,
+                                prepare_out_dir, solver_opt)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, existing, find_collisions,
                                 remove_stale, skip_reason)
 from make3d.errors import Make3DError
@@ -100,10 +100,13 @@ def _work(args):
     src, kw = args
     try:
         return run_one(src, _WORKER["model"], **kw)
-    except Make3DError as exc:
-        return {"input": str(src), "error": str(exc)}
+    except Make3DError as exc:  # named by its photo, as in a batch it must be
+        msg = str(exc)
+        return {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
     except MemoryError:
         return {"input": str(src), "error": "out of memory; try a smaller photo"}
+    except Exception as exc:  # noqa: BLE001 - a bug must not stop the batch's other photos
+        return {"input": str(src), "error": internal_error(src, exc)}
 
 
 @click.command(short_help="Metric depth maps from single photos.")

@@ -8,6 +8,7 @@ Subcommands live in their own modules and are imported only when run, so
 import importlib
 import logging
 import sys
+import warnings
 from importlib.metadata import entry_points
 
 import click
@@ -129,6 +130,19 @@ def cli(ctx, verbose, quiet, seed):
     ctx.ensure_object(dict)
     ctx.obj["verbosity"] = verbosity
     ctx.obj["seed"] = seed
+    # a user warning is one stderr line, as the commands' own; restored after the command
+    ctx.with_resource(warnings.catch_warnings())
+    warnings.simplefilter("default", UserWarning)   # shown, not raised (whatever the caller set)
+    warnings.showwarning = _show_warning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None,
+                  _default=warnings.showwarning):
+    """``warnings.showwarning`` of a command: UserWarnings as one ``make3d: warning:`` line."""
+    if issubclass(category, UserWarning):
+        click.echo(f"make3d: warning: {' '.join(str(message).split())}", err=True)
+    else:
+        _default(message, category, filename, lineno, file, line)
 
 
 def main():

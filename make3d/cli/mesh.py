@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from make3d.cli.options import (expand_inputs, fail, focal_opts, json_opt, load_model_or_exit,
-                                model_opt, overwrite_opt, solver_opt)
+from make3d.cli.options import (expand_inputs, fail, focal_opts, internal_error, json_opt,
+                                load_model_or_exit, model_opt, overwrite_opt, solver_opt)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
                                 find_collisions, remove_stale, skip_reason)
 from make3d.core.mesh import OCCLUSION_GAP, OCCLUSION_Y, OCCLUSION_Y_GAP
@@ -395,6 +395,8 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
         except MemoryError:
             r = {"input": str(src), "error": "out of memory; try --max-faces or a smaller photo"}
+        except Exception as exc:  # noqa: BLE001 - a bug must not stop the batch's other photos
+            r = {"input": str(src), "error": internal_error(src, exc)}
         if "error" in r:
             failed += 1
             fail(r["error"])

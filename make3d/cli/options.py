@@ -55,13 +55,24 @@ def finite_float(ctx, param, value):
 
 
 def focal_opts(f):
-    """--focal-px and --fov-deg (mutually exclusive)."""
-    f = click.option("--fov-deg", type=click.FloatRange(1.0, 179.0), default=None,
-                     help="Horizontal field of view in degrees (overrides EXIF; without "
-                          "either, 60 degrees: make3d.core.camera.DEFAULT_FOV_DEG).")(f)
-    f = click.option("--focal-px", type=float, default=None, callback=positive_float,
-                     help="Focal length in pixels (overrides EXIF and --fov-deg).")(f)
-    return f
+    """--focal-px and --fov-deg (mutually exclusive: giving both is a usage error)."""
+    import functools
+
+    @functools.wraps(f)
+    def command(*args, **kwargs):
+        if kwargs.get("focal_px") is not None and kwargs.get("fov_deg") is not None:
+            raise click.UsageError("--focal-px and --fov-deg both set the focal length: "
+                                   "give one of them")
+        return f(*args, **kwargs)
+
+    command = click.option(
+        "--fov-deg", type=click.FloatRange(1.0, 179.0), default=None, callback=finite_float,
+        help="Field of view along the photo's long side, in degrees (overrides EXIF; "
+             "without either, 60 degrees: make3d.core.camera.DEFAULT_FOV_DEG).")(command)
+    command = click.option(
+        "--focal-px", type=float, default=None, callback=positive_float,
+        help="Focal length in pixels of the photo at full size (overrides EXIF).")(command)
+    return command
 
 
 def prepare_out_dir(out_dir):
@@ -88,6 +99,22 @@ def fail(message):
 def warn(message):
     """Print one warning line on stderr."""
     click.echo(f"make3d: warning: {message}", err=True)
+
+
+def internal_error(src, exc):
+    """The one-line error of an input that hit a bug (an exception make3d did not foresee).
+
+    A batch goes on with its other inputs; the traceback is logged at debug
+    level (``make3d -vv``) for the bug report.
+    """
+    import logging
+
+    logging.getLogger("make3d").debug("%s failed", src, exc_info=exc)
+    text = " ".join(str(exc).split())           # one line (OpenCV's messages span several)
+    if len(text) > 300:
+        text = text[:297] + "..."
+    return (f"{src}: internal error ({type(exc).__name__}: {text}); this is a bug, please "
+            f"report it with the output of 'make3d -vv'")
 
 
 def load_model_or_exit(path, method=None, option="--method"):

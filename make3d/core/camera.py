@@ -14,7 +14,7 @@ import numpy as np
 
 from make3d.errors import InvalidInputError
 
-#: Horizontal field of view assumed when a photo says nothing of its focal
+#: Field of view (along the long side) assumed when a photo says nothing of its focal
 #: length.  60 degrees is a typical phone or compact-camera main lens
 #: (26-28 mm equivalent gives 65-69 degrees; 35 mm gives 54 degrees).
 DEFAULT_FOV_DEG = 60.0
@@ -51,15 +51,21 @@ class CameraIntrinsics:
                 f"image size must be positive, got {self.width}x{self.height}")
 
     @classmethod
-    def from_fov(cls, width, height, fov_deg=DEFAULT_FOV_DEG):
-        """Intrinsics with square pixels, centred principal point and a horizontal FoV.
+    def from_fov(cls, width, height, fov_deg=DEFAULT_FOV_DEG, *, side="width"):
+        """Intrinsics with square pixels, a centred principal point and a field of view.
 
         Parameters
         ----------
         width, height : int
             Image size in pixels.
         fov_deg : float, optional
-            Horizontal field of view in degrees, in (0, 180).
+            Field of view in degrees, in (0, 180).
+        side : {"width", "long"}, optional
+            The side ``fov_deg`` spans: the image's width (horizontal field of
+            view), or its long side, which is the camera's own field of view
+            whichever way it was held (make3d's default for photos without a
+            focal length, so a portrait photo gets the focal of its landscape
+            twin).
 
         Returns
         -------
@@ -71,10 +77,15 @@ class CameraIntrinsics:
         >>> k = CameraIntrinsics.from_fov(640, 480, 90.0)
         >>> round(k.fx, 3)
         320.0
+        >>> round(CameraIntrinsics.from_fov(480, 640, 90.0, side="long").fx, 3)
+        320.0
         """
         if not 0 < fov_deg < 180:
             raise InvalidInputError(f"field of view must be in (0, 180) degrees, got {fov_deg}")
-        f = 0.5 * width / math.tan(math.radians(fov_deg) / 2)
+        if side not in ("width", "long"):
+            raise InvalidInputError(f"side must be 'width' or 'long', got {side!r}")
+        span = width if side == "width" else max(width, height)
+        f = 0.5 * span / math.tan(math.radians(fov_deg) / 2)
         return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 
     @classmethod

@@ -111,16 +111,39 @@ def resize_image(image, intrinsics, width, height):
     return out, scale_intrinsics(intrinsics, width, height)
 
 
+#: A working copy keeps at least this many pixels on its short side (or all of them, on a
+#: smaller photo): the segmentation, filters and line detector need a few rows.
+MIN_WORK_SIDE = 16
+
+
 def working_copy(image, intrinsics, max_long, max_short):
     """Downscale a photo (and its intrinsics) to fit ``max_long`` x ``max_short``.
+
+    A very elongated photo (a strip over 40:1 for 640 x 480) would come out
+    thinner than :data:`MIN_WORK_SIDE`: it keeps that many pixels on its short
+    side instead, and its long side exceeds ``max_long`` (the copy has fewer
+    pixels than ``max_long x max_short`` all the same).
 
     Returns
     -------
     image : ndarray of shape (h, w, 3), float32
     intrinsics : CameraIntrinsics
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.imageops import working_copy
+    >>> strip = np.zeros((20, 3000, 3), np.float32)
+    >>> work, k = working_copy(strip, CameraIntrinsics.from_fov(3000, 20), 640, 480)
+    >>> work.shape, k.width
+    ((16, 2400, 3), 2400)
     """
     H, W = image.shape[:2]
     w, h = fit_size(W, H, max_long, max_short)
+    if min(w, h) < min(MIN_WORK_SIDE, W, H):
+        f = min(MIN_WORK_SIDE, W, H) / min(W, H)
+        w, h = max(1, round(W * f)), max(1, round(H * f))
     image = np.ascontiguousarray(image, dtype=np.float32)
     if (w, h) == (W, H):
         return image, intrinsics

@@ -471,8 +471,8 @@ class Make3D(Dataset):
     ``False`` to decide yourself.
 
     Intrinsics: Make3D photos carry no reliable EXIF, so unless ``intrinsics``
-    is given each image gets ``CameraIntrinsics.from_fov(W, H)``, the
-    package's default horizontal field of view
+    is given each image gets ``CameraIntrinsics.from_fov(W, H, side="long")``, the
+    package's default field of view along the long side
     (:data:`make3d.core.camera.DEFAULT_FOV_DEG`, the same fallback as
     :func:`make3d.io.images.read_image`), noted in ``meta["intrinsics_source"]``.
 
@@ -565,7 +565,7 @@ class Make3D(Dataset):
         if self.intrinsics is not None:
             intr, source = _fit_intrinsics(self.intrinsics, W, H), "given"
         else:
-            intr, source = CameraIntrinsics.from_fov(W, H), "default-fov"
+            intr, source = CameraIntrinsics.from_fov(W, H, side="long"), "default-fov"
         meta = {"image_path": str(entry.info["image"]), "depth_path": str(entry.info["depth"]),
                 "id": entry.info["id"], "position3dgrid": grid, "grid_transposed": bool(transpose),
                 "intrinsics_source": source}
@@ -880,7 +880,7 @@ class Middlebury2001(Dataset):
             depth = _disparity_to_depth(disp, self.focal_px, self.baseline_m, self.doffs)
             meta.update(intrinsics_source="given", baseline_m=self.baseline_m, doffs=self.doffs)
         else:
-            intr, depth = CameraIntrinsics.from_fov(W, H), None
+            intr, depth = CameraIntrinsics.from_fov(W, H, side="long"), None
             meta["intrinsics_source"] = "default-fov"
         return DepthSample(entry.name, entry.scene, image, depth, "z", intr, "stereo-gt",
                            disp, meta)

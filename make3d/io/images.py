@@ -43,6 +43,16 @@ MIN_SIDE = 16
 #: the image's long side inside these limits (degrees); otherwise the next
 #: source is tried.  10 degrees is a 205 mm full-frame-equivalent lens.
 FOV_LIMITS_DEG = (10.0, 150.0)
+#: ... and ``FocalLength`` with ``FocalPlaneXResolution`` only if the sensor's long side they
+#: imply is inside these limits (mm): a resized photo whose EXIF still gives the camera's pixel
+#: pitch implies a sensor too small (a 1/3.2" phone sensor is 4.5 mm, medium format 54 mm).
+SENSOR_LIMITS_MM = (2.0, 60.0)
+#: A 35 mm-equivalent focal length is relative to the full frame's diagonal (CIPA DC-008):
+#: 43.27 mm, for an image of any aspect ratio.
+FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
+#: --focal-px and --fov-deg must give a field of view along the long side inside these
+#: limits (degrees): outside, the command refuses the photo ...
+OVERRIDE_FOV_LIMITS_DEG = (1.0, 179.0)
 
 # EXIF tag numbers.
 _ORIENTATION = 0x0112
@@ -115,14 +125,22 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
     it, and logs a warning if other code has).
 
     The focal length, in order of preference: ``focal_px``; ``fov_deg``;
-    EXIF ``FocalLengthIn35mmFilm`` (``f_px = f35 / 36 mm * long side``, the
-    36 mm width of the full frame lying along the image's long side); EXIF
+    EXIF ``FocalLengthIn35mmFilm`` (``f_px = f35 / 43.27 mm * diagonal``,
+    the full frame's diagonal along the image's, as CIPA DC-008 defines the
+    equivalent; for a 3:2 photo the same as 36 mm along the long side); EXIF
     ``FocalLength`` with the pixel pitch from ``FocalPlaneXResolution`` and
     ``FocalPlaneResolutionUnit`` (corrected by ``PixelXDimension`` when the
-    file was resized); else ``DEFAULT_FOV_DEG`` horizontally.  EXIF values
-    that are missing, zero, negative, or give a field of view along the long
-    side outside :data:`FOV_LIMITS_DEG` are skipped, and ``focal_source``
-    says so.
+    file was resized); else ``DEFAULT_FOV_DEG`` along the long side (the
+    camera's field of view, whichever way it was held).  The 35 mm value
+    comes first: cameras write it for the image they store, while the focal
+    plane resolution often describes the sensor of another image mode or of
+    the file before it was resized.  EXIF values that are missing, zero,
+    negative, give a field of view along the long side outside
+    :data:`FOV_LIMITS_DEG` or a sensor outside :data:`SENSOR_LIMITS_MM` are
+    skipped, and ``focal_source`` says so (also when ``FocalLength`` is
+    there without anything to convert it to pixels).  An override giving a
+    field of view outside :data:`OVERRIDE_FOV_LIMITS_DEG` is refused, and one
+    outside :data:`FOV_LIMITS_DEG` is noted in ``focal_source``.
 
     Parameters
     ----------
@@ -132,7 +150,8 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
         Focal length in pixels of the upright image at full resolution;
         overrides everything else.
     fov_deg : float, optional
-        Horizontal field of view of the upright image in degrees, in (0, 180).
+        Field of view along the upright image's long side, in degrees, in
+        :data:`OVERRIDE_FOV_LIMITS_DEG`.
     max_pixels : int, optional
         Images with more pixels than this are refused before decoding.
 
@@ -549,15 +568,37 @@ def _fov_long_deg(f_px, width, height):
     return math.degrees(2 * math.atan(0.5 * max(width, height) / f_px))
 
 
+def _override(width, height, focal_px, fov_deg):
+    """(intrinsics, source) of --focal-px / --fov-deg, checked against the photo's size."""
+    if focal_px is not None:
+        name, what = "--focal-px", f"{focal_px:g}"
+        fov = _fov_long_deg(focal_px, width, height) if focal_px > 0 else float("nan")
+    else:
+        name, what, fov = "--fov-deg", f"{fov_deg:g}", fov_deg
+    lo, hi = OVERRIDE_FOV_LIMITS_DEG
+    if not lo <= fov <= hi:
+        raise InvalidInputError(
+            f"{name} {what} gives a {width}x{height} photo a field of view of {fov:.2f} deg "
+            f"along its long side; it must be within {lo:g}..{hi:g} (photos have "
+            f"{FOV_LIMITS_DEG[0]:g}..{FOV_LIMITS_DEG[1]:g})")
+    f = 0.5 * max(width, height) / math.tan(math.radians(fov) / 2) if focal_px is None \
+        else focal_px
+    intr = CameraIntrinsics.from_focal(width, height, f)
+    if not FOV_LIMITS_DEG[0] <= fov <= FOV_LIMITS_DEG[1]:
+        name += f" (a field of view of {fov:.1f} deg, unusual for a photo)"
+    return intr, name
+
+
 def _choose_focal(width, height, stored_size, exif, focal_px, fov_deg):
     """(intrinsics, source) for the upright width x height image."""
-    if focal_px is not None:
-        return CameraIntrinsics.from_focal(width, height, focal_px), "--focal-px"
-    if fov_deg is not None:
-        return CameraIntrinsics.from_fov(width, height, fov_deg), "--fov-deg"
+    if focal_px is not None or fov_deg is not None:
+        return _override(width, height, focal_px, fov_deg)
     rejected = []
 
     def plausible(name, f, what):
+        if isinstance(f, str):          # a reason it cannot be used
+            rejected.append(f"{name}={what}: {f}")
+            return False
         if f is None or not f > 0:
             rejected.append(f"{name}={what}: not positive")
             return False
@@ -571,18 +612,21 @@ def _choose_focal(width, height, stored_size, exif, focal_px, fov_deg):
     candidates = []
     f35 = exif.get("FocalLengthIn35mmFilm")
     if f35 is not None:
-        f = f35 / 36.0 * max(width, height) if f35 > 0 else None
+        f = f35 / FULL_FRAME_DIAGONAL_MM * math.hypot(width, height) if f35 > 0 else None
         candidates.append(("exif:FocalLengthIn35mmFilm", f, f"{f35:g}"))
     fmm = exif.get("FocalLength")
     if fmm is not None:
         f, what = _focal_from_plane(fmm, exif, stored_size)
         if f is not None or what is not None:
             candidates.append(("exif:FocalPlaneResolution", f, what))
+        elif f35 is None:
+            rejected.append(f"exif:FocalLength={fmm:g} mm: no FocalLengthIn35mmFilm or "
+                            f"FocalPlaneXResolution to convert it to pixels")
     for name, f, what in candidates:
         if plausible(name, f, what):
             intr = CameraIntrinsics.from_focal(width, height, f)
             return intr, _with_rejected(name, rejected)
-    intr = CameraIntrinsics.from_fov(width, height, DEFAULT_FOV_DEG)
+    intr = CameraIntrinsics.from_fov(width, height, DEFAULT_FOV_DEG, side="long")
     return intr, _with_rejected("default-fov", rejected)
 
 
@@ -593,24 +637,39 @@ def _with_rejected(name, rejected):
 
 
 def _focal_from_plane(fmm, exif, stored_size):
-    """f_px from FocalLength (mm) and FocalPlaneXResolution, or (None, reason)."""
+    """(f_px, what) from FocalLength (mm) and FocalPlaneXResolution.
+
+    ``f_px`` is None where a value is not positive, a reason string where the
+    values cannot be used, and ``(None, None)`` means no sensor information
+    (not a candidate at all).
+    """
     xres = exif.get("FocalPlaneXResolution")
     if xres is None:
         return None, None  # no sensor information: not a candidate at all
     unit = exif.get("FocalPlaneResolutionUnit", 2)
     what = f"{fmm:g} mm at {xres:g} px/unit {unit}"
-    if unit not in _UNIT_MM or not fmm > 0 or not xres > 0:
+    if unit not in _UNIT_MM:
+        return f"unknown FocalPlaneResolutionUnit {unit} (2 inch, 3 cm, 4 mm, 5 um)", what
+    if not fmm > 0 or not xres > 0:
         return None, what
-    f = fmm * xres / _UNIT_MM[unit]
+    px_per_mm = xres / _UNIT_MM[unit]
+    f = fmm * px_per_mm
     # FocalPlaneXResolution refers to the image the camera wrote; if the file
     # was resized since, PixelX/YDimension (when they agree in aspect) tell by how much.
     px, py = exif.get("PixelXDimension"), exif.get("PixelYDimension")
     w, h = stored_size
+    written = max(w, h)          # the long side of the image the resolution refers to
     if px and py:
         for a, b in ((px, py), (py, px)):
             if abs(w / a - h / b) <= 0.01 * (w / a):
                 f *= w / a
+                written = max(a, b)
                 break
+    sensor = written / px_per_mm
+    lo, hi = SENSOR_LIMITS_MM
+    if not lo <= sensor <= hi:
+        return (f"a {sensor:.2f} mm sensor (long side) outside {lo:g}..{hi:g} mm; the photo "
+                f"may have been resized since"), what
     return f, what
 
 
