@@ -32,11 +32,15 @@ Rows (all errors pooled over every valid test pixel; truth beyond 80 m ignored, 
   full PP-MRF               + connectivity, co-planarity and co-linearity
   point-wise Gaussian       the point-wise MRF of §2.5.1 (seed Table 2.1)
   point-wise Laplacian      the point-wise MRF of §2.5.2
+  PP-MRF + point-wise       make3d's default: the full PP-MRF whose data term targets the
+                            geometric blend of the plane model's and the point-wise Gaussian's
+                            range (setting pointwise_blend, 0.5; `--setting pointwise_blend=B`)
 """
 
 import argparse
 import json
 import sys
+import dataclasses
 import time
 
 import numpy as np
@@ -49,6 +53,9 @@ SEED_ROWS = {  # Table 2.2 (log10, rel) on Make3D's 134 outdoor test photos; Tab
     "full PP-MRF": "PP-MRF .187/.370",
     "point-wise Gaussian": "Gaussian .133 (T2.1)",
     "point-wise Laplacian": "Laplacian .132 (T2.1)",
+    # make3d's default: the full PP-MRF with the point-wise Gaussian in its data term
+    # (the pointwise_blend setting, make3d.core.depth.build_plane_mrf); not a seed row
+    "PP-MRF + point-wise (make3d)": "(not in the seed)",
 }
 
 
@@ -180,6 +187,14 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
                     sums[f"point-wise {kind.capitalize()}"].append(
                         compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics,
                                          max_truth=80.0))
+                # the plane MRF with the point-wise prediction blended into its data term:
+                # the scene's point-wise features are the ones just used (same working copy)
+                blend = dataclasses.replace(full, pointwise=pm.to_arrays())
+                res, _ = solve_scene(dataclasses.replace(sc, pointwise=pw[i][0]), blend)
+                d = planes_to_depth(sc.labels, res.alpha, sc.intrinsics, s.intrinsics,
+                                    blend.settings)
+                sums["PP-MRF + point-wise (make3d)"].append(
+                    compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics, max_truth=80.0))
         print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}; "
               f"penalties shared/band: full {chosen[-1]['full']['shared_penalty']:g}/"
               f"{chosen[-1]['full']['band_penalty']:g}, prior "

@@ -145,6 +145,53 @@ def test_one_or_two_threads_give_the_same_analysis(photo, model, monkeypatch):
         analysis_threads()
 
 
+def test_pointwise_blend_in_the_plane_data_term(photo, model):
+    import dataclasses
+
+    from make3d.core.pointwise import (PointwiseModel, pointwise_depth_map,
+                                       predict_pointwise)
+
+    image, intr = photo
+    grid = PointwiseModel.from_arrays(model.pointwise).grid_shape
+    two = analyse_image(image, intr, model.settings, pointwise_grid=grid, threads=2)
+    one = analyse_image(image, intr, model.settings, pointwise_grid=grid, threads=1)
+    np.testing.assert_array_equal(one.pointwise.absolute, two.pointwise.absolute)
+    sc = two
+    h, w = sc.image.shape[:2]
+    rng = pointwise_depth_map(predict_pointwise(PointwiseModel.from_arrays(model.pointwise),
+                                                sc.pointwise, method="gaussian"), (h, w))
+    lpw = np.log(rng[sc.pts_rows.astype(int), sc.pts_cols.astype(int)])
+
+    def data_log(b):
+        m = dataclasses.replace(model, settings=dict(model.settings, pointwise_blend=b))
+        return np.log(build_plane_mrf(sc, m)[0].data_dhat)
+
+    plane = np.log(build_plane_mrf(dataclasses.replace(sc, pointwise=None), model)[0].data_dhat)
+    np.testing.assert_allclose(data_log(0.0), plane)
+    np.testing.assert_allclose(data_log(1.0), lpw, rtol=1e-6)
+    np.testing.assert_allclose(data_log(0.5), 0.5 * (plane + lpw), rtol=1e-6)
+    assert np.abs(plane - lpw).max() > 0.05        # the two models do differ here
+    # the pair terms keep the plane model's ranges
+    np.testing.assert_array_equal(build_plane_mrf(sc, model)[0].pair_dhat,
+                                  build_plane_mrf(dataclasses.replace(sc, pointwise=None),
+                                                  model)[0].pair_dhat)
+    # estimate_depth blends by the model's setting (0.5 by default), and 0 is the seed's PP-MRF
+    assert model.settings["pointwise_blend"] == 0.5
+    pure = dataclasses.replace(model, settings=dict(model.settings, pointwise_blend=0.0))
+    a, b = estimate_depth(image, intr, model), estimate_depth(image, intr, pure)
+    assert not np.array_equal(a.depth, b.depth)
+    res, _ = solve_scene(dataclasses.replace(sc, pointwise=None), model)
+    np.testing.assert_allclose(b.alpha, res.alpha, rtol=1e-9, atol=1e-12)
+
+
+def test_pointwise_blend_setting_is_checked():
+    from make3d.core.model import parse_settings
+
+    assert parse_settings(["pointwise_blend=0.25"]) == {"pointwise_blend": 0.25}
+    with pytest.raises(InvalidInputError, match="pointwise_blend must be within 0..1"):
+        parse_settings(["pointwise_blend=1.5"])
+
+
 def test_two_runs_give_identical_depth(photo, model):
     image, intr = photo
     a = estimate_depth(image, intr, model)

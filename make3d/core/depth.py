@@ -66,6 +66,9 @@ class SceneData:
         ``(i, j, rows, cols, weight)`` co-linearity terms.
     timings : dict
         Seconds per stage.
+    pointwise : make3d.core.pointwise.PointFeatures or None
+        Patch features of the point-wise MRF (``analyse_image(pointwise_grid=...)``),
+        for the plane MRF's blended data term (:func:`build_plane_mrf`).
     """
 
     image: np.ndarray
@@ -80,6 +83,7 @@ class SceneData:
     centre: np.ndarray
     colinear: tuple
     timings: dict = field(default_factory=dict)
+    pointwise: object = None
 
     @property
     def labels(self):
@@ -154,7 +158,8 @@ def analysis_threads():
     return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
-def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=None):
+def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=None,
+                  pointwise_grid=None):
     """Compute everything the plane MRF needs from the photo alone.
 
     Parameters
@@ -171,6 +176,10 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
         Threads to use (default :func:`analysis_threads`); with 2 or more the
         14 boundary segmentations run in a second thread (the compiled kernels
         release the GIL).  The result is the same either way.
+    pointwise_grid : (int, int), optional
+        Also compute the point-wise MRF's patch features on this (rows, columns)
+        grid (``SceneData.pointwise``), from the same filter responses; not for
+        a working copy smaller than the grid (``SceneData.pointwise`` is None).
 
     Returns
     -------
@@ -200,35 +209,48 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
 
     t0 = time.perf_counter()
     work, wk = working_copy(image, intrinsics, s["work_long"], s["work_short"])
+    if pointwise_grid is not None:
+        from make3d.core.pointwise import pointwise_features
+
+        if work.shape[0] < pointwise_grid[0] or work.shape[1] < pointwise_grid[1]:
+            pointwise_grid = None        # smaller than the patch grid: the plane model alone
     with contextlib.ExitStack() as stack:
-        pending = None
+        pool = pending = pending_pw = None
         if (analysis_threads() if threads is None else int(threads)) > 1:
             from concurrent.futures import ThreadPoolExecutor
 
-            pending = stack.enter_context(ThreadPoolExecutor(1)).submit(
-                boundary_segmentations, work)
+            pool = stack.enter_context(ThreadPoolExecutor(1))
+            pending = pool.submit(boundary_segmentations, work)
         responses = filter_bank(work)
+        if pool is not None and pointwise_grid is not None:  # after the segmentations
+            pending_pw = pool.submit(pointwise_features, responses, tuple(pointwise_grid))
         stage("filters", t0)
 
         t0 = time.perf_counter()
         segs = segment_superpixels(work, scales=tuple(s["sp_scales"]), k=s["sp_k"],
                                    sigma=s["sp_sigma"], min_size=s["sp_min_size"])
         bsegs = boundary_segmentations(work) if pending is None else pending.result()
-    graph = build_graph(segs[0], max_points_per_edge=s["boundary_points_per_edge"])
-    pts_sp, pts_rows, pts_cols = sample_points(segs[0], s["points_per_superpixel"])
-    stage("superpixels", t0)
+        graph = build_graph(segs[0], max_points_per_edge=s["boundary_points_per_edge"])
+        pts_sp, pts_rows, pts_cols = sample_points(segs[0], s["points_per_superpixel"])
+        stage("superpixels", t0)
 
-    t0 = time.perf_counter()
-    X = superpixel_features(responses, segs, graphs=[graph, None, None])
-    E = boundary_features(graph.edges, graph.bnd_edge, graph.bnd_pix_i, graph.bnd_pix_j, bsegs)
-    lines = straight_lines(work)
-    colin = colinear_terms(segs[0], lines)
-    stage("features", t0)
+        t0 = time.perf_counter()
+        X = superpixel_features(responses, segs, graphs=[graph, None, None])
+        E = boundary_features(graph.edges, graph.bnd_edge, graph.bnd_pix_i, graph.bnd_pix_j,
+                              bsegs)
+        lines = straight_lines(work)
+        colin = colinear_terms(segs[0], lines)
+        pw = None
+        if pending_pw is not None:
+            pw = pending_pw.result()
+        elif pointwise_grid is not None:
+            pw = pointwise_features(responses, tuple(pointwise_grid))
+        stage("features", t0)
 
     # points come grouped by superpixel, each group led by its centre point
     first = np.searchsorted(pts_sp, np.arange(graph.n))
     return SceneData(work, wk, segs, graph, X, E, pts_sp, pts_rows, pts_cols, first,
-                     colin, timings)
+                     colin, timings, pw)
 
 def _log_range_at(scores, sp, rows, height):
     """Predicted natural-log range of superpixels ``sp`` at image rows ``rows``."""
@@ -236,6 +258,13 @@ def _log_range_at(scores, sp, rows, height):
 
 def build_plane_mrf(scene, model, *, terms=TERMS):
     """The plane MRF of one photo: data term from the model, pair terms from the graph.
+
+    The data term's range at each sample point is the plane model's
+    prediction (the seed's PP-MRF) or, when ``scene`` has point-wise features
+    and the model a point-wise MRF (:func:`uses_pointwise_blend`), its
+    geometric blend with the point-wise Gaussian MRF's prediction, weighted
+    by the ``pointwise_blend`` setting.  The pairwise terms keep the plane
+    model's ranges.
 
     Parameters
     ----------
@@ -322,9 +351,41 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
         pairs = dict(pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64),
                      pair_ray_i=np.zeros((0, 3)), pair_ray_j=np.zeros((0, 3)),
                      pair_dhat=np.ones(0), pair_weight=np.zeros(0))
+    blended = _blend_pointwise(logd, scene, model, lo_d, hi_d)
     mrf = PlaneMRF(n_planes=K, data_plane=scene.pts_sp.astype(np.int64), data_ray=data_ray,
-                   data_dhat=np.exp(logd), data_weight=data_w, **pairs)
+                   data_dhat=np.exp(blended), data_weight=data_w, **pairs)
     return mrf, y
+
+
+def uses_pointwise_blend(model):
+    """Whether the plane MRF of ``model`` blends in its point-wise Gaussian MRF.
+
+    True when the model has a point-wise MRF and its ``pointwise_blend``
+    setting is above 0; :func:`analyse_image` must then be given the
+    point-wise grid (``pointwise_grid``), as :func:`estimate_depth` does.
+    """
+    return bool(model.pointwise) and model.settings.get("pointwise_blend", 0.0) > 0
+
+
+def _blend_pointwise(logd, scene, model, lo_d, hi_d):
+    """The data term's log range at the sample points, with the point-wise prediction.
+
+    ``(1 - b) * logd + b * log(point-wise range)`` with ``b`` the model's
+    ``pointwise_blend``, where the scene has point-wise features and the model
+    a point-wise MRF; ``logd`` itself otherwise.
+    """
+    if scene.pointwise is None or not uses_pointwise_blend(model):
+        return logd
+    from make3d.core.pointwise import PointwiseModel, pointwise_depth_map, predict_pointwise
+
+    b = float(model.settings["pointwise_blend"])
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    h, w = scene.image.shape[:2]
+    rng = pointwise_depth_map(predict_pointwise(pm, scene.pointwise, method="gaussian"), (h, w))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        at = rng[np.asarray(scene.pts_rows, np.int64), np.asarray(scene.pts_cols, np.int64)]
+        lpw = np.clip(np.log(at), lo_d, hi_d)
+    return np.where(np.isfinite(lpw), (1.0 - b) * logd + b * lpw, logd)
 
 
 def check_method(model, method, name="the model", *, option="--method"):
@@ -435,7 +496,13 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
 
 def _estimate_plane(image, intrinsics, model, solver, terms, callback):
     """The plane-MRF path of :func:`estimate_depth` (arguments checked)."""
-    scene = analyse_image(image, intrinsics, model.settings, callback=callback)
+    grid = None
+    if uses_pointwise_blend(model):
+        from make3d.core.pointwise import PointwiseModel
+
+        grid = PointwiseModel.from_arrays(model.pointwise).grid_shape
+    scene = analyse_image(image, intrinsics, model.settings, callback=callback,
+                          pointwise_grid=grid)
     res, y = solve_scene(scene, model, terms=terms, solver=solver)
     if callback is not None:
         callback("map")

@@ -6,6 +6,9 @@ import cv2
 import numpy as np
 
 from make3d.core.camera import CameraIntrinsics, scale_intrinsics  # noqa: F401 (doctests)
+# a working copy keeps at least this many pixels on its short side (or all of them, on a
+# smaller photo): the segmentation, filters and line detector need a few rows
+from make3d.core.model import MIN_WORK_SIDE
 from make3d.errors import InvalidInputError
 
 __all__ = ["fit_size", "resize_image", "working_copy"]
@@ -111,18 +114,13 @@ def resize_image(image, intrinsics, width, height):
     return out, scale_intrinsics(intrinsics, width, height)
 
 
-#: A working copy keeps at least this many pixels on its short side (or all of them, on a
-#: smaller photo): the segmentation, filters and line detector need a few rows.
-MIN_WORK_SIDE = 16
-
-
 def working_copy(image, intrinsics, max_long, max_short):
     """Downscale a photo (and its intrinsics) to fit ``max_long`` x ``max_short``.
 
     A very elongated photo (a strip over 40:1 for 640 x 480) would come out
-    thinner than :data:`MIN_WORK_SIDE`: it keeps that many pixels on its short
-    side instead, and its long side exceeds ``max_long`` (the copy has fewer
-    pixels than ``max_long x max_short`` all the same).
+    thinner than :data:`make3d.core.model.MIN_WORK_SIDE`: it keeps that many
+    pixels on its short side instead, and its long side exceeds ``max_long``
+    (the copy has fewer pixels than ``max_long x max_short`` all the same).
 
     Returns
     -------

@@ -27,6 +27,12 @@ DEFAULT_SETTINGS = {
     "w_coplanar": 0.5,    # co-planarity, per edge and side
     "w_colinear": 0.5,    # co-linearity, per term, times the line's confidence
     "nu_floor": 0.05,     # smallest data-term confidence
+    # the plane MRF's data term targets the geometric mean of the plane model's and the
+    # point-wise Gaussian MRF's predicted range, weighted (1 - b) : b; 0 = the plane model
+    # alone (the seed's PP-MRF), 1 = the point-wise prediction alone; used when the model
+    # has a point-wise MRF (make3d/models/README.md, "The plane MRF with the point-wise
+    # prediction")
+    "pointwise_blend": 0.5,
     "min_depth": 0.2,
     "max_depth": 80.0,
 }
@@ -106,6 +112,9 @@ def parse_settings(items):
     if merged["work_short"] > merged["work_long"]:
         raise InvalidInputError(f"settings need work_short <= work_long, got "
                                 f"{merged['work_short']} and {merged['work_long']}")
+    if not 0 <= merged["pointwise_blend"] <= 1:
+        raise InvalidInputError(f"setting pointwise_blend must be within 0..1, got "
+                                f"{merged['pointwise_blend']:g}")
     lo, hi = merged["min_depth"], merged["max_depth"]
     if not 0 < lo < hi:
         raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
