@@ -3,7 +3,8 @@
 Usage: python bench/mesh_accuracy.py [synth:]SYNTH_DIR [--max-images N] [--model MODEL] [--json]
 
 For every sample: depth (the plane MRF with the model) -> mesh with the defaults of
-`make3d mesh` (boundaries open where the planes' gap exceeds OCCLUSION_GAP, or where the MRF's
+`make3d mesh` (boundaries open where the planes' gap exceeds OCCLUSION_GAP -- half that on a
+strong edge of the photo, 2.5 times it where the photo has no edge -- or where the MRF's
 y_ij < OCCLUSION_Y and the gap exceeds OCCLUSION_Y_GAP), then against the true z-depth:
 
 * ``mesh m`` -- median distance (metres) from 5000 points on the mesh, spread evenly over
@@ -16,8 +17,10 @@ y_ij < OCCLUSION_Y and the gap exceeds OCCLUSION_Y_GAP), then against the true z
   depth) (the depth model's overall scale error removed).
 * ``span`` -- faces stretched across a true occlusion boundary
   (``make3d.core.mesh.spanning_faces``); ``span@gap`` -- the same with the gap test alone
-  (the MRF's y_ij ignored); ``span@join`` -- with every neighbour joined (no occlusion
-  handling), to show what is avoided.  ``open`` -- boundary node pairs left open (``y open``:
+  (the MRF's y_ij and the photo's edges ignored); ``span@join`` -- with every neighbour
+  joined (no occlusion handling), to show what is avoided; ``spanning_no_image`` and
+  ``cracks_no_image`` (JSON and totals) -- the default mesh without the photo's edges.
+  ``open`` -- boundary node pairs left open (``y open``:
   of them, opened by the MRF's y_ij alone).
 * ``seams`` -- open boundary edges of the mesh (``make3d.core.mesh.open_seams``);
   ``cracks`` -- of them, those where the true surface is continuous (no true occlusion
@@ -57,7 +60,9 @@ def evaluate_sample(sample, model, *, rng=0):
     planes = (res.labels, res.alpha, res.work_intrinsics)
     # the rule of `make3d mesh` with its defaults
     mesh = build_mesh(*planes, occlusion_gap=OCCLUSION_GAP, edges=res.edges, y=res.y,
-                      occlusion_y=OCCLUSION_Y, **kw)
+                      occlusion_y=OCCLUSION_Y, image=sample.image, **kw)
+    no_image = build_mesh(*planes, occlusion_gap=OCCLUSION_GAP, edges=res.edges, y=res.y,
+                          occlusion_y=OCCLUSION_Y, **kw)
     gap_only = build_mesh(*planes, occlusion_gap=OCCLUSION_GAP, **kw)
     joined = build_mesh(*planes, occlusion_gap=np.inf, **kw)
 
@@ -76,6 +81,7 @@ def evaluate_sample(sample, model, *, rng=0):
     d_scaled = surface.distances(pts * scale)
 
     seams, at_occlusion = open_seams(mesh, truth)
+    _, at_occlusion_ni = open_seams(no_image, truth)
     lab_o, alpha_o = planes_from_depth(res.labels, truth, res.work_intrinsics)
     oracle = build_mesh(lab_o, alpha_o, res.work_intrinsics, **kw)
     d_oracle = surface.distances(sample_surface(oracle, N_SAMPLES, rng=rng, weight="image"))
@@ -87,6 +93,8 @@ def evaluate_sample(sample, model, *, rng=0):
             "spanning": int(spanning_faces(mesh, truth).sum()),
             "seams": int(len(seams)), "cracks": int((~at_occlusion).sum()),
             "spanning_gap_only": int(spanning_faces(gap_only, truth).sum()),
+            "spanning_no_image": int(spanning_faces(no_image, truth).sum()),
+            "cracks_no_image": int((~at_occlusion_ni).sum()),
             "open_nodes": int(mesh.stats["open_nodes"]),
             "y_open_nodes": int(mesh.stats["y_open_nodes"]),
             "spanning_joined": int(spanning_faces(joined, truth).sum()),
@@ -145,7 +153,8 @@ def main(argv=None):
                if isinstance(rows[0][k], (int, float))}
         tot = {k: int(sum(r[k] for r in rows))
                for k in ("spanning", "spanning_gap_only", "spanning_joined", "oracle_spanning",
-                         "open_nodes", "y_open_nodes", "faces", "seams", "cracks")}
+                         "open_nodes", "y_open_nodes", "faces", "seams", "cracks",
+                         "spanning_no_image", "cracks_no_image")}
         print(f"{'median (open, span: total)':28} {med['true_median_m']:7.2f} "
               f"{med['mesh_median_m']:7.3f} {med['mesh_rel']:6.3f} {med['depth_median_m']:8.3f} "
               f"{med['scale']:6.2f} {med['mesh_scaled_median_m']:8.3f} {tot['open_nodes']:6d} "
@@ -153,8 +162,10 @@ def main(argv=None):
               f"{tot['spanning_joined']:9d} {tot['seams']:6d} {tot['cracks']:6d} "
               f"{med['oracle_median_m']:8.4f} {tot['oracle_spanning']:6d}")
         print(f"{tot['faces']} faces in all; {tot['spanning']} span a true occlusion "
-              f"({tot['spanning_gap_only']} with the gap test alone); {tot['seams']} open "
-              f"seam edges, {tot['cracks']} of them on a continuous true surface")
+              f"({tot['spanning_gap_only']} with the gap test alone, "
+              f"{tot['spanning_no_image']} without the photo's edges); {tot['seams']} open "
+              f"seam edges, {tot['cracks']} of them on a continuous true surface "
+              f"({tot['cracks_no_image']} without the photo's edges)")
     return rows
 
 

@@ -65,10 +65,10 @@ def time_formats(planes_path, runs, out):
             d = load_input(planes_path)         # plane file, texture, the MRF's edges and y
             tex = d["texture"]
             t1 = time.perf_counter()
-            # the defaults of `make3d mesh` (gap and y tests, backdrop sky)
+            # the defaults of `make3d mesh` (gap, y and photo-edge tests, backdrop sky)
             mesh = build_mesh(d["labels"], d["alpha"], d["intrinsics"], sky="backdrop",
                               edges=d["edges"], y=d["y"], min_depth=d["min_depth"],
-                              max_depth=d["max_depth"])
+                              max_depth=d["max_depth"], image=tex)
             t2 = time.perf_counter()
             files = write_mesh(out / f"mesh.{fmt}", mesh, tex)
             t3 = time.perf_counter()

@@ -339,7 +339,9 @@ def test_the_mrf_y_in_a_planes_file_opens_boundaries(runner, tmp_path):
     lab[:, 48:] = 1
     near = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1 / 2.1]])
     src = _planes(tmp_path, labels=lab, alpha=near)
-    args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite"]
+    # (the texture is noise, a strong edge everywhere, which would open the 5% gap itself)
+    args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite",
+            "--no-image-edges"]
 
     def run(y, *extra):
         write_planes(src, labels=lab, alpha=near, intrinsics=k, image_shape=(128, 192),
@@ -363,10 +365,41 @@ def test_the_mrf_y_in_a_planes_file_opens_boundaries(runner, tmp_path):
     assert r.exit_code == 2
 
 
+def test_the_photo_edges_set_the_gap(runner, tmp_path):
+    """2 m beside 2.14 m (7%, joined by the gap test) and 2.4 m (20%, open by it)."""
+    k = CameraIntrinsics.from_fov(96, 64, 60.0)
+    lab = np.zeros((64, 96), np.int32)
+    lab[:, 48:] = 1
+    src = _planes(tmp_path, labels=lab, photo=False)
+    photo = tmp_path / "scene.png"
+    args = ["mesh", str(src), "--out", str(tmp_path / "m.glb"), "--json", "--overwrite"]
+
+    def run(right_z, texture, *extra):
+        write_planes(src, labels=lab, alpha=np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1 / right_z]]),
+                     intrinsics=k, image_shape=(128, 192))
+        write_image(photo, texture)
+        r = runner.invoke(cli, args + list(extra))
+        assert r.exit_code == 0, r.output
+        return _json_lines(r)[0]
+
+    edge = np.full((128, 192, 3), 0.2, np.float32)
+    edge[:, 96:] = 0.8                              # a strong edge on the boundary
+    flat = np.full((128, 192, 3), 0.5, np.float32)  # no edge at all
+    assert run(2.14, flat)["open_nodes"] == 0
+    opened = run(2.14, edge)
+    assert opened["open_nodes"] == opened["edge_open_nodes"] > 0
+    assert run(2.14, edge, "--no-image-edges")["open_nodes"] == 0
+    joined = run(2.4, flat)
+    assert joined["open_nodes"] == 0 and joined["flat_joined_nodes"] > 0
+    assert run(2.4, flat, "--no-image-edges")["open_nodes"] > 0
+    assert run(2.4, edge)["open_nodes"] > 0
+
+
 def test_planes_files_from_make3d_depth_carry_y_to_the_mesh(runner, photo_path, tmp_path):
     from make3d.core.mesh import build_mesh
     from make3d.core.model import DEFAULT_SETTINGS
     from make3d.io.depthmaps import read_planes
+    from make3d.io.images import read_image
 
     r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "d")])
     assert r.exit_code == 0, r.output
@@ -383,11 +416,14 @@ def test_planes_files_from_make3d_depth_carry_y_to_the_mesh(runner, photo_path, 
         lines[name] = _json_lines(r)[0]
     want = build_mesh(pl.labels, pl.alpha, pl.intrinsics, edges=edges, y=y, occlusion_y=1.0,
                       sky="backdrop", min_depth=DEFAULT_SETTINGS["min_depth"],
-                      max_depth=DEFAULT_SETTINGS["max_depth"])
+                      max_depth=DEFAULT_SETTINGS["max_depth"],
+                      image=read_image(photo_path).image)
     assert want.stats["y_open_nodes"] > 0
     for line in lines.values():      # the plane file and the photo give the same mesh
         assert line["y_open_nodes"] == want.stats["y_open_nodes"]
         assert line["open_nodes"] == want.stats["open_nodes"]
+        assert line["edge_open_nodes"] == want.stats["edge_open_nodes"]
+        assert line["flat_joined_nodes"] == want.stats["flat_joined_nodes"]
         assert line["vertices"] == want.n_vertices
     off = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "off.glb"),
                               "--occlusion-y", "0", "--json"])

@@ -6,10 +6,11 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from make3d.core.camera import CameraIntrinsics, depth_from_planes
-from make3d.core.mesh import (SceneMesh, build_mesh, grid_step, mesh_from_planes,
-                              occlusion_edges, open_seams, planes_from_depth,
-                              point_cloud_from_planes, project_uv, sample_colors, sample_surface,
-                              simplify_mesh, spanning_faces, surface_distances, to_y_up)
+from make3d.core.mesh import (EDGE_STRONG, EDGE_WEAK, SceneMesh, build_mesh, edge_contrast,
+                              grid_step, mesh_from_planes, occlusion_edges, open_seams,
+                              planes_from_depth, point_cloud_from_planes, project_uv,
+                              sample_colors, sample_surface, simplify_mesh, spanning_faces,
+                              surface_distances, to_y_up)
 from make3d.errors import InvalidInputError
 
 
@@ -406,3 +407,101 @@ def test_bad_edges_and_y_raise():
     # empty edges are fine (a photo of one superpixel)
     m = mesh_from_planes(lab, alpha, k, step=2, edges=np.zeros((0, 2), np.int32), y=[])
     assert m.stats["open_nodes"] == 0
+
+
+# --------------------------------------------------------------------------- the photo's edges
+
+def _step_image(step, H=30, W=40, col=20):
+    """Grey 0.2 left of column ``col``, ``0.2 + step`` from it on (float RGB)."""
+    img = np.full((H, W, 3), 0.2, np.float32)
+    img[:, col:] += step
+    return img
+
+
+def test_edge_contrast_is_the_grey_step_within_two_pixels():
+    c = edge_contrast(_step_image(0.5), (30, 40))
+    assert c.shape == (30, 40) and c.dtype == np.float32
+    # the step lies on pixel corner 20: corners 18..22 are within two pixels of it
+    np.testing.assert_allclose(c[:, 18:23], 0.5, rtol=1e-6)
+    assert (c[:, :18] == 0).all() and (c[:, 23:] == 0).all()
+    # uint8 photos, and photos at another resolution of the same view, give the same
+    u8 = (_step_image(0.5) * 255 + 0.5).astype(np.uint8)
+    np.testing.assert_allclose(edge_contrast(u8, (30, 40)), c, atol=2 / 255)
+    big = np.repeat(np.repeat(_step_image(0.5), 2, axis=0), 2, axis=1)
+    np.testing.assert_allclose(edge_contrast(big, (30, 40)), c, atol=1e-6)
+    # the grey level is the mean of R, G and B
+    red = np.zeros((30, 40, 3), np.float32)
+    red[:, 20:, 0] = 0.9
+    np.testing.assert_allclose(edge_contrast(red, (30, 40))[:, 20], 0.3, rtol=1e-6)
+    with pytest.raises(InvalidInputError, match="RGB"):
+        edge_contrast(np.zeros((30, 40)), (30, 40))
+    with pytest.raises(InvalidInputError, match=r"\[0, 1\]"):
+        edge_contrast(_step_image(0.5) * 255, (30, 40))
+
+
+def test_a_strong_image_edge_opens_a_small_gap():
+    k, lab, alpha = _two_planes(2.14)               # a 7% gap: joined by the gap alone
+    joined_v = 21 * 16
+    assert mesh_from_planes(lab, alpha, k, step=2).n_vertices == joined_v
+    m = mesh_from_planes(lab, alpha, k, step=2, image=_step_image(0.5))
+    # above 0.5 x occlusion_gap on a strong edge: the 16 boundary nodes open
+    assert m.n_vertices == joined_v + 16
+    assert m.stats["open_nodes"] == m.stats["edge_open_nodes"] == 16
+    assert n_components(m) == 2
+    # a medium edge (between EDGE_WEAK and EDGE_STRONG) keeps the plain gap test
+    mid = 0.5 * (EDGE_WEAK + EDGE_STRONG)
+    m = mesh_from_planes(lab, alpha, k, step=2, image=_step_image(mid))
+    assert m.n_vertices == joined_v and m.stats["edge_open_nodes"] == 0
+    # a 3% gap stays joined on a strong edge, and so does a fold (gap 0)
+    k, lab, alpha = _two_planes(2.06)
+    assert mesh_from_planes(lab, alpha, k, step=2,
+                            image=_step_image(0.5)).n_vertices == joined_v
+    # the scale is a factor on occlusion_gap: with the gap test off all stays joined
+    k, lab, alpha = _two_planes(2.14)
+    for kw in (dict(occlusion_gap=np.inf), dict(edge_gap_scale=1.0)):
+        m = mesh_from_planes(lab, alpha, k, step=2, image=_step_image(0.5), **kw)
+        assert m.n_vertices == joined_v and m.stats["open_nodes"] == 0
+
+
+def test_no_image_edge_joins_a_larger_gap():
+    k, lab, alpha = _two_planes(2.4)                # a 20% gap: open by the gap alone
+    joined_v = 21 * 16
+    assert mesh_from_planes(lab, alpha, k, step=2).n_vertices == joined_v + 16
+    flat = np.full((30, 40, 3), 0.5, np.float32)
+    m = mesh_from_planes(lab, alpha, k, step=2, image=flat)
+    # within 2.5 x occlusion_gap where the photo shows no edge: joined
+    assert m.n_vertices == joined_v and m.stats["flat_joined_nodes"] == 16
+    assert n_components(m) == 1
+    # a strong edge keeps it open; so does the MRF's y, and a pair known to be occluded
+    assert mesh_from_planes(lab, alpha, k, step=2,
+                            image=_step_image(0.5)).n_vertices == joined_v + 16
+    m = mesh_from_planes(lab, alpha, k, step=2, image=flat, edges=[[0, 1]], y=[0.2])
+    assert m.n_vertices == joined_v + 16 and m.stats["y_open_nodes"] == 16
+    assert m.stats["flat_joined_nodes"] == 0
+    m = mesh_from_planes(lab, alpha, k, step=2, image=flat, occluded_pairs=[[0, 1]])
+    assert m.n_vertices == joined_v + 16
+    # beyond 2.5 x occlusion_gap it opens on any photo; build_mesh passes the image through
+    k, lab, alpha = _two_planes(2.6)
+    assert build_mesh(lab, alpha, k, step=2, image=flat).n_vertices == joined_v + 16
+    for kw, msg in [(dict(edge_gap_scale=1.5), "edge_gap_scale"),
+                    (dict(flat_gap_scale=0.5), "flat_gap_scale"),
+                    (dict(flat_gap_scale=np.inf), "flat_gap_scale"),
+                    (dict(edge_weak=0.5, edge_strong=0.1), "edge_weak")]:
+        with pytest.raises(InvalidInputError, match=msg):
+            mesh_from_planes(lab, alpha, k, step=2, image=flat, **kw)
+
+
+def test_image_edges_open_a_rubber_sheet_the_gap_misses():
+    """The depth model puts the box 9% before the wall, the truth 15%: only the edge opens it."""
+    k, z, lab, img, box = box_scene()
+    z_est = z.copy()
+    z_est[box] = 6.0 / 1.09
+    z[box] = 6.0 / 1.15
+    lab2, alpha = planes_from_depth(lab, z_est, k)
+    plain = mesh_from_planes(lab2, alpha, k, step=2)
+    assert spanning_faces(plain, z).sum() > 20
+    m = mesh_from_planes(lab2, alpha, k, step=2, image=img)
+    assert not spanning_faces(m, z).any()
+    assert m.stats["edge_open_nodes"] > 0
+    seams, at_occ = open_seams(m, z)
+    assert len(seams) > 10 and at_occ.all()         # the box outline, and no crack

@@ -12,7 +12,8 @@ from make3d.cli.options import (expand_inputs, fail, focal_opts, internal_error,
                                 load_model_or_exit, model_opt, overwrite_opt, solver_opt)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
                                 find_collisions, remove_stale, skip_reason)
-from make3d.core.mesh import OCCLUSION_GAP, OCCLUSION_Y, OCCLUSION_Y_GAP
+from make3d.core.mesh import (EDGE_GAP_SCALE, FLAT_GAP_SCALE, OCCLUSION_GAP, OCCLUSION_Y,
+                              OCCLUSION_Y_GAP)
 from make3d.errors import InvalidInputError, Make3DError
 
 FORMATS = ("glb", "gltf", "obj", "ply", "wrl")
@@ -127,7 +128,7 @@ def _no_depth(src, max_depth):
 def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=False,
             sky="backdrop", max_faces=None, grid_step=None, occlusion_gap=None,
             occlusion_y=None, texture_size=4096, photo=None, overwrite=False, model=None,
-            solver="fast", focal_px=None, fov_deg=None):
+            solver="fast", focal_px=None, fov_deg=None, image_edges=True):
     """Model of one input, written to ``out`` (plus preview / fly-through); a summary dict.
 
     Without ``overwrite`` nothing is done if any of its files (:func:`output_family`) exists
@@ -135,7 +136,9 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     (another run's: skipped too, none of this run's files is kept); with it, those this run
     does not write are removed once the new files are in place. The new files appear
     together, once all are complete (:class:`make3d.cli.outputs.Staging`). With
-    ``point_cloud``, ``max_faces`` caps the points and ``grid_step`` is their spacing.
+    ``point_cloud``, ``max_faces`` caps the points and ``grid_step`` is their spacing. With
+    ``image_edges`` the texture's edges set the occlusion gap per node
+    (:func:`make3d.core.mesh.mesh_from_planes`, ``image``).
     """
     import numpy as np
 
@@ -178,7 +181,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                           else occlusion_gap,
                           edges=data["edges"], y=data["y"],
                           occlusion_y=OCCLUSION_Y if occlusion_y is None else occlusion_y,
-                          occluded_pairs=data["occluded_pairs"], **kw)
+                          occluded_pairs=data["occluded_pairs"],
+                          image=data["texture"] if image_edges else None, **kw)
         if not (~mesh.backdrop).any():
             raise _no_depth(src, data["max_depth"])
         summary.update(vertices=mesh.n_vertices, faces=mesh.n_faces,
@@ -186,6 +190,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                        grid_step=mesh.step or None,       # null: simplified (--max-faces)
                        open_nodes=mesh.stats.get("open_nodes"),
                        y_open_nodes=mesh.stats.get("y_open_nodes"),
+                       edge_open_nodes=mesh.stats.get("edge_open_nodes"),
+                       flat_joined_nodes=mesh.stats.get("flat_joined_nodes"),
                        simplify=mesh.stats.get("simplify"))
     try:
         # model, preview and frames appear together, or none of them
@@ -320,6 +326,10 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
               show_default=True,
               help=f"Also leave apart neighbours whose MRF y (P(no occlusion)) is below "
                    f"this and whose gap is over {OCCLUSION_Y_GAP:g}; 0 turns this test off.")
+@click.option("--image-edges/--no-image-edges", default=True, show_default=True,
+              help=f"Let the photo's edges set the gap per boundary point: "
+                   f"{EDGE_GAP_SCALE:g} x --occlusion-gap on a strong edge, "
+                   f"{FLAT_GAP_SCALE:g} x where the photo has none.")
 @click.option("--point-cloud", is_flag=True, help="Write a coloured point cloud instead.")
 @click.option("--texture-size", type=click.IntRange(min=16), default=4096, show_default=True,
               help="Longest side of the texture, pixels.")
@@ -337,8 +347,8 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
 @json_opt
 @click.pass_context
 def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap, occlusion_y,
-         point_cloud, texture_size, preview, flythrough, frames, model_path, solver, focal_px,
-         fov_deg, overwrite, as_json):
+         image_edges, point_cloud, texture_size, preview, flythrough, frames, model_path, solver,
+         focal_px, fov_deg, overwrite, as_json):
     """Build a textured 3D model of each PHOTO, or of each PLANES file from `make3d depth`.
 
     Plane files (NAME.planes.npz) are meshed without recomputing depth; their
@@ -389,7 +399,7 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
                             grid_step=grid_step, occlusion_gap=occlusion_gap,
                             occlusion_y=occlusion_y, texture_size=texture_size, photo=photo,
                             overwrite=overwrite, model=model, solver=solver,
-                            focal_px=focal_px, fov_deg=fov_deg)
+                            focal_px=focal_px, fov_deg=fov_deg, image_edges=image_edges)
         except Make3DError as exc:
             msg = str(exc)
             r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}

@@ -27,7 +27,16 @@ turns that into a triangle mesh:
 
        gap > occlusion_gap  or  (y_ij < occlusion_y  and  gap > occlusion_y_gap)
 
-   or when ``(i, j)`` is one of ``occluded_pairs``.  The small gap is kept
+   or when ``(i, j)`` is one of ``occluded_pairs``.  Given the photo
+   (``image``), the gap threshold also follows its edges, since the planes'
+   gap alone says little about a true occlusion (on synthetic scenes a node
+   pair beside one is as rare, about 1 in 20, at any gap up to 20 %): a node
+   on a strong image edge (a grey-level step of at least ``edge_strong``, default
+   :data:`EDGE_STRONG`: a quarter of the range, within two pixels) is opened
+   already above ``edge_gap_scale`` times ``occlusion_gap`` (0.5: 5 %), and
+   one with no image edge nearby (a step below ``edge_weak``,
+   :data:`EDGE_WEAK`: a texture-less surface, seldom an occlusion) is joined
+   up to ``flat_gap_scale`` times it (2.5: 25 %).  The small gap is kept
    because ``y_ij`` also drops at folds, where the planes meet (gap near 0)
    and must stay joined, and because the model's ``y_ij`` alone is a weak
    occlusion detector.  Because the decision is made per node, a boundary
@@ -67,6 +76,7 @@ from make3d.core.camera import CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
 __all__ = ["SKY_MODES", "OCCLUSION_GAP", "OCCLUSION_Y", "OCCLUSION_Y_GAP", "MAX_CELLS",
+           "EDGE_STRONG", "EDGE_WEAK", "EDGE_GAP_SCALE", "FLAT_GAP_SCALE", "edge_contrast",
            "SceneMesh", "PointCloud", "grid_step", "mesh_from_planes", "point_cloud_from_planes",
            "project_uv", "sample_colors", "simplify_mesh", "build_mesh", "to_y_up",
            "Y_UP_FROM_CV", "planes_from_depth", "occlusion_edges", "spanning_faces", "open_seams",
@@ -94,6 +104,23 @@ OCCLUSION_Y = 0.5
 #: so it opens MRF occlusions whose planes really part, and keeps folds
 #: (gap near 0) joined.
 OCCLUSION_Y_GAP = 0.03
+#: Grey-level step (fraction of the full range, from a Sobel filter of the
+#: photo on the label grid) within two pixels of a boundary node at or above
+#: which the node is on a strong image edge.  On 64 synthetic scenes the node
+#: pairs whose planes part by 3-20 % are beside a true occlusion 13-17 % of the
+#: time there, against 4 % overall (bench/mesh_accuracy.py).  Half of it
+#: (0.125) opens more true occlusions on those scenes but also the seams of
+#: real textured stone (fountain-P11: 178 open seam edges against 65, 95 at
+#: 0.25).
+EDGE_STRONG = 0.25
+#: Step below which a boundary node has no image edge nearby: such node pairs
+#: are beside a true occlusion about 1 % of the time.
+EDGE_WEAK = 0.0125
+#: Factor on ``occlusion_gap`` for nodes on a strong image edge (opened above
+#: 5 % by default).
+EDGE_GAP_SCALE = 0.5
+#: Factor on ``occlusion_gap`` for nodes with no image edge (joined up to 25 %).
+FLAT_GAP_SCALE = 2.5
 #: Default cell budget of the vertex grid (two triangles per cell): a
 #: 640 x 480 working copy gets a grid step of 3 pixels, about 68k faces
 #: (1.5 MB of glTF geometry, 3.5 MB as OBJ text).
@@ -266,6 +293,63 @@ def _check_sky(sky, sky_mask, shape, min_depth, max_depth, backdrop_depth):
     return sky_mask, float(backdrop_depth)
 
 
+def edge_contrast(image, shape):
+    """Image edge strength around each pixel corner: the largest grey-level step nearby.
+
+    The photo is resized to the label grid (area averaging), turned to grey
+    (the mean of R, G and B), and its Sobel gradient magnitude divided by 4,
+    so a clean step from grey level ``a`` to ``b`` gives ``|b - a|`` (a
+    fraction of the full range).  Entry ``(i, j)`` is the largest of these
+    over the 4 x 4 pixels around pixel corner ``(i, j)`` (rows ``i - 2 ..
+    i + 1``, columns ``j - 2 .. j + 1``, as far as they are in the image),
+    i.e. within two pixels of the grid node there.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3)
+        The photo, float in [0, 1] or uint8, with the label grid's field of
+        view.
+    shape : tuple of int
+        ``(h, w)`` of the label grid.
+
+    Returns
+    -------
+    ndarray of shape (h, w), float32
+        Corner ``(i, j)`` for ``i < h``, ``j < w``; a mesh's last grid row and
+        column (corners ``h`` and ``w``) take row ``h - 1`` and column
+        ``w - 1``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``image`` is not (H, W, 3), or a float image out of [0, 1].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from make3d.core.mesh import edge_contrast
+    >>> img = np.zeros((6, 8, 3), np.float32); img[:, 4:] = 0.5   # a step at column 4
+    >>> edge_contrast(img, (6, 8))[0].round(3).tolist()     # corners 2..6: within 2 px
+    [0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.0]
+    """
+    import cv2
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise InvalidInputError(f"image must be (H, W, 3) RGB, got {img.shape=}")
+    if img.dtype != np.uint8:
+        img = check_image_values(img, "image").astype(np.float32, copy=False)
+    h, w = int(shape[0]), int(shape[1])
+    if img.shape[:2] != (h, w):     # resized first: a 12 MP photo costs no more than its copy
+        img = cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
+    grey = img.mean(axis=2, dtype=np.float32) / (255.0 if img.dtype == np.uint8 else 1.0)
+    g = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0, borderType=cv2.BORDER_REPLICATE),
+                 cv2.Sobel(grey, cv2.CV_32F, 0, 1, borderType=cv2.BORDER_REPLICATE)) / 4.0
+    # max over rows i-2..i+1, columns j-2..j+1 (pixels outside the image ignored)
+    return cv2.dilate(g, np.ones((4, 4), np.uint8), anchor=(2, 2),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+
+
 def _grid_lines(n, step):
     """Corner positions 0, step, 2 step, ..., n (the last cell may be thinner)."""
     return np.unique(np.r_[np.arange(0, n, step), n]).astype(np.int64)
@@ -275,7 +359,9 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
                      occlusion_gap=OCCLUSION_GAP, sky="drop", sky_mask=None,
                      min_depth=0.0, max_depth=80.0, backdrop_depth=None,
                      edges=None, y=None, occlusion_y=OCCLUSION_Y,
-                     occlusion_y_gap=OCCLUSION_Y_GAP, occluded_pairs=None):
+                     occlusion_y_gap=OCCLUSION_Y_GAP, occluded_pairs=None, image=None,
+                     edge_strong=EDGE_STRONG, edge_weak=EDGE_WEAK,
+                     edge_gap_scale=EDGE_GAP_SCALE, flat_gap_scale=FLAT_GAP_SCALE):
     """Triangle mesh of a piecewise-planar depth model (see the module notes).
 
     Parameters
@@ -324,12 +410,28 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
     occluded_pairs : array_like of shape (P, 2), int, optional
         Superpixel pairs never to join, whatever their gap (occlusion
         boundaries known from elsewhere).
+    image : ndarray of shape (H, W, 3), optional
+        The photo (any resolution with the labels' field of view; float in
+        [0, 1] or uint8).  Its edges (:func:`edge_contrast`) set the gap
+        threshold per node: ``edge_gap_scale * occlusion_gap`` on a strong
+        edge, ``flat_gap_scale * occlusion_gap`` where there is none, else
+        ``occlusion_gap``.  None: ``occlusion_gap`` everywhere.
+    edge_strong, edge_weak : float, optional
+        Grey-level steps (fractions of the full range) at or above which a
+        node is on a strong edge, and below which it has none (defaults
+        :data:`EDGE_STRONG`, :data:`EDGE_WEAK`).
+    edge_gap_scale, flat_gap_scale : float, optional
+        The factors on ``occlusion_gap`` (defaults :data:`EDGE_GAP_SCALE`,
+        :data:`FLAT_GAP_SCALE`); 1 and 1 turn the image test off.
 
     Returns
     -------
     SceneMesh
-        ``stats`` counts the boundary nodes joined and open, and of the open
-        ones those opened by the MRF's ``y`` alone (``y_open_nodes``).
+        ``stats`` counts the boundary nodes joined and open, of the open
+        ones those opened by the MRF's ``y`` alone (``y_open_nodes``), and
+        the nodes whose threshold the image's edges lowered (``edge_open_nodes``,
+        open there but within ``occlusion_gap``) or raised
+        (``flat_joined_nodes``, joined there though beyond it).
 
     Raises
     ------
@@ -375,6 +477,12 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         raise InvalidInputError(f"occlusion_y_gap must be >= 0, got {occlusion_y_gap}")
     if not 0 <= occlusion_y <= 1:
         raise InvalidInputError(f"occlusion_y must be in [0, 1], got {occlusion_y}")
+    if not (0 <= edge_gap_scale <= 1 <= flat_gap_scale and math.isfinite(flat_gap_scale)):
+        raise InvalidInputError(f"need 0 <= edge_gap_scale <= 1 <= flat_gap_scale < inf, got "
+                                f"{edge_gap_scale} and {flat_gap_scale}")
+    if not 0 <= edge_weak <= edge_strong:
+        raise InvalidInputError(f"need 0 <= edge_weak <= edge_strong, got {edge_weak} and "
+                                f"{edge_strong}")
     ykey, yval = _edge_y(edges, y, len(alpha))
     s = grid_step(h, w, max_cells) if step is None else int(step)
     if s < 1:
@@ -413,7 +521,11 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
     verts, uvs, faces, backdrop = [], [], [], []
     stats = {"cells": int(len(cell_lab)), "scene_cells": int(scene.sum()),
              "sky_cells": int((~scene).sum()), "joined_nodes": 0, "open_nodes": 0,
-             "y_open_nodes": 0}
+             "y_open_nodes": 0, "edge_open_nodes": 0, "flat_joined_nodes": 0}
+    contrast = None
+    if image is not None:
+        contrast = edge_contrast(image, (h, w))[np.clip(rows, 0, h - 1)[:, None],
+                                                np.clip(cols, 0, w - 1)[None, :]].ravel()
     uv_u = cols / w
     uv_v = 1.0 - rows / h
 
@@ -460,6 +572,13 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         za, zb = cz[pa], cz[pb]
         gap = np.abs(za - zb) / np.minimum(za, zb)
         join = gap <= occlusion_gap
+        by_gap = join
+        if contrast is not None and len(pa) and math.isfinite(occlusion_gap):
+            c = contrast[cnode[pa]]
+            scale = np.where(c >= edge_strong, edge_gap_scale,
+                             np.where(c < edge_weak, flat_gap_scale, 1.0))
+            join = gap <= scale * occlusion_gap
+            stats["edge_open_nodes"] = int((by_gap & ~join).sum())
         la, lb = clab[pa], clab[pb]
         pkey = np.minimum(la, lb) * K + np.maximum(la, lb)
         if occluded_pairs is not None and len(pa):
@@ -475,6 +594,7 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         stats["joined_nodes"] = int(join.sum())
         stats["open_nodes"] = int((~join).sum())
         stats["y_open_nodes"] = int(y_open.sum())
+        stats["flat_joined_nodes"] = int((join & ~by_gap).sum())
         comp = _components(len(ukey), pa[join], pb[join])
         nv = int(comp.max()) + 1
         cnt = np.bincount(comp, minlength=nv)
