@@ -233,7 +233,9 @@ def test_make3d_flat_folder(tmp_path):
     assert s.meta["grid_transposed"] is False
     assert s.meta["position3dgrid"].shape == (5, 3, 4)
     k = s.intrinsics
-    assert (k.width, k.height) == (6, 8) and k.hfov_deg == pytest.approx(60.0)
+    # the Make3D camera: 2403.77 px at 2272 px on the long side, scaled to the 8 px one here
+    assert (k.width, k.height) == (6, 8) and k.fx == pytest.approx(2403.77 * 8 / 2272)
+    assert s.meta["intrinsics_source"] == "make3d-camera"
 
 
 def test_make3d_original_layout_and_80m_cap_kept(tmp_path):

@@ -405,6 +405,11 @@ def _middlebury_scene(name):
 #: Laser grids (rows = elevation, columns = azimuth) of the two Make3D sets;
 #: a grid stored as the transpose of one of these is turned back.
 _MAKE3D_GRIDS = {(55, 305), (86, 107)}
+#: Focal length (pixels) of the Make3D photos, 2272 x 1704 as taken: the original Make3D
+#: code's default camera (``Default.fx = 2407.33``, ``Default.fy = 2400.21``, principal point
+#: near the centre), the mean of the two; photos of another size scale it by their long side.
+MAKE3D_FOCAL_PX = 2403.77
+MAKE3D_LONG_SIDE_PX = 2272
 
 
 def _load_position3dgrid(path):
@@ -471,10 +476,11 @@ class Make3D(Dataset):
     ``False`` to decide yourself.
 
     Intrinsics: Make3D photos carry no reliable EXIF, so unless ``intrinsics``
-    is given each image gets ``CameraIntrinsics.from_fov(W, H, side="long")``, the
-    package's default field of view along the long side
-    (:data:`make3d.core.camera.DEFAULT_FOV_DEG`, the same fallback as
-    :func:`make3d.io.images.read_image`), noted in ``meta["intrinsics_source"]``.
+    is given each image gets the camera of the original Make3D code
+    (:data:`MAKE3D_FOCAL_PX` for its 2272 x 1704 photos, a 50.6 degree field
+    of view along the long side, scaled to the image's size; centred
+    principal point), noted in ``meta["intrinsics_source"]`` as
+    ``"make3d-camera"``.
 
     Scenes: the part of the ID before ``-p-`` (``manmade6`` of
     ``manmade6-p-107t0``), which names the place a series of photos was
@@ -565,7 +571,8 @@ class Make3D(Dataset):
         if self.intrinsics is not None:
             intr, source = _fit_intrinsics(self.intrinsics, W, H), "given"
         else:
-            intr, source = CameraIntrinsics.from_fov(W, H, side="long"), "default-fov"
+            f = MAKE3D_FOCAL_PX * max(W, H) / MAKE3D_LONG_SIDE_PX
+            intr, source = CameraIntrinsics.from_focal(W, H, f), "make3d-camera"
         meta = {"image_path": str(entry.info["image"]), "depth_path": str(entry.info["depth"]),
                 "id": entry.info["id"], "position3dgrid": grid, "grid_transposed": bool(transpose),
                 "intrinsics_source": source}
