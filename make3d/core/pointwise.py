@@ -96,8 +96,6 @@ import logging
 import math
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
@@ -636,6 +634,8 @@ class _NNLS:
     """
 
     def __init__(self, A):
+        import scipy.linalg  # fitting only: not imported for a prediction (0.1-0.2 s)
+
         N, n = A.shape
         self.A, self.L = A, None
         if N > 2 * n:
@@ -647,6 +647,9 @@ class _NNLS:
                 self.L = None
 
     def __call__(self, b):
+        import scipy.linalg
+        import scipy.optimize
+
         A = self.A
         if self.L is not None:
             A, b = self.L.T, scipy.linalg.solve_triangular(self.L, self.A.T @ b, lower=True)
@@ -670,6 +673,8 @@ def _ridge_solve(Z, y, w, lam, prior):
     Primal (D x D) normal equations when N >= D, else the dual (N x N) form
     ``t = prior + Z' a / lam`` with ``(Z Z' / lam + W^-1) a = y - Z prior - b``.
     """
+    import scipy.linalg
+
     N, D = Z.shape
     lam = max(lam, 1e-9 * N)
     if N >= D:
