@@ -55,7 +55,7 @@ SEED_ROWS = {  # Table 2.2 (log10, rel) on Make3D's 134 outdoor test photos; Tab
     "point-wise Laplacian": "Laplacian .132 (T2.1)",
     # make3d's default: the full PP-MRF with the point-wise Gaussian in its data term
     # (the pointwise_blend setting, make3d.core.depth.build_plane_mrf); not a seed row
-    "PP-MRF + point-wise (make3d)": "(not in the seed)",
+    "PP-MRF + point-wise": "(make3d default; not in the seed)",
 }
 
 
@@ -193,7 +193,7 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
                 res, _ = solve_scene(dataclasses.replace(sc, pointwise=pw[i][0]), blend)
                 d = planes_to_depth(sc.labels, res.alpha, sc.intrinsics, s.intrinsics,
                                     blend.settings)
-                sums["PP-MRF + point-wise (make3d)"].append(
+                sums["PP-MRF + point-wise"].append(
                     compare_to_truth(d, s.depth, s.depth_kind, s.intrinsics, max_truth=80.0))
         print(f"  fold {f + 1}/{n_folds}: trained on {len(train)}, tested on {len(test)}; "
               f"penalties shared/band: full {chosen[-1]['full']['shared_penalty']:g}/"

@@ -31,6 +31,7 @@ def test_depth_writes_all_outputs(runner, photo_path, tmp_path):
     line = json.loads(r.stdout.strip().splitlines()[-1])
     assert line["focal_source"] == "default-fov"
     assert line["min_m"] <= line["median_m"] <= line["max_m"]
+    assert line["pointwise_blend"] == 0.5       # the shipped model's point-wise MRF took part
     from make3d.io.depthmaps import read_planes
     planes = read_planes(out / "scene.planes.npz")
     assert planes.alpha.shape[0] == planes.labels.max() + 1

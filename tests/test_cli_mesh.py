@@ -578,3 +578,22 @@ def test_outputs_written_meanwhile_by_another_run_are_kept(runner, tmp_path, mon
     assert r.exit_code == 0, r.output
     assert "skipped" in r.stderr and "m.ply was written meanwhile" in r.stderr
     assert os.listdir(out.parent) == ["m.ply"] and out.read_bytes() == b"the other run's"
+
+
+def test_mesh_of_a_strip_photo_textured_from_its_preview(runner, photo_path, tmp_path):
+    # a 3000x20 strip: its depth preview keeps 16 rows (not 8), so with the photo gone the
+    # mesh is textured from the preview's photo half
+    from PIL import Image
+
+    strip = tmp_path / "s.png"
+    with Image.open(photo_path) as im:
+        im.resize((3000, 20)).save(strip)
+    r = runner.invoke(cli, ["depth", str(strip), "--out", str(tmp_path / "d")])
+    assert r.exit_code == 0, r.output
+    with Image.open(tmp_path / "d" / "s.preview.png") as im:
+        assert im.height >= 16
+    strip.unlink()
+    r = runner.invoke(cli, ["mesh", str(tmp_path / "d" / "s.planes.npz"), "--out",
+                            str(tmp_path / "s.glb"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout.strip().splitlines()[-1])["texture"].endswith("s.preview.png")

@@ -463,9 +463,13 @@ def test_focal_plane_of_a_resized_photo_is_rejected(tmp_path):
 def test_unusable_focal_length_is_named(tmp_path):
     _jpeg_with_exif(tmp_path / "a.jpg", 400, 300, {0x920A: 4.2})
     p = read_image(tmp_path / "a.jpg")
-    assert p.focal_source == ("default-fov (rejected exif:FocalLength=4.2 mm: no "
+    assert p.focal_source == ("default-fov (rejected exif:FocalLength=4.2 mm: no usable "
                               "FocalLengthIn35mmFilm or FocalPlaneXResolution to convert it "
                               "to pixels)")
+    _jpeg_with_exif(tmp_path / "z.jpg", 400, 300, {0x920A: 4.2, 0xA405: 0})   # 35 mm value 0
+    p = read_image(tmp_path / "z.jpg")
+    assert "FocalLengthIn35mmFilm=0: not positive" in p.focal_source
+    assert "FocalLength=4.2 mm: no usable" in p.focal_source
     _jpeg_with_exif(tmp_path / "u.jpg", 400, 300, {0x920A: 4.2, 0xA20E: 97.0, 0xA210: 7})
     p = read_image(tmp_path / "u.jpg")
     assert "unknown FocalPlaneResolutionUnit 7" in p.focal_source

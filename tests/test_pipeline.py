@@ -184,12 +184,39 @@ def test_pointwise_blend_in_the_plane_data_term(photo, model):
     np.testing.assert_allclose(b.alpha, res.alpha, rtol=1e-9, atol=1e-12)
 
 
-def test_pointwise_blend_setting_is_checked():
+def test_pointwise_blend_setting_is_checked(model):
+    import dataclasses
+
     from make3d.core.model import parse_settings
 
     assert parse_settings(["pointwise_blend=0.25"]) == {"pointwise_blend": 0.25}
     with pytest.raises(InvalidInputError, match="pointwise_blend must be within 0..1"):
         parse_settings(["pointwise_blend=1.5"])
+    # a model's own settings are checked when it is made (so when a file is loaded)
+    for bad, match in ((1.5, "within 0..1"), ("0.5", "finite number"), (float("nan"), "finite")):
+        with pytest.raises(InvalidInputError, match=f"pointwise_blend must be .*{match}"):
+            dataclasses.replace(model, settings=dict(model.settings, pointwise_blend=bad))
+    with pytest.raises(InvalidInputError, match="sp_scales must be 3 positive numbers"):
+        dataclasses.replace(model, settings=dict(model.settings, sp_scales=[1.0, 2.0]))
+
+
+def test_blend_needs_a_gaussian_pointwise_mrf_and_a_photo_the_grid_fits(photo, model):
+    import dataclasses
+
+    from make3d.core.depth import uses_pointwise_blend
+    from make3d.core.pointwise import PointwiseModel
+
+    image, intr = photo
+    assert uses_pointwise_blend(model)
+    assert estimate_depth(image, intr, model).pointwise_blend == 0.5
+    arrays = {k: v for k, v in model.pointwise.items() if not k.endswith("_gaussian")}
+    assert PointwiseModel.from_arrays(arrays).kinds == ("laplacian",)
+    lap = dataclasses.replace(model, pointwise=arrays)
+    assert not uses_pointwise_blend(lap)
+    res = estimate_depth(image, intr, lap)            # the plane model alone, no error
+    assert res.pointwise_blend == 0.0
+    small = synthetic_photo(71, 54)                   # narrower than the 72 x 54 patch grid
+    assert estimate_depth(small, CameraIntrinsics.from_fov(71, 54), model).pointwise_blend == 0
 
 
 def test_two_runs_give_identical_depth(photo, model):

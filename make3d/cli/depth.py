@@ -83,6 +83,7 @@ def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite
             "median_m": float(np.median(d[valid])) if valid.any() else None,
             "max_m": float(np.max(d[valid])) if valid.any() else None,
             "superpixels": int(res.alpha.shape[0]) if res.alpha is not None else None,
+            "pointwise_blend": res.pointwise_blend,
             "seconds": round(time.perf_counter() - t0, 3),
             "timings": {k: round(v, 4) for k, v in res.timings.items()}}
 

@@ -6,8 +6,8 @@ import time
 
 import click
 
-from make3d.cli.options import (fail, jobs_opt, json_opt, load_model_or_exit, method_opt,
-                                model_opt, solver_opt)
+from make3d.cli.options import (fail, internal_error, jobs_opt, json_opt, load_model_or_exit,
+                                method_opt, model_opt, solver_opt)
 from make3d.workers import process_pool
 from make3d.errors import Make3DError
 
@@ -43,6 +43,10 @@ def _eval_one(args):
                 **summarise([sums])}
     except Make3DError as exc:
         return {"name": f"{spec}[{index}]", "error": str(exc)}
+    except MemoryError:
+        return {"name": f"{spec}[{index}]", "error": "out of memory"}
+    except Exception as exc:  # noqa: BLE001 - a bug must not stop the other samples
+        return {"name": f"{spec}[{index}]", "error": internal_error(f"{spec}[{index}]", exc)}
 
 
 @click.command(short_help="Depth errors of a model on a dataset with true depth.")

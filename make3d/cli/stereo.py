@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import (fail, finite_float, json_opt, load_model_or_exit, model_opt,
-                                out_opt, overwrite_opt, positive_float, prepare_out_dir,
-                                solver_opt, warn)
+from make3d.cli.options import (fail, finite_float, internal_error, json_opt, load_model_or_exit,
+                                model_opt, out_opt, overwrite_opt, positive_float,
+                                prepare_out_dir, solver_opt, warn)
 from make3d.cli.outputs import Staging, WrittenMeanwhile, existing, remove_stale, skip_reason
 from make3d.errors import Make3DError
 
@@ -270,9 +270,13 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
                      fusion=fusion, min_disparity=min_disparity, max_disparity=max_disparity,
                      sigma_g=sigma_g, solver=solver, preview=not no_preview,
                      overwrite=overwrite)
-    except (Make3DError, MemoryError) as exc:
-        message = (str(exc) if isinstance(exc, Make3DError) else
-                   "out of memory; try smaller images or a smaller --max-disparity")
+    except Exception as exc:  # noqa: BLE001 - one line, never a traceback
+        if isinstance(exc, Make3DError):
+            message = str(exc)
+        elif isinstance(exc, MemoryError):
+            message = "out of memory; try smaller images or a smaller --max-disparity"
+        else:
+            message = internal_error(left, exc)
         fail(message)
         if as_json:
             click.echo(json_line({"input": str(left), "left": str(left), "right": str(right),

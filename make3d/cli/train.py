@@ -204,6 +204,9 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     if problem:
         fail(f"cannot write {out_path}: {problem}")
         sys.exit(1)
+    if not pointwise and overrides.get("pointwise_blend"):
+        warn("--setting pointwise_blend does nothing with --no-pointwise: the model has no "
+             "point-wise MRF to blend into the plane MRF")
     settings = {**DEFAULT_SETTINGS, **overrides}
     seed = ctx.obj.get("seed", 0) if ctx.obj else 0
     jobs_list, names, skipped, scene_of, failed, matched = [], [], [], {}, set(), set()

@@ -117,6 +117,11 @@ class DepthResult:
         MAP objective (NaN for the Gaussian point-wise model).
     timings : dict
         Seconds per stage.
+    pointwise_blend : float
+        The weight the point-wise Gaussian MRF had in the plane MRF's data
+        term (:func:`build_plane_mrf`): the model's ``pointwise_blend``, or 0
+        where it could not take part (no point-wise Gaussian MRF in the
+        model, a working copy smaller than its patch grid, point-wise methods).
     """
 
     depth: np.ndarray
@@ -130,6 +135,7 @@ class DepthResult:
     solver: str = "fast"
     objective: float = float("nan")
     timings: dict = field(default_factory=dict)
+    pointwise_blend: float = 0.0
 
 def _check_image(image):
     image = np.asarray(image)
@@ -360,11 +366,17 @@ def build_plane_mrf(scene, model, *, terms=TERMS):
 def uses_pointwise_blend(model):
     """Whether the plane MRF of ``model`` blends in its point-wise Gaussian MRF.
 
-    True when the model has a point-wise MRF and its ``pointwise_blend``
-    setting is above 0; :func:`analyse_image` must then be given the
-    point-wise grid (``pointwise_grid``), as :func:`estimate_depth` does.
+    True when the model has a point-wise Gaussian MRF and its
+    ``pointwise_blend`` setting is above 0; :func:`analyse_image` must then
+    be given the point-wise grid (``pointwise_grid``), as
+    :func:`estimate_depth` does.  A model whose point-wise MRF is Laplacian
+    only gets the plane model alone.
     """
-    return bool(model.pointwise) and model.settings.get("pointwise_blend", 0.0) > 0
+    if not model.pointwise or not model.settings.get("pointwise_blend", 0.0) > 0:
+        return False
+    from make3d.core.pointwise import PointwiseModel
+
+    return "gaussian" in PointwiseModel.from_arrays(model.pointwise).kinds
 
 
 def _blend_pointwise(logd, scene, model, lo_d, hi_d):
@@ -510,10 +522,12 @@ def _estimate_plane(image, intrinsics, model, solver, terms, callback):
     depth = planes_to_depth(scene.labels, res.alpha, scene.intrinsics, intrinsics,
                             model.settings)
     scene.timings["depth"] = time.perf_counter() - t0
+    blend = float(model.settings["pointwise_blend"]) if scene.pointwise is not None else 0.0
     return DepthResult(depth=depth, intrinsics=intrinsics, labels=scene.labels,
                        alpha=res.alpha, work_intrinsics=scene.intrinsics,
                        edges=scene.graph.edges, y=y, method="plane", solver=solver,
-                       objective=float(res.objective), timings=scene.timings)
+                       objective=float(res.objective), timings=scene.timings,
+                       pointwise_blend=blend)
 
 def solve_scene(scene, model, *, terms=TERMS, solver="fast"):
     """MAP plane parameters of an analysed photo.

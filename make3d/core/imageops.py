@@ -14,7 +14,7 @@ from make3d.errors import InvalidInputError
 __all__ = ["fit_size", "resize_image", "working_copy"]
 
 
-def fit_size(width, height, max_long, max_short):
+def fit_size(width, height, max_long, max_short, *, min_short=1):
     """Size that fits ``max_long`` x ``max_short`` in either orientation, keeping aspect.
 
     Never enlarges.
@@ -25,11 +25,16 @@ def fit_size(width, height, max_long, max_short):
         Image size in pixels.
     max_long, max_short : int
         Limits for the long and the short side, pixels.
+    min_short : int, optional
+        The short side is never made shorter than this (nor than it is): a
+        very elongated image keeps ``min_short`` pixels across, and its long
+        side then exceeds ``max_long``.
 
     Returns
     -------
     (w, h) : tuple of int
-        ``max(w, h) <= max_long``, ``min(w, h) <= max_short``, both >= 1.
+        ``max(w, h) <= max_long``, ``min(w, h) <= max_short``, both >= 1,
+        except where ``min_short`` takes precedence.
 
     Raises
     ------
@@ -45,6 +50,8 @@ def fit_size(width, height, max_long, max_short):
     (900, 1200)
     >>> fit_size(640, 480, 1200, 900)
     (640, 480)
+    >>> fit_size(3000, 20, 640, 480, min_short=16)
+    (2400, 16)
     """
     if width < 1 or height < 1 or max_long < 1 or max_short < 1:
         raise InvalidInputError(f"sizes must be positive, got {width}x{height} to fit in "
@@ -55,6 +62,10 @@ def fit_size(width, height, max_long, max_short):
     if max(w, h) > max_long or min(w, h) > max_short:  # rounding up past a limit
         w = max(1, int(width * s))
         h = max(1, int(height * s))
+    keep = min(int(min_short), int(width), int(height))
+    if min(w, h) < keep:                  # an elongated image keeps min_short across
+        f = keep / min(width, height)
+        w, h = max(1, round(width * f)), max(1, round(height * f))
     return w, h
 
 
@@ -120,7 +131,7 @@ def working_copy(image, intrinsics, max_long, max_short):
     A very elongated photo (a strip over 40:1 for 640 x 480) would come out
     thinner than :data:`make3d.core.model.MIN_WORK_SIDE`: it keeps that many
     pixels on its short side instead, and its long side exceeds ``max_long``
-    (the copy has fewer pixels than ``max_long x max_short`` all the same).
+    (up to 1200:1 the copy has no more pixels than ``max_long x max_short``).
 
     Returns
     -------
@@ -138,10 +149,7 @@ def working_copy(image, intrinsics, max_long, max_short):
     ((16, 2400, 3), 2400)
     """
     H, W = image.shape[:2]
-    w, h = fit_size(W, H, max_long, max_short)
-    if min(w, h) < min(MIN_WORK_SIDE, W, H):
-        f = min(MIN_WORK_SIDE, W, H) / min(W, H)
-        w, h = max(1, round(W * f)), max(1, round(H * f))
+    w, h = fit_size(W, H, max_long, max_short, min_short=MIN_WORK_SIDE)
     image = np.ascontiguousarray(image, dtype=np.float32)
     if (w, h) == (W, H):
         return image, intrinsics

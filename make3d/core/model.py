@@ -43,6 +43,56 @@ DEFAULT_SETTINGS = {
 MIN_WORK_SIDE = 16
 
 
+def check_settings(settings):
+    """Check a full set of pipeline settings (a model's, or the defaults with overrides).
+
+    Each known key must hold a value of its default's kind (three positive
+    numbers for ``sp_scales``, a whole number >= 1 for the integer ones, a
+    finite number >= 0 for the others), and together they must make sense
+    (working sides of at least :data:`MIN_WORK_SIDE`, ``work_short <=
+    work_long``, ``0 < min_depth < max_depth``, ``pointwise_blend`` in 0..1).
+    Unknown keys are left alone (settings a later version no longer has).
+
+    Raises
+    ------
+    InvalidInputError
+        Naming the first setting that is wrong.
+    """
+    for key, default in DEFAULT_SETTINGS.items():
+        v = settings.get(key, default)
+        if isinstance(default, list):
+            ok = (isinstance(v, (list, tuple)) and len(v) == len(default)
+                  and all(_is_number(x) and x > 0 for x in v))
+            what = f"{len(default)} positive numbers"
+        elif isinstance(default, int):
+            ok = _is_number(v) and v == int(v) and v >= 1
+            what = "a whole number >= 1"
+        else:
+            ok = _is_number(v) and v >= 0
+            what = "a finite number >= 0"
+        if not ok:
+            raise InvalidInputError(f"setting {key} must be {what}, got {v!r}")
+    merged = {**DEFAULT_SETTINGS, **settings}
+    for key in ("work_long", "work_short"):
+        if merged[key] < MIN_WORK_SIDE:  # the pipeline's smallest working copy
+            raise InvalidInputError(f"setting {key} must be at least {MIN_WORK_SIDE} pixels, "
+                                    f"got {merged[key]}")
+    if merged["work_short"] > merged["work_long"]:
+        raise InvalidInputError(f"settings need work_short <= work_long, got "
+                                f"{merged['work_short']} and {merged['work_long']}")
+    if not 0 <= merged["pointwise_blend"] <= 1:
+        raise InvalidInputError(f"setting pointwise_blend must be within 0..1, got "
+                                f"{merged['pointwise_blend']:g}")
+    lo, hi = merged["min_depth"], merged["max_depth"]
+    if not 0 < lo < hi:
+        raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
+                                f" and max_depth={hi:g}")
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _setting_value(key, text):
     """``text`` as the type of ``DEFAULT_SETTINGS[key]`` (InvalidInputError if it is not)."""
     default = DEFAULT_SETTINGS[key]
@@ -104,21 +154,7 @@ def parse_settings(items):
             raise InvalidInputError(f"unknown setting {key!r}; known: "
                                     f"{', '.join(sorted(DEFAULT_SETTINGS))}")
         out[key] = _setting_value(key, text)
-    merged = {**DEFAULT_SETTINGS, **out}
-    for key in ("work_long", "work_short"):
-        if merged[key] < MIN_WORK_SIDE:  # the pipeline's smallest working copy
-            raise InvalidInputError(f"setting {key} must be at least {MIN_WORK_SIDE} pixels, "
-                                    f"got {merged[key]}")
-    if merged["work_short"] > merged["work_long"]:
-        raise InvalidInputError(f"settings need work_short <= work_long, got "
-                                f"{merged['work_short']} and {merged['work_long']}")
-    if not 0 <= merged["pointwise_blend"] <= 1:
-        raise InvalidInputError(f"setting pointwise_blend must be within 0..1, got "
-                                f"{merged['pointwise_blend']:g}")
-    lo, hi = merged["min_depth"], merged["max_depth"]
-    if not 0 < lo < hi:
-        raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
-                                f" and max_depth={hi:g}")
+    check_settings({**DEFAULT_SETTINGS, **out})
     return out
 
 
@@ -173,6 +209,7 @@ class DepthModel:
                 f"phi {self.phi.shape}")
         merged = dict(DEFAULT_SETTINGS)
         merged.update(self.settings or {})
+        check_settings(merged)
         self.settings = merged
 
     @property

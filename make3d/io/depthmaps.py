@@ -364,9 +364,11 @@ def fit_preview(image, depth, max_long=1200, max_short=900):
         Unchanged if already small enough.
     """
     from make3d.core.imageops import fit_size
+    from make3d.core.model import MIN_WORK_SIDE
 
     H, W = depth.shape
-    w, h = fit_size(W, H, max_long, max_short)
+    # a strip photo keeps 16 rows, so the preview can still be read back as a photo
+    w, h = fit_size(W, H, max_long, max_short, min_short=MIN_WORK_SIDE)
     if (w, h) == (W, H):
         return image, depth
     return (cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),

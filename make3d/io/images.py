@@ -619,13 +619,13 @@ def _choose_focal(width, height, stored_size, exif, focal_px, fov_deg):
         f, what = _focal_from_plane(fmm, exif, stored_size)
         if f is not None or what is not None:
             candidates.append(("exif:FocalPlaneResolution", f, what))
-        elif f35 is None:
-            rejected.append(f"exif:FocalLength={fmm:g} mm: no FocalLengthIn35mmFilm or "
-                            f"FocalPlaneXResolution to convert it to pixels")
     for name, f, what in candidates:
         if plausible(name, f, what):
             intr = CameraIntrinsics.from_focal(width, height, f)
             return intr, _with_rejected(name, rejected)
+    if fmm is not None and exif.get("FocalPlaneXResolution") is None:
+        rejected.append(f"exif:FocalLength={fmm:g} mm: no usable FocalLengthIn35mmFilm or "
+                        f"FocalPlaneXResolution to convert it to pixels")
     intr = CameraIntrinsics.from_fov(width, height, DEFAULT_FOV_DEG, side="long")
     return intr, _with_rejected("default-fov", rejected)
 

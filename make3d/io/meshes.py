@@ -587,11 +587,17 @@ def texture_for_planes(path, planes, photo=None):
 def _photo_from_preview(preview, image_shape):
     """The photo part of a ``make3d depth`` preview (photo | gap | depth | colour bar)."""
     from make3d.core.imageops import fit_size
+    from make3d.core.model import MIN_WORK_SIDE
+    from make3d.errors import Make3DError
     from make3d.io.images import read_image
 
     H, W = int(image_shape[0]), int(image_shape[1])
-    w, h = fit_size(W, H, 1200, 900)
-    img = read_image(preview).image
+    w, h = fit_size(W, H, 1200, 900, min_short=MIN_WORK_SIDE)    # as fit_preview
+    try:
+        img = read_image(preview).image
+    except Make3DError as exc:      # e.g. the 8-row preview of a strip from an older version
+        log.info("%s not used as the photo: %s", preview, exc)
+        return None
     if img.shape[0] != h or img.shape[1] < 2 * w:
         log.info("%s does not have the layout of a make3d depth preview; not used", preview)
         return None
