@@ -2,7 +2,7 @@
 
 Usage: python bench/stereo.py DATA [--cache DIR] [--folds 4] [--train-data SPEC ...]
                               [--disjoint] [--pointwise-cv] [--max-scenes N] [--no-skimage]
-                              [--train-only] [--fusion-size WxH] [--json]
+                              [--train-only] [--speed-only] [--fusion-size WxH] [--json]
 
 DATA is a folder of Middlebury scenes (e.g. ../shared/data/stereo with middlebury2014Q/ and
 middlebury2001_2003/) or a `make3d synth --stereo B` folder (synth:DIR; exact calibration,
@@ -573,6 +573,42 @@ def print_report(results, folds, speed=None, weights=None):
                   f"{row['fused_s']:>8.3f} {row['ratio']:>5.1f}x")
 
 
+def main_speed_only(a):
+    """Fused / OpenCV SGBM time on every pair, alternating runs, with the shipped model.
+
+    The timing part of the full report without the fold models (the weights of a model do
+    not change its speed): ``--repeats`` alternations per pair, their median ratio.
+    """
+    from make3d.core.stereo import (check_pair, check_rectified, disparity_range,
+                                    estimate_stereo_depth)
+    from make3d.io.models import load_model
+
+    model = load_model()
+    rows = []
+    for name, _, left, right, gt, _, calib, _ in test_pairs(a.data, not a.no_skimage,
+                                                             a.max_scenes):
+        W = gt.shape[1]
+        L, R = check_pair(left, right)
+        mx = calib.ndisp
+        lo, num = disparity_range(W, check_rectified(L, R)["dx"],
+                                  min_disparity=0 if mx else None, max_disparity=mx)
+        kw = dict(min_disparity=lo, max_disparity=lo + num)
+        estimate_stereo_depth(left, right, calib, model, **kw)           # warm-up
+        ts, tf = [], []
+        for _ in range(a.repeats):
+            ts.append(timed(lambda: opencv_sgbm_raw(left, right, lo, num), 1)[1])
+            tf.append(timed(lambda: estimate_stereo_depth(left, right, calib, model, **kw),
+                            1)[1])
+        ratio = statistics.median(f / s for f, s in zip(tf, ts))
+        rows.append((name, W, gt.shape[0], statistics.median(ts), statistics.median(tf), ratio))
+        print(f"{name:32s} {W:4d}x{gt.shape[0]:<4d} SGBM {1e3 * rows[-1][3]:6.1f} ms  fused "
+              f"{1e3 * rows[-1][4]:6.1f} ms  {ratio:4.2f}x", flush=True)
+    over = [r[0] for r in rows if r[5] > 3]
+    print(f"fused / SGBM, median over {len(rows)} pairs: "
+          f"{statistics.median(r[5] for r in rows):.2f}x; above 3x: {len(over)}"
+          + (f" ({', '.join(over)})" if over else ""))
+
+
 def main(a):
     t0 = time.perf_counter()
     specs = a.train_data or default_train_specs(a.data)
@@ -617,6 +653,9 @@ if __name__ == "__main__":
     ap.add_argument("--max-scenes", type=int, default=None)
     ap.add_argument("--no-skimage", action="store_true")
     ap.add_argument("--train-only", action="store_true")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the fused / SGBM time ratio per pair (alternating runs, "
+                         "--repeats of them), with the shipped model: no fold models")
     ap.add_argument("--disjoint", action="store_true",
                     help="the test pairs are not in --train-data (e.g. make3d synth folders "
                          "of other seeds): one model trained on all of it, no folds")
@@ -639,4 +678,5 @@ if __name__ == "__main__":
             sys.exit(f"--fusion-size: expected WxH, e.g. 160x120, got {a.fusion_size!r}")
         fixed = {"work_long": max(w, h), "work_short": min(w, h)}
         st.fusion_settings = lambda width, height: dict(fixed)  # the plane fusion's only
-    run("stereo", main_train_only if a.train_only else main, a)
+    run("stereo", main_train_only if a.train_only else main_speed_only if a.speed_only
+        else main, a)
