@@ -22,7 +22,9 @@ model_opt = click.option(
 method_opt = click.option(
     "--method", type=click.Choice(["plane", "point-gaussian", "point-laplacian"]),
     default="plane", show_default=True,
-    help="Plane-parameter MRF (Make3D) or the point-wise Gaussian/Laplacian MRF.")
+    help="Plane-parameter MRF (Make3D; its data term blends in the point-wise Gaussian "
+         "MRF's prediction when the model has one: setting pointwise_blend) or the "
+         "point-wise Gaussian/Laplacian MRF alone.")
 solver_opt = click.option(
     "--solver", type=click.Choice(["fast", "highs"]), default="fast", show_default=True,
     help="MAP solver: sparse IRLS (fast) or the exact LP in HiGHS.")

@@ -457,7 +457,11 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     model : DepthModel
         From :func:`make3d.io.models.load_model` (``load_model()`` gives the shipped one).
     method : {"plane", "point-gaussian", "point-laplacian"}
-        The plane-parameter MRF (§2.10) or the point-wise MRF (§2.4-2.6).
+        The plane-parameter MRF (§2.10) or the point-wise MRF (§2.4-2.6).  The
+        plane MRF's data term blends in the point-wise Gaussian MRF's
+        prediction when the model has one (the ``pointwise_blend`` setting,
+        :func:`build_plane_mrf`; ``DepthResult.pointwise_blend`` says the
+        weight it had).
     solver : {"fast", "highs"}
         MAP solver: the sparse IRLS solver (default) or the exact LP in HiGHS.
     terms : iterable of str
