@@ -432,3 +432,27 @@ def test_fusion_needing_a_pointwise_model_names_the_fusion_option(runner, pair, 
                             "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "--fusion point-laplacian" in r.stderr
     assert "--method" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_stereo_speed_bench_on_one_pair(tmp_path, capsys):
+    """bench/stereo.py --speed-only on a Middlebury 2014-layout folder of one textured pair."""
+    import argparse
+    import importlib.util
+
+    from make3d.io.pfm import write_pfm
+
+    scene = tmp_path / "data" / "plane"
+    left, right = write_pair(scene)
+    left.rename(scene / "im0.png"), right.rename(scene / "im1.png")
+    write_calib(scene / "calib.txt")
+    write_pfm(scene / "disp0GT.pfm", np.full((120, 176), DISP, np.float32))
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("bench_stereo", root / "bench" / "stereo.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main_speed_only(argparse.Namespace(data=str(tmp_path / "data"), no_skimage=True,
+                                             max_scenes=None, repeats=1))
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 2 and out[0].split()[1] == "176x120" and out[0].endswith("x")
+    ratio = float(out[0].split()[-1].rstrip("x"))
+    assert ratio > 0 and out[1].startswith("fused / SGBM, median over 1 pairs: ")
