@@ -180,8 +180,9 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
         ``callback(stage_name)`` after each stage.
     threads : int, optional
         Threads to use (default :func:`analysis_threads`); with 2 or more the
-        14 boundary segmentations run in a second thread (the compiled kernels
-        release the GIL).  The result is the same either way.
+        14 boundary segmentations, then the point-wise features, run in a
+        second thread (the compiled kernels and numpy release the GIL).  The
+        result is the same either way.
     pointwise_grid : (int, int), optional
         Also compute the point-wise MRF's patch features on this (rows, columns)
         grid (``SceneData.pointwise``), from the same filter responses; not for
