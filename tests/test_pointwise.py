@@ -217,6 +217,14 @@ def test_gaussian_map_equals_dense_solve():
     A = np.diag(1 / s1) + Q.T @ np.diag(0.7 / s2) @ Q
     want = np.linalg.solve(A, X[:, 0] / s1)
     np.testing.assert_allclose(got.ravel(), want, rtol=1e-5, atol=1e-5)
+    # with an extra data term (the stereo term of Eq. 3.1): its weight joins the diagonal;
+    # twice, since the second call reuses the grid's cached Cholesky structure
+    t, wt = rng.normal(size=R * C), rng.random(R * C) * 50
+    want2 = np.linalg.solve(A + np.diag(wt), X[:, 0] / s1 + wt * t)
+    for _ in range(2):
+        got2 = predict_pointwise(model, f, method="gaussian", smoothness=0.7,
+                                 extra_data=(t, wt))
+        np.testing.assert_allclose(got2.ravel(), want2, rtol=1e-5, atol=1e-5)
     # it is the minimum of the documented energy
     e0 = pointwise_energy(model, f, got, method="gaussian", smoothness=0.7)
     for _ in range(3):
