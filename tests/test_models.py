@@ -11,7 +11,7 @@ def _model(D=6):
     return DepthModel(feat_mean=rng.normal(size=D), feat_scale=np.ones(D),
                       theta=rng.normal(size=(11, D + 1)), phi=rng.normal(size=D + 1),
                       psi=rng.normal(size=15), meta={"note": "test"},
-                      pointwise={"theta": np.ones((3, 4))})
+                      pointwise=dict(load_model().pointwise))    # a complete point-wise MRF
 
 
 def test_roundtrip(tmp_path):
@@ -19,9 +19,34 @@ def test_roundtrip(tmp_path):
     save_model(tmp_path / "m.npz", m)
     r = load_model(tmp_path / "m.npz")
     np.testing.assert_array_equal(r.theta, m.theta)
-    np.testing.assert_array_equal(r.pointwise["theta"], np.ones((3, 4)))
+    for k, v in m.pointwise.items():
+        np.testing.assert_array_equal(r.pointwise[k], v)
     assert r.meta["note"] == "test"
     assert r.settings == m.settings
+
+
+def test_inconsistent_pointwise_arrays_are_refused_at_load(tmp_path):
+    # the plane method blends in the point-wise prediction: a broken point-wise part must be
+    # one error when the model loads, not one per photo
+    m = _model()
+    del m.pointwise["u_gaussian"]
+    save_model(tmp_path / "m.npz", m)
+    with pytest.raises(ModelError, match=r"m\.npz: point-wise model arrays .*u_gaussian"):
+        load_model(tmp_path / "m.npz")
+
+
+def test_settings_are_normalised_when_a_model_is_made():
+    # whole numbers stored as floats (or numpy scalars) become the ints the pipeline needs
+    m = _model()
+    m2 = DepthModel(m.feat_mean, m.feat_scale, m.theta, m.phi, m.psi,
+                    settings={"sp_min_size": 30.0, "points_per_superpixel": np.int64(10),
+                              "sp_k": np.float32(40), "sp_scales": np.array([0.8, 1.6, 5.0])})
+    assert m2.settings["sp_min_size"] == 30 and type(m2.settings["sp_min_size"]) is int
+    assert type(m2.settings["points_per_superpixel"]) is int
+    assert type(m2.settings["sp_k"]) is float and m2.settings["sp_scales"] == [0.8, 1.6, 5.0]
+    with pytest.raises(Exception, match="sp_min_size must be a whole number"):
+        DepthModel(m.feat_mean, m.feat_scale, m.theta, m.phi, m.psi,
+                   settings={"sp_min_size": 30.5})
 
 
 @pytest.mark.parametrize("content", [b"", b"not a zip file at all", b"PK\x03\x04garbage"])

@@ -232,6 +232,41 @@ def test_gaussian_map_equals_dense_solve():
                                 method="gaussian", smoothness=0.7) > e0
 
 
+def test_gaussian_map_lu_first_then_cached_cholesky(monkeypatch):
+    import scipy.sparse.linalg
+
+    from make3d.core import l1
+
+    rng = np.random.default_rng(4)
+    R, C = 9, 18
+    f = make_features(rng.normal(size=(R, C)), rng)
+    model = make_model((R, C), s1=0.02, s2=0.005, n_rows=3)
+    pw._forget_caches_in_child()                  # as a fresh process
+    lu, chol = [], []
+    real_splu, real_factor = scipy.sparse.linalg.splu, l1._NormalCholesky.factor
+
+    def splu(A, *args, **kwargs):                 # the MAP system's LU (the Cholesky's own
+        if "options" not in kwargs:               # ordering runs SuperLU in symmetric mode)
+            lu.append(1)
+        return real_splu(A, *args, **kwargs)
+
+    def factor(self, d, e):
+        chol.append(1)
+        return real_factor(self, d, e)
+
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", splu)
+    monkeypatch.setattr(l1._NormalCholesky, "factor", factor)
+    first = predict_pointwise(model, f, method="gaussian")
+    assert (len(lu), len(chol)) == (1, 0)         # a grid's first solve: SuperLU
+    second = predict_pointwise(model, f, method="gaussian")
+    assert (len(lu), len(chol)) == (1, 1)         # then the cached Cholesky
+    np.testing.assert_allclose(second, first, rtol=1e-6, atol=1e-6)
+    monkeypatch.setattr(l1._NormalCholesky, "factor", lambda self, d, e: 1)  # a zero pivot
+    third = predict_pointwise(model, f, method="gaussian")
+    assert len(lu) == 2                           # falls back to SuperLU
+    np.testing.assert_allclose(third, first, rtol=1e-6, atol=1e-6)
+
+
 @pytest.mark.parametrize("method", ["gaussian", "laplacian"])
 def test_smoothness_limits(method):
     rng = np.random.default_rng(4)

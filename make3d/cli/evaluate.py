@@ -42,9 +42,9 @@ def _eval_one(args):
         return {"name": s.name, "truth": s.depth_kind, "sums": sums, "seconds": sec,
                 **summarise([sums])}
     except Make3DError as exc:
-        return {"name": f"{spec}[{index}]", "error": str(exc)}
+        return {"name": f"{spec}[{index}]", "error": f"{spec}[{index}]: {exc}"}
     except MemoryError:
-        return {"name": f"{spec}[{index}]", "error": "out of memory"}
+        return {"name": f"{spec}[{index}]", "error": f"{spec}[{index}]: out of memory"}
     except Exception as exc:  # noqa: BLE001 - a bug must not stop the other samples
         return {"name": f"{spec}[{index}]", "error": internal_error(f"{spec}[{index}]", exc)}
 

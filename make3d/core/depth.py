@@ -466,7 +466,8 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     solver : {"fast", "highs"}
         MAP solver: the sparse IRLS solver (default) or the exact LP in HiGHS.
     terms : iterable of str
-        Pairwise terms of the plane MRF (:data:`TERMS`); empty = features only.
+        Pairwise terms of the plane MRF (:data:`TERMS`); empty = the data term
+        alone (with the point-wise blend, if the model has one).
     callback : callable, optional
         ``callback(stage_name)`` after each stage, for progress reports.
 

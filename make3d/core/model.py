@@ -1,6 +1,7 @@
 """The learned depth model: parameters of the plane MRF (and the point-wise MRF)."""
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,26 +54,38 @@ def check_settings(settings):
     work_long``, ``0 < min_depth < max_depth``, ``pointwise_blend`` in 0..1).
     Unknown keys are left alone (settings a later version no longer has).
 
+    Returns
+    -------
+    dict
+        The settings with the defaults filled in and every known value as the
+        pipeline uses it: Python ``int`` for the integer settings (a whole
+        number stored as ``30.0``, or a numpy integer, becomes ``30``),
+        ``float`` for the others, a list of ``float`` for ``sp_scales``.
+
     Raises
     ------
     InvalidInputError
         Naming the first setting that is wrong.
     """
+    merged = {**DEFAULT_SETTINGS, **settings}
     for key, default in DEFAULT_SETTINGS.items():
-        v = settings.get(key, default)
+        v = merged[key]
         if isinstance(default, list):
-            ok = (isinstance(v, (list, tuple)) and len(v) == len(default)
-                  and all(_is_number(x) and x > 0 for x in v))
+            ok = (isinstance(v, (list, tuple, np.ndarray)) and np.ndim(v) == 1
+                  and len(v) == len(default) and all(_is_number(x) and x > 0 for x in v))
             what = f"{len(default)} positive numbers"
+            value = [float(x) for x in v] if ok else None
         elif isinstance(default, int):
-            ok = _is_number(v) and v == int(v) and v >= 1
+            ok = _is_number(v) and float(v) == int(v) and v >= 1
             what = "a whole number >= 1"
+            value = int(v) if ok else None
         else:
             ok = _is_number(v) and v >= 0
             what = "a finite number >= 0"
+            value = float(v) if ok else None
         if not ok:
             raise InvalidInputError(f"setting {key} must be {what}, got {v!r}")
-    merged = {**DEFAULT_SETTINGS, **settings}
+        merged[key] = value
     for key in ("work_long", "work_short"):
         if merged[key] < MIN_WORK_SIDE:  # the pipeline's smallest working copy
             raise InvalidInputError(f"setting {key} must be at least {MIN_WORK_SIDE} pixels, "
@@ -87,10 +100,13 @@ def check_settings(settings):
     if not 0 < lo < hi:
         raise InvalidInputError(f"settings need 0 < min_depth < max_depth, got min_depth={lo:g}"
                                 f" and max_depth={hi:g}")
+    return merged
 
 
 def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    """A finite real number (Python or numpy), not a bool."""
+    return (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+            and math.isfinite(v))
 
 
 def _setting_value(key, text):
@@ -207,10 +223,7 @@ class DepthModel:
                 f"inconsistent model arrays: feat_mean {self.feat_mean.shape}, "
                 f"feat_scale {self.feat_scale.shape}, theta {self.theta.shape}, "
                 f"phi {self.phi.shape}")
-        merged = dict(DEFAULT_SETTINGS)
-        merged.update(self.settings or {})
-        check_settings(merged)
-        self.settings = merged
+        self.settings = check_settings(dict(self.settings or {}))
 
     @property
     def n_features(self):

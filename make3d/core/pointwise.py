@@ -90,10 +90,12 @@ Smoothness
     evaluation the gain does not show (0.108 against 0.107).
 """
 
+import collections
 from dataclasses import dataclass
 import functools
 import logging
 import math
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -280,14 +282,29 @@ def _gaussian_cholesky(grid_shape, n_rows):
 
     ``diag(c1) + Q' diag(c2) Q`` has the sparsity of the grid's ``Q`` whatever the
     image, so the ordering and the supernodes (``make3d.core.l1``'s multifrontal
-    Cholesky, 40 ms on the 54 x 72 grid) are found once; each image then pays only
-    the numeric factorisation (6 ms; SuperLU took 26 ms for both).
+    Cholesky) are found once, in about 40 ms on the 54 x 72 grid; each image then
+    pays only the numeric factorisation and solve (about 12 ms with the terms,
+    against 27 ms for SuperLU).  :func:`predict_pointwise` builds it on a grid's
+    second solve in a process, so a one-photo command keeps the SuperLU cost.
     """
     import threading
 
     from make3d.core.l1 import _NormalCholesky
 
     return _NormalCholesky(_structure(grid_shape, n_rows).Q), threading.Lock()
+
+
+#: Gaussian MAP solves per grid in this process (the Cholesky structure is built on the second).
+_GAUSSIAN_SOLVES = collections.Counter()
+
+
+def _forget_caches_in_child():
+    # a forked child may have copied a lock held by another thread: start afresh
+    _gaussian_cholesky.cache_clear()
+    _GAUSSIAN_SOLVES.clear()
+
+
+os.register_at_fork(after_in_child=_forget_caches_in_child)
 
 
 # ----------------------------------------------------------------------------------------
@@ -1272,14 +1289,20 @@ def predict_pointwise(model, features, *, method="gaussian", solver="fast", smoo
     M = d_hat.size
     e_t, e_w = _extra_term(extra_data, M)
     if method == "gaussian":
-        # symmetric positive definite (c1 > 0): a Cholesky of the grid's cached structure
-        chol, lock = _gaussian_cholesky(model.grid_shape, model.n_rows)
+        # symmetric positive definite (c1 > 0): from a grid's second solve on, a Cholesky
+        # on its cached structure; the first, and any that is not positive definite in
+        # floating point, by SuperLU
         rhs = c1 * d_hat + e_w * e_t
-        with lock:  # the factor's buffers are shared by the calls on this grid
-            zero = chol.factor(np.ascontiguousarray(c2[chol.row_order], np.float64),
-                               np.asarray(c1 + e_w, np.float64))
-            d = chol.solve(rhs) if zero == 0 else None
-        if d is None:  # not positive definite in floating point: the LU as before
+        key = (tuple(model.grid_shape), model.n_rows)
+        _GAUSSIAN_SOLVES[key] += 1
+        d = None
+        if _GAUSSIAN_SOLVES[key] > 1:
+            chol, lock = _gaussian_cholesky(*key)
+            with lock:  # the factor's buffers are shared by the calls on this grid
+                zero = chol.factor(np.ascontiguousarray(c2[chol.row_order], np.float64),
+                                   np.asarray(c1 + e_w, np.float64))
+                d = chol.solve(rhs) if zero == 0 else None
+        if d is None:
             A = (sp.diags(c1 + e_w) + Q.T @ sp.diags(c2) @ Q).tocsc()
             try:
                 d = scipy.sparse.linalg.splu(A, permc_spec="MMD_AT_PLUS_A").solve(rhs)

@@ -139,7 +139,15 @@ def load_model(path=None):
     for k in ("format", "version", "make3d"):
         meta.pop(k, None)
     try:
-        return DepthModel(**{k: data[k].astype(np.float64) for k in _ARRAYS},
-                          settings=settings, pointwise=pointwise or None, meta=meta)
+        model = DepthModel(**{k: data[k].astype(np.float64) for k in _ARRAYS},
+                           settings=settings, pointwise=pointwise or None, meta=meta)
     except InvalidInputError as exc:
         raise ModelError(f"model {path}: {exc}; {fix}") from None
+    if pointwise:  # every method may use it (the plane MRF blends in its prediction)
+        from make3d.core.pointwise import PointwiseModel
+
+        try:
+            PointwiseModel.from_arrays(pointwise)
+        except ModelError as exc:  # its message says how to fix it
+            raise ModelError(f"model {path}: {exc}") from None
+    return model
