@@ -597,3 +597,17 @@ def test_mesh_of_a_strip_photo_textured_from_its_preview(runner, photo_path, tmp
                             str(tmp_path / "s.glb"), "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout.strip().splitlines()[-1])["texture"].endswith("s.preview.png")
+
+
+def test_options_that_cannot_apply_are_said_and_nan_gaps_refused(runner, tmp_path):
+    planes = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(planes), "--out", str(tmp_path / "a.glb"),
+                            "--focal-px", "1000"])
+    assert r.exit_code == 0, r.output
+    assert ("make3d: warning: --focal-px applies to photos only; plane files keep the camera "
+            "and planes make3d depth gave them") in r.stderr
+    for flag in ("--occlusion-gap", "--occlusion-y"):
+        r = runner.invoke(cli, ["mesh", str(planes), "--out", str(tmp_path / "b.glb"), flag,
+                                "nan"])
+        assert r.exit_code == 2 and "must be" in r.stderr
+    assert not (tmp_path / "b.glb").exists()

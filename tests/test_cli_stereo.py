@@ -456,3 +456,13 @@ def test_stereo_speed_bench_on_one_pair(tmp_path, capsys):
     assert len(out) == 2 and out[0].split()[1] == "176x120" and out[0].endswith("x")
     ratio = float(out[0].split()[-1].rstrip("x"))
     assert ratio > 0 and out[1].startswith("fused / SGBM, median over 1 pairs: ")
+
+
+def test_disparity_limits_out_of_order_name_the_flags(runner, pair, tmp_path):
+    left, right, calib = pair
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib), "--out",
+                            str(tmp_path / "o"), "--min-disparity", "40",
+                            "--max-disparity", "20"])
+    assert r.exit_code == 2
+    assert "--max-disparity (20) must be above --min-disparity (40)" in r.stderr
+    assert not (tmp_path / "o").exists()

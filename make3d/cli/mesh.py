@@ -8,8 +8,9 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from make3d.cli.options import (expand_inputs, fail, focal_opts, internal_error, json_opt,
-                                load_model_or_exit, model_opt, overwrite_opt, solver_opt)
+from make3d.cli.options import (expand_inputs, fail, finite_float, focal_opts, internal_error,
+                                json_opt, load_model_or_exit, model_opt, not_nan,
+                                overwrite_opt, solver_opt, warn)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
                                 find_collisions, remove_stale, skip_reason)
 from make3d.core.mesh import (EDGE_GAP_SCALE, FLAT_GAP_SCALE, OCCLUSION_GAP, OCCLUSION_Y,
@@ -320,10 +321,10 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
 @click.option("--grid-step", type=click.IntRange(min=1), default=None,
               help="Vertex spacing in working-copy pixels (default: adapted to the size).")
 @click.option("--occlusion-gap", type=click.FloatRange(min=0.0), default=OCCLUSION_GAP,
-              show_default=True,
+              show_default=True, callback=not_nan,
               help="Relative depth gap above which neighbours are left apart as an occlusion.")
 @click.option("--occlusion-y", type=click.FloatRange(0.0, 1.0), default=OCCLUSION_Y,
-              show_default=True,
+              show_default=True, callback=finite_float,
               help=f"Also leave apart neighbours whose MRF y (P(no occlusion)) is below "
                    f"this and whose gap is over {OCCLUSION_Y_GAP:g}; 0 turns this test off.")
 @click.option("--image-edges/--no-image-edges", default=True, show_default=True,
@@ -373,8 +374,19 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
     fmt_given = ctx.get_parameter_source("fmt") not in (None, ParameterSource.DEFAULT)
     out_file, out_dir, preview_dir = _resolve_outputs(paths, out, preview, photo, flythrough,
                                                       fmt if fmt_given else None)
+    planes = [is_planes_file(p) for p in paths]
+    solver_given = ctx.get_parameter_source("solver") not in (None, ParameterSource.DEFAULT)
+    given = [f for f, v in (("--focal-px", focal_px), ("--fov-deg", fov_deg),
+                            ("--model", model_path), ("--solver", solver if solver_given
+                                                      else None))
+             if v is not None]
+    if given and any(planes):   # a plane file carries its own camera and planes
+        warn(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to photos only; "
+             f"plane files keep the camera and planes make3d depth gave them")
+    if photo is not None and not all(planes):
+        warn("--photo textures plane files only; a photo is its own texture")
     model = None
-    if any(not is_planes_file(p) for p in paths):
+    if not all(planes):
         model = load_model_or_exit(model_path)
     verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
 

@@ -49,6 +49,13 @@ def positive_float(ctx, param, value):
     return value
 
 
+def not_nan(ctx, param, value):
+    """Click callback: ``None`` or a float that is not NaN (click's ranges let NaN through)."""
+    if value is not None and math.isnan(value):
+        raise click.BadParameter(f"must be a number, got {value}")
+    return value
+
+
 def finite_float(ctx, param, value):
     """Click callback: ``None`` or a finite float (click's float type takes nan and inf)."""
     if value is not None and not math.isfinite(value):

@@ -250,6 +250,10 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
     if calib_path is None and (focal_px is None or baseline_m is None):
         raise click.UsageError("calibration missing: give --calib calib.txt, or both "
                                "--focal-px and --baseline-m")
+    if min_disparity is not None and max_disparity is not None \
+            and not max_disparity > min_disparity:
+        raise click.UsageError(f"--max-disparity ({max_disparity:g}) must be above "
+                               f"--min-disparity ({min_disparity:g})")
     for p in (left, right):
         if not os.path.isfile(p):
             fail(f"{p}: no such file; check the path")
