@@ -466,3 +466,34 @@ def test_disparity_limits_out_of_order_name_the_flags(runner, pair, tmp_path):
     assert r.exit_code == 2
     assert "--max-disparity (20) must be above --min-disparity (40)" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_planes_file_of_a_stereo_result_follows_its_depth(runner, tmp_path):
+    # a box (disparity 30 px) in front of a wall (10 px): the fused MRF's planes of superpixels
+    # across the box's edge reached past the scene (edge-on, or behind the camera); the planes
+    # file is refitted to the depth map, so a mesh of it stays in the scene
+    from make3d.core.camera import scale_intrinsics
+    from make3d.core.depth import planes_to_depth
+    from make3d.io.depthmaps import read_planes
+
+    h, w = 480, 640
+    wall, box = _texture(h, w + 60, 11), _texture(h, w + 60, 12)
+    left, right = wall[:, :w].copy(), wall[:, 10:10 + w].copy()
+    left[150:330, 250:420] = box[150:330, 250:420]
+    right[150:330, 220:390] = box[150:330, 250:420]
+    folder = tmp_path / "in"
+    folder.mkdir()
+    Image.fromarray(left).save(folder / "l.png")
+    Image.fromarray(right).save(folder / "r.png")
+    calib = write_calib(folder / "calib.txt", w=w, h=h, focal=500.0)
+    r = runner.invoke(cli, ["stereo", str(folder / "l.png"), str(folder / "r.png"), "--calib",
+                            str(calib), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    d = np.load(tmp_path / "o" / "l.depth.npy")
+    p = read_planes(tmp_path / "o" / "l.planes.npz")
+    with np.errstate(all="ignore"):
+        zp = planes_to_depth(p.labels, p.alpha, p.intrinsics, scale_intrinsics(p.intrinsics, w, h),
+                             {"min_depth": 1e-3, "max_depth": 1e6})
+    assert (np.abs(zp / d - 1) > 0.1).mean() < 0.03      # the MRF's own planes: 3.45 %
+    assert np.nanmax(zp) < 3 * np.nanmax(d)              # the MRF's: edge-on (1e6 here)
+    assert np.nanmin(zp) > 0.5 * np.nanmin(d)

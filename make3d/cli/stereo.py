@@ -109,7 +109,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     """
     import numpy as np
 
-    from make3d.core.stereo import StereoCalib, estimate_stereo_depth
+    from make3d.core.stereo import StereoCalib, estimate_stereo_depth, planes_for_depth
     from make3d.errors import InvalidInputError
     from make3d.io.depthmaps import (fit_preview, write_depth_npy, write_depth_png, write_planes,
                                      write_preview)
@@ -167,7 +167,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                 elif suffix == ".preview.png":
                     write_preview(path, *fit_preview(left.image, d))
                 elif suffix == ".planes.npz":
-                    write_planes(path, labels=res.labels, alpha=res.alpha,
+                    write_planes(path, labels=res.labels, alpha=planes_for_depth(res),
                                  intrinsics=res.work_intrinsics, image_shape=d.shape,
                                  extra={"edges": res.edges, "y": res.y}, source=left_path,
                                  depth_range=searched_depth_range(res, calib, model))

@@ -973,12 +973,16 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
 
 # --------------------------------------------------------------------------- planes from depth
 
-def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3):
-    """Least-squares plane of each superpixel through a depth map.
+def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3, robust=False):
+    """Least-squares (or robust) plane of each superpixel through a depth map.
 
     Planes satisfy ``1 / z = (x, y, 1) @ alpha`` (inverse depth is linear in
     the image on a plane), so the fit is one 3 x 3 linear system per
-    superpixel, solved for all at once.
+    superpixel, solved for all at once.  With ``robust`` the fit minimises
+    the sum of relative errors ``|1 - z_plane / z|`` instead (10 rounds of
+    iteratively reweighted least squares): a superpixel that straddles a
+    depth jump takes the plane of most of its pixels rather than a steep
+    plane between the two sides.
 
     Parameters
     ----------
@@ -991,6 +995,9 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3):
         Of the label grid.
     min_pixels : int
         Superpixels with fewer valid depths get label -1.
+    robust : bool
+        Fit by least relative absolute error (see above) instead of least
+        squares.
 
     Returns
     -------
@@ -1031,19 +1038,29 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3):
     L, X, Y = lab[ok].astype(np.int64), x[ok], y[ok]
     t = 1.0 / d[ok].astype(np.float64)
     V = np.stack([X, Y, np.ones_like(X)], axis=1)
-    A = np.zeros((K, 3, 3))
-    b = np.zeros((K, 3))
-    for i in range(3):
-        b[:, i] = np.bincount(L, weights=V[:, i] * t, minlength=K)
-        for j in range(i, 3):
-            A[:, i, j] = A[:, j, i] = np.bincount(L, weights=V[:, i] * V[:, j], minlength=K)
     n = np.bincount(L, minlength=K)
     good = n >= min_pixels
-    # a tiny ridge keeps superpixels on one image line solvable (their tilt is unknown)
-    A[good] += 1e-9 * np.eye(3) * A[good][:, 2:3, 2:3]
-    alpha = np.zeros((K, 3))
-    if good.any():
-        alpha[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+
+    def solve(wt):
+        A = np.zeros((K, 3, 3))
+        b = np.zeros((K, 3))
+        for i in range(3):
+            b[:, i] = np.bincount(L, weights=wt * V[:, i] * t, minlength=K)
+            for j in range(i, 3):
+                A[:, i, j] = A[:, j, i] = np.bincount(L, weights=wt * V[:, i] * V[:, j],
+                                                      minlength=K)
+        # a tiny ridge keeps superpixels on one image line solvable (their tilt is unknown)
+        A[good] += 1e-9 * np.eye(3) * A[good][:, 2:3, 2:3]
+        a = np.zeros((K, 3))
+        if good.any():
+            a[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+        return a
+
+    alpha = solve(np.ones_like(t))
+    for _ in range(10 if robust else 0):
+        # |1 - z_plane / z| = |t - V @ alpha| / t: weights of least squares that minimise it
+        rel = np.abs(t - np.einsum("ij,ij->i", V, alpha[L])) / t
+        alpha = solve(1.0 / (t * t * np.maximum(rel, 1e-3)))
     out = lab.astype(np.int32, copy=True)
     bad = np.zeros(K + 1, bool)
     bad[:K] = ~good

@@ -1261,6 +1261,62 @@ def fusion_settings(width, height):
     return {"work_long": long_side, "work_short": int(round(short))}
 
 
+def planes_for_depth(res):
+    """Plane parameters of a fused stereo result that agree with its depth map.
+
+    The fused plane MRF's own planes (``res.alpha``) can be steep where a
+    superpixel straddles a depth jump (the stereo points of both sides pull
+    on one plane: tens of metres at one end), while ``res.depth`` keeps the
+    stereo per pixel there.  Each superpixel's plane is refitted to the depth
+    map by least relative absolute error
+    (:func:`make3d.core.mesh.planes_from_depth` with ``robust``), so it takes
+    the side most of its pixels are on; one whose refitted plane leaves its
+    own pixels' depths by more than 3 times (a sliver's wild tilt) gets a
+    fronto-parallel plane at its median depth, and one with fewer than 3
+    valid depths keeps the MRF's plane.  ``make3d stereo`` writes these to its planes file,
+    so ``make3d mesh`` of it follows the depth map.
+
+    Parameters
+    ----------
+    res : StereoResult
+        With planes (``fusion="plane"``).
+
+    Returns
+    -------
+    alpha : ndarray of shape (K, 3), float64
+        For ``res.labels`` on ``res.work_intrinsics``.
+    """
+    from make3d.core.mesh import planes_from_depth
+
+    if res.labels is None or res.alpha is None:
+        raise InvalidInputError("this stereo result has no planes (fusion='plane' makes them)")
+    import cv2
+
+    from make3d.core._arrays import grouped_median
+
+    lab, alpha = planes_from_depth(res.labels, res.depth, res.work_intrinsics, robust=True)
+    K = len(res.alpha)
+    h, w = lab.shape
+    k = res.work_intrinsics
+    z = cv2.resize(np.asarray(res.depth, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+    ok = (lab >= 0) & np.isfinite(z) & (z > 0)
+    rr, cc = np.nonzero(ok)
+    L = lab[ok].astype(np.int64)
+    inv = ((cc - k.cx) / k.fx) * alpha[L, 0] + ((rr - k.cy) / k.fy) * alpha[L, 1] + alpha[L, 2]
+    # a plane fitted to a sliver (a few pixels on one line) can tilt wildly: where it leaves
+    # its own pixels' depths by more than 3 times, or passes behind the camera, the
+    # superpixel gets a fronto-parallel plane at its median depth instead
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(inv > 0, 1.0 / (inv * z[ok]), np.inf)
+    worst = np.zeros(K)
+    np.maximum.at(worst, L, np.maximum(ratio, 1.0 / np.maximum(ratio, 1e-12)))
+    fit = np.bincount(L, minlength=K) > 0
+    wild = fit & (worst > 3.0)
+    med = grouped_median(z[ok].astype(np.float64), L, K)
+    alpha[wild] = np.stack([np.zeros(wild.sum()), np.zeros(wild.sum()), 1.0 / med[wild]], 1)
+    return np.where(fit[:, None], alpha, res.alpha)
+
+
 def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, stride=3,
                max_points=None, aggregate=False, mono_weight=1.0, occlusion_fill=True,
                solver="fast", tol=1e-3, settings=None, scene=None, mono_mrf=None,
