@@ -373,11 +373,17 @@ def uses_pointwise_blend(model):
     :func:`estimate_depth` does.  A model whose point-wise MRF is Laplacian
     only gets the plane model alone.
     """
+    return _blend_model(model) is not None
+
+
+def _blend_model(model):
+    """The point-wise MRF the plane MRF of ``model`` blends in, or None."""
     if not model.pointwise or not model.settings.get("pointwise_blend", 0.0) > 0:
-        return False
+        return None
     from make3d.core.pointwise import PointwiseModel
 
-    return "gaussian" in PointwiseModel.from_arrays(model.pointwise).kinds
+    pm = PointwiseModel.from_arrays(model.pointwise)
+    return pm if "gaussian" in pm.kinds else None
 
 
 def _blend_pointwise(logd, scene, model, lo_d, hi_d):
@@ -387,12 +393,12 @@ def _blend_pointwise(logd, scene, model, lo_d, hi_d):
     ``pointwise_blend``, where the scene has point-wise features and the model
     a point-wise MRF; ``logd`` itself otherwise.
     """
-    if scene.pointwise is None or not uses_pointwise_blend(model):
+    pm = None if scene.pointwise is None else _blend_model(model)
+    if pm is None:
         return logd
-    from make3d.core.pointwise import PointwiseModel, pointwise_depth_map, predict_pointwise
+    from make3d.core.pointwise import pointwise_depth_map, predict_pointwise
 
     b = float(model.settings["pointwise_blend"])
-    pm = PointwiseModel.from_arrays(model.pointwise)
     h, w = scene.image.shape[:2]
     rng = pointwise_depth_map(predict_pointwise(pm, scene.pointwise, method="gaussian"), (h, w))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -514,13 +520,9 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
 
 def _estimate_plane(image, intrinsics, model, solver, terms, callback):
     """The plane-MRF path of :func:`estimate_depth` (arguments checked)."""
-    grid = None
-    if uses_pointwise_blend(model):
-        from make3d.core.pointwise import PointwiseModel
-
-        grid = PointwiseModel.from_arrays(model.pointwise).grid_shape
+    pm = _blend_model(model)
     scene = analyse_image(image, intrinsics, model.settings, callback=callback,
-                          pointwise_grid=grid)
+                          pointwise_grid=None if pm is None else pm.grid_shape)
     res, y = solve_scene(scene, model, terms=terms, solver=solver)
     if callback is not None:
         callback("map")

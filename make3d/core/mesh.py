@@ -982,7 +982,9 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3, robust=False):
     the sum of relative errors ``|1 - z_plane / z|`` instead (10 rounds of
     iteratively reweighted least squares): a superpixel that straddles a
     depth jump takes the plane of most of its pixels rather than a steep
-    plane between the two sides.
+    plane between the two sides; and one whose plane then leaves its own
+    pixels' depths by more than 3 times (a sliver's wild tilt), or passes
+    behind the camera, gets a fronto-parallel plane at its median depth.
 
     Parameters
     ----------
@@ -1061,6 +1063,20 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3, robust=False):
         # |1 - z_plane / z| = |t - V @ alpha| / t: weights of least squares that minimise it
         rel = np.abs(t - np.einsum("ij,ij->i", V, alpha[L])) / t
         alpha = solve(1.0 / (t * t * np.maximum(rel, 1e-3)))
+    if robust and good.any():
+        # a plane fitted to a sliver (a few pixels on one line) can tilt wildly: where it
+        # leaves its own pixels' depths by more than 3 times, or passes behind the camera,
+        # the superpixel gets a fronto-parallel plane at its median depth instead
+        from make3d.core._arrays import grouped_median
+
+        inv = np.einsum("ij,ij->i", V, alpha[L])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(inv > 0, t / inv, np.inf)          # z_plane / z
+        worst = np.zeros(K)
+        np.maximum.at(worst, L, np.maximum(ratio, 1.0 / np.maximum(ratio, 1e-12)))
+        wild = good & (worst > 3.0)
+        alpha[wild] = 0.0
+        alpha[wild, 2] = 1.0 / grouped_median(1.0 / t, L, K)[wild]
     out = lab.astype(np.int32, copy=True)
     bad = np.zeros(K + 1, bool)
     bad[:K] = ~good

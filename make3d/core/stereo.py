@@ -1290,30 +1290,9 @@ def planes_for_depth(res):
 
     if res.labels is None or res.alpha is None:
         raise InvalidInputError("this stereo result has no planes (fusion='plane' makes them)")
-    import cv2
-
-    from make3d.core._arrays import grouped_median
-
     lab, alpha = planes_from_depth(res.labels, res.depth, res.work_intrinsics, robust=True)
-    K = len(res.alpha)
-    h, w = lab.shape
-    k = res.work_intrinsics
-    z = cv2.resize(np.asarray(res.depth, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-    ok = (lab >= 0) & np.isfinite(z) & (z > 0)
-    rr, cc = np.nonzero(ok)
-    L = lab[ok].astype(np.int64)
-    inv = ((cc - k.cx) / k.fx) * alpha[L, 0] + ((rr - k.cy) / k.fy) * alpha[L, 1] + alpha[L, 2]
-    # a plane fitted to a sliver (a few pixels on one line) can tilt wildly: where it leaves
-    # its own pixels' depths by more than 3 times, or passes behind the camera, the
-    # superpixel gets a fronto-parallel plane at its median depth instead
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(inv > 0, 1.0 / (inv * z[ok]), np.inf)
-    worst = np.zeros(K)
-    np.maximum.at(worst, L, np.maximum(ratio, 1.0 / np.maximum(ratio, 1e-12)))
-    fit = np.bincount(L, minlength=K) > 0
-    wild = fit & (worst > 3.0)
-    med = grouped_median(z[ok].astype(np.float64), L, K)
-    alpha[wild] = np.stack([np.zeros(wild.sum()), np.zeros(wild.sum()), 1.0 / med[wild]], 1)
+    fit = np.zeros(len(res.alpha), bool)
+    fit[np.unique(lab[lab >= 0])] = True                  # unfit superpixels are -1
     return np.where(fit[:, None], alpha, res.alpha)
 
 
