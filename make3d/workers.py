@@ -66,6 +66,10 @@ def _watch_parent(parent):
 
 
 def _exit_cleanly(signum, frame):
+    # the worker is leaving now: a second SIGTERM (the terminal's to the process group, then
+    # the pool's own) must not cut its clean-up short, e.g. at the start of a staging folder's
+    # removal, before the signals are held there
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(128 + signum)     # unwinds the with-blocks (staging folders), silently
 
 

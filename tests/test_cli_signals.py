@@ -105,3 +105,18 @@ def test_usage_errors_are_one_line(runner, args, words):
     assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("make3d: error:") and words in lines[0]
+
+
+def test_a_worker_leaving_on_sigterm_ignores_the_next_one():
+    # killpg's SIGTERM and then the pool's own reach a worker one after the other: the second
+    # must not cut short the clean-up the first started (a staging folder was left behind)
+    from make3d.workers import _exit_cleanly
+
+    old = signal.signal(signal.SIGTERM, _exit_cleanly)
+    try:
+        with pytest.raises(SystemExit):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)                           # the handler runs at the next bytecode
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, old)
