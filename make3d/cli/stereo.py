@@ -258,7 +258,7 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         if not os.path.isfile(p):
             fail(f"{p}: no such file; check the path")
             sys.exit(1)
-    from make3d.core.stereo import LARGE_BASELINE_M
+    from make3d.core.stereo import LARGE_BASELINE_M, WARN_ROW_OFFSET_PX
 
     if baseline_m is not None and baseline_m > LARGE_BASELINE_M:
         warn(f"--baseline-m {baseline_m:g} is over {LARGE_BASELINE_M:g} m; it takes metres "
@@ -296,6 +296,11 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         click.echo(f"{left}: {depth_range}, {r['method']}, stereo matched "
                    f"{100 * r['stereo_valid_fraction']:.0f}% of pixels, {r['seconds']:.2f} s",
                    err=True)
+    offset = None if r.get("skipped") else r.get("row_offset_px")
+    if offset is not None and offset >= WARN_ROW_OFFSET_PX and verbosity >= 0:
+        warn(f"{left}: matched features are {offset:.1f} px apart vertically; the pair is "
+             f"rectified only roughly, and from about 1 px on fewer pixels match and more are "
+             f"wrong (rectify it more precisely, cv2.stereoRectify)")
     if (not r.get("skipped") and r["stereo_valid_fraction"] < MIN_STEREO_FRACTION
             and verbosity >= 0):
         what = ("mostly unknown (NaN)" if r["method"].endswith("+none")

@@ -125,6 +125,12 @@ LARGE_BASELINE_M = 10.0
 #: Rectification check: a pair is rejected when the median vertical offset of
 #: matched features is larger than this (pixels) ...
 MAX_ROW_OFFSET_PX = 2.0
+#: A smaller offset from this on is worth a warning (``make3d stereo`` gives one): on
+#: scikit-image's Motorcycle pair at half size, the right view moved down by 1 and 1.5 px
+#: (measured offsets 1.0 and 1.44) raised make3d's SGBM bad-2 from 6.4 % to 8.1 and 11.9 %
+#: and its unmatched pixels from 7.9 % to 10.1 and 15.1 %; half a pixel measures 0 and
+#: costs 0.3 points.  Every pair of bench/stereo.py measures 0.
+WARN_ROW_OFFSET_PX = 1.0
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20
 #: ORB features the check looks for on a pair whose long side is 480 px or more; a smaller
