@@ -67,6 +67,7 @@ from dataclasses import dataclass, field, replace
 import logging
 import math
 import numbers
+import queue
 import time
 
 import cv2
@@ -1980,7 +1981,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         callback("checks")
     t0 = time.perf_counter()
     image = _as_rgb(left)
-    scene = mono_mrf = None
+    scene = mono_mrf = checks = None
     if overlap:
         # the matcher (OpenCV, or numpy) and the superpixels (compiled, nogil) release the
         # GIL: match in a second thread while the checks and the monocular analysis run
@@ -1995,29 +1996,46 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         def match_then_check():
             out = match(left, right, backend, lo, num, **matcher_options)
             if checks is not None:
+                matched.put(out)   # the fusion can start while this thread checks
                 checks.run()       # if the main thread has not started it yet
             return out
 
+        matched = queue.SimpleQueue()
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match_then_check)
             # one thread: the matcher already runs in the other
             scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1)
             mono_mrf = build_plane_mrf(scene, model)
-            if checks is not None:
-                # whichever thread is free first runs the check; its error comes first
+            if checks is None:
+                m = job.result()
+            else:
+                # whichever thread is free first runs the check (here, if the other is
+                # still matching); else the fusion runs while the other thread checks
                 checks.run()
+                m = _first_result(matched, job)
+                t1 = time.perf_counter()
+                try:
+                    fused = fuse_plane(image, calib, m, model, sigma_g=sigma_g,
+                                       keep_px=keep_px, solver=solver, settings=settings,
+                                       scene=scene, mono_mrf=mono_mrf, callback=callback,
+                                       **fusion_options)
+                except Exception as exc:  # the check's error comes first
+                    fused = exc
                 found = checks.result()
                 dx = found.pop("dx")
                 info = found
                 # the features must agree with the range (raises as before if not)
                 disparity_range(W, dx, min_disparity=min_disparity,
                                 max_disparity=max_disparity)
+                if isinstance(fused, Exception):
+                    raise fused
                 timings["checks"] += checks.seconds
                 if callback is not None:
                     callback("checks")
-            m = job.result()
+                job.result()
         timings["matching"] = m.seconds
-        timings["matching+analysis"] = time.perf_counter() - t0
+        # (without the fusion, when it ran alongside the check)
+        timings["matching+analysis"] = (time.perf_counter() if checks is None else t1) - t0
     else:
         m = match(left, right, backend, lo, num, **matcher_options)
         timings["matching"] = time.perf_counter() - t0
@@ -2031,9 +2049,12 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                            stereo=m, calib=calib, intrinsics=calib.intrinsics,
                            method=f"{backend}+none")
     elif fusion == "plane":
-        res = fuse_plane(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
-                         solver=solver, settings=settings, scene=scene, mono_mrf=mono_mrf,
-                         callback=callback, **fusion_options)
+        if overlap and checks is not None:
+            res = fused       # fused above, while the other thread checked
+        else:
+            res = fuse_plane(image, calib, m, model, sigma_g=sigma_g, keep_px=keep_px,
+                             solver=solver, settings=settings, scene=scene,
+                             mono_mrf=mono_mrf, callback=callback, **fusion_options)
         if scene is not None:  # its stages ran alongside the matching
             for k in scene.timings:
                 res.timings.pop(k, None)
@@ -2044,6 +2065,17 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     res.rectification = info
     res.timings = {**timings, **res.timings}
     return res
+
+
+def _first_result(box, job):
+    """The value ``box`` (a queue) receives, or ``job``'s error if it fails first."""
+    while True:
+        try:
+            return box.get(timeout=0.05)
+        except queue.Empty:
+            if job.done():
+                job.result()          # raises the thread's error
+                return box.get_nowait()
 
 
 class _OnceJob:
