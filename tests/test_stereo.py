@@ -487,6 +487,25 @@ def test_fused_path_still_refuses_bad_pairs(motorcycle):
         st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=20)
 
 
+def test_the_check_error_comes_before_a_fusion_error(motorcycle, monkeypatch):
+    """The fusion may run while the other thread checks: the check's verdict still wins."""
+    from make3d.errors import SolverError
+    from make3d.io.models import load_model
+
+    left, right, _, calib = motorcycle
+    moved = cv2.warpAffine(right, np.float32([[1, 0, 0], [0, 1, 9]]),
+                           (right.shape[1], right.shape[0]))
+
+    def broken(*args, **kwargs):
+        raise SolverError("solver broke", status="numerical failure")
+
+    monkeypatch.setattr(st, "fuse_plane", broken)
+    with pytest.raises(InvalidInputError, match="not rectified"):
+        st.estimate_stereo_depth(left, moved, calib, load_model())
+    with pytest.raises(SolverError, match="solver broke"):      # a good pair: its own error
+        st.estimate_stereo_depth(left, right, calib, load_model())
+
+
 def _occlusion_holes_reference(disparity, jump=3.0):
     """occlusion_holes as numpy row scans (the implementation before the compiled kernel)."""
     d = np.asarray(disparity, dtype=np.float32)
