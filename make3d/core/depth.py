@@ -165,7 +165,7 @@ def analysis_threads():
 
 
 def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=None,
-                  pointwise_grid=None):
+                  pointwise_grid=None, lines=True):
     """Compute everything the plane MRF needs from the photo alone.
 
     Parameters
@@ -187,6 +187,10 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
         Also compute the point-wise MRF's patch features on this (rows, columns)
         grid (``SceneData.pointwise``), from the same filter responses; not for
         a working copy smaller than the grid (``SceneData.pointwise`` is None).
+    lines : bool, optional
+        Detect long straight lines for the co-linearity term; False leaves
+        ``SceneData.colinear`` empty, for an MRF built without that term
+        (``build_plane_mrf(..., terms=...)`` without ``"colinear"``).
 
     Returns
     -------
@@ -245,8 +249,7 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
         X = superpixel_features(responses, segs, graphs=[graph, None, None])
         E = boundary_features(graph.edges, graph.bnd_edge, graph.bnd_pix_i, graph.bnd_pix_j,
                               bsegs)
-        lines = straight_lines(work)
-        colin = colinear_terms(segs[0], lines)
+        colin = colinear_terms(segs[0], straight_lines(work) if lines else np.zeros((0, 5)))
         pw = None
         if pending_pw is not None:
             pw = pending_pw.result()

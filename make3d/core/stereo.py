@@ -82,7 +82,7 @@ _sk = import_kernels("_stereo_kernels")
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_LONG_SIDES",
+__all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_LONG_SIDES", "FUSION_TERMS",
            "fusion_settings", "BACKENDS", "FUSIONS", "StereoCalib",
            "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
            "feature_disparities", "disparity_range", "calib_search_limits", "match_sad",
@@ -113,6 +113,12 @@ FUSION_SETTINGS = {"work_long": 320, "work_short": 240}
 #: for pairs of these long sides, (pair px, copy px), linear in between and constant
 #: beyond.
 FUSION_LONG_SIDES = ((450, 120), (650, 320))
+#: The plane fusion's MRF terms: no co-linearity term (make3d.core.depth.TERMS has it), so
+#: no line detection either; the stereo points carry the straight edges.  Measured on the 25
+#: pairs of bench/stereo.py with the shipped model (2026-12-20): fused bad-2 10.41 % against
+#: 10.39 % with the term, every pair within 0.3 points (0.1 on the 2001/2003 pairs), and
+#: 2-3 ms less on the smallest ones (of about 35).
+FUSION_TERMS = ("connect", "coplanar")
 #: Reference fractional error of the confidence map: confidence = 1 / (1 + sigma / this).
 CONFIDENCE_SIGMA = 0.05
 
@@ -1356,10 +1362,11 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
         Overrides of ``model.settings``; default :func:`fusion_settings` of
         the image's size.
     scene : make3d.core.depth.SceneData, optional
-        ``analyse_image(image, calib.intrinsics, settings)`` if already
-        computed (e.g. in parallel with the matching).
+        ``analyse_image(image, calib.intrinsics, settings, lines=False)`` if
+        already computed (e.g. in parallel with the matching).
     mono_mrf : tuple, optional
-        ``build_plane_mrf(scene, model)`` of that scene if already computed.
+        ``build_plane_mrf(scene, model, terms=FUSION_TERMS)`` of that scene if
+        already computed (:data:`FUSION_TERMS`: no co-linearity term).
     callback : callable, optional
         ``callback(stage_name)``.
 
@@ -1384,7 +1391,7 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     s = dict(check_model(model, "fuse_plane").settings)
     s.update(fusion_settings(image.shape[1], image.shape[0]) if settings is None else settings)
     if scene is None:
-        scene = analyse_image(image, intr, s, callback=callback)
+        scene = analyse_image(image, intr, s, callback=callback, lines=False)
     timings = dict(scene.timings)
     t0 = time.perf_counter()
     wk = scene.intrinsics
@@ -1432,7 +1439,8 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     else:
         pts = (sp_, pixel_rays(wk, rr, cc), z_s, weight)
 
-    mrf, y = build_plane_mrf(scene, model) if mono_mrf is None else mono_mrf
+    mrf, y = build_plane_mrf(scene, model, terms=FUSION_TERMS) if mono_mrf is None \
+        else mono_mrf
     # the monocular scale, aligned to the stereo's on the matched sample points
     at = rng_w[np.asarray(scene.pts_rows, np.int64), np.asarray(scene.pts_cols, np.int64)]
     m = np.isfinite(at) & (at > 0)
@@ -2004,8 +2012,9 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match_then_check)
             # one thread: the matcher already runs in the other
-            scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1)
-            mono_mrf = build_plane_mrf(scene, model)
+            scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1,
+                                  lines=False)
+            mono_mrf = build_plane_mrf(scene, model, terms=FUSION_TERMS)
             if checks is None:
                 m = job.result()
             else:
