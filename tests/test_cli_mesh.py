@@ -70,8 +70,8 @@ def test_batch_into_a_folder_goes_on_after_a_bad_input(runner, tmp_path):
     assert r.exit_code == 1
     errors = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: error")]
     assert len(errors) == 1 and "version 0" in errors[0] and "Traceback" not in r.output
-    assert sorted(os.listdir(out)) == ["a.mtl", "a.obj", "a_texture.jpg",
-                                       "b.mtl", "b.obj", "b_texture.jpg"]
+    assert sorted(os.listdir(out)) == ["a.mtl", "a.obj", "a_obj_texture.jpg",
+                                       "b.mtl", "b.obj", "b_obj_texture.jpg"]
     assert [("error" in x) for x in _json_lines(r)] == [False, True, False]
 
 
@@ -438,11 +438,11 @@ def test_partial_outputs_are_kept_without_overwrite(runner, tmp_path):
         [[0.0, 0.0, 0.4], [0.0, 0.0, 0.2]]))
     out = tmp_path / "o" / "s.obj"
     assert runner.invoke(cli, ["mesh", str(a), "--out", str(out)]).exit_code == 0
-    (tmp_path / "o" / "s_texture.jpg").unlink()
+    (tmp_path / "o" / "s_obj_texture.jpg").unlink()
     stamp = out.stat().st_mtime_ns
     r = runner.invoke(cli, ["mesh", str(b), "--out", str(out)])
     assert r.exit_code == 0 and "skipped" in r.stderr and "s.obj" in r.stderr, r.output
-    assert out.stat().st_mtime_ns == stamp and not (tmp_path / "o" / "s_texture.jpg").exists()
+    assert out.stat().st_mtime_ns == stamp and not (tmp_path / "o" / "s_obj_texture.jpg").exists()
     # a preview asked for now does not complete an earlier run either
     r = runner.invoke(cli, ["mesh", str(a), "--out", str(out), "--preview",
                             str(tmp_path / "v.png")])
@@ -569,8 +569,8 @@ def test_outputs_written_meanwhile_by_another_run_are_kept(runner, tmp_path, mon
     out = tmp_path / "o" / "m.ply"
     real = meshes.write_point_cloud
 
-    def and_another_run(path, cloud):
-        real(path, cloud)
+    def and_another_run(path, cloud, **kw):
+        real(path, cloud, **kw)
         out.write_bytes(b"the other run's")
 
     monkeypatch.setattr(meshes, "write_point_cloud", and_another_run)
@@ -611,3 +611,127 @@ def test_options_that_cannot_apply_are_said_and_nan_gaps_refused(runner, tmp_pat
                                 "nan"])
         assert r.exit_code == 2 and "must be" in r.stderr
     assert not (tmp_path / "b.glb").exists()
+
+
+def test_point_cloud_preview_and_flythrough_show_the_points(runner, tmp_path):
+    """--point-cloud --preview rendered the triangle mesh (the photo's every pixel), not the
+    points written (mesh-fix defect 1): every drawn pixel must have the colour of a point."""
+    from PIL import Image
+    from scipy.spatial import cKDTree
+
+    src = _planes(tmp_path)
+    out = tmp_path / "pc.ply"
+    r = runner.invoke(cli, ["mesh", str(src), "--point-cloud", "--grid-step", "8", "--out",
+                            str(out), "--preview", str(tmp_path / "v.png"), "--flythrough",
+                            str(tmp_path / "fly"), "--frames", "2", "--json"])
+    assert r.exit_code == 0, r.output
+    (line,) = _json_lines(r)
+    assert "faces" not in line and line["points"] == 12 * 8
+    colors = np.unique(np.asarray(read_mesh(out).visual.vertex_colors)[:, :3], axis=0)
+    for png in [tmp_path / "v.png", *sorted((tmp_path / "fly").iterdir())]:
+        view = np.asarray(Image.open(png))[:, :, :3].reshape(-1, 3).astype(int)
+        drawn = view[(view != 0).any(axis=1)]
+        assert len(drawn) > 0.3 * len(view), png        # the points cover most of the view
+        off = cKDTree(colors).query(drawn, p=np.inf)[0]
+        assert np.percentile(off, 99) <= 3, png          # in the points' own colours
+
+
+def test_tiny_max_faces_give_a_valid_textured_model_or_name_the_budget(runner, tmp_path):
+    """--max-faces 2 or 3 (mesh-fix defect 2): a valid model with a texture, never more faces
+    than asked; where the coarse grid would see only sky (a scene with sky in the middle
+    used to fail with "no valid depth"), one error line naming the budget that works."""
+    import trimesh
+
+    (tmp_path / "a").mkdir()
+    src = _planes(tmp_path / "a")
+    for n in (2, 3):
+        for fmt in ("glb", "obj", "wrl"):
+            out = tmp_path / f"m{n}.{fmt}"
+            r = runner.invoke(cli, ["mesh", str(src), "--max-faces", str(n), "--out", str(out)])
+            assert r.exit_code == 0, r.output
+            back = read_mesh(out)
+            assert 1 <= len(back.faces) <= n and back.area_faces.min() > 1e-6
+            assert _has_texture(back), fmt
+            if fmt != "wrl":    # trimesh has no VRML reader; read_mesh reads it
+                assert len(trimesh.load(out, force="mesh").faces) == len(back.faces)
+    lab = np.zeros((64, 96), np.int32)
+    lab[:, 48:] = 1
+    lab[16:48, 24:72] = -1         # no plane at the centre: a 1-cell grid is all sky
+    (tmp_path / "b").mkdir()
+    sky = _planes(tmp_path / "b", labels=lab)
+    r = runner.invoke(cli, ["mesh", str(sky), "--max-faces", "2", "--out",
+                            str(tmp_path / "s.glb")])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    msg = _one_error_line(r)
+    assert "too few" in msg and "allow at least 4 faces (--max-faces)" in msg
+    assert not (tmp_path / "s.glb").exists()
+    r = runner.invoke(cli, ["mesh", str(sky), "--max-faces", "4", "--out",
+                            str(tmp_path / "s.glb")])
+    assert r.exit_code == 0, r.output
+    assert 1 <= len(read_mesh(tmp_path / "s.glb").faces) <= 4
+
+
+def _has_texture(loaded):
+    mat = getattr(loaded.visual, "material", None)
+    img = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
+    return loaded.visual.kind == "texture" and img is not None and min(img.size) > 0
+
+
+def test_obj_and_wrl_of_one_name_keep_their_own_textures(runner, tmp_path):
+    """scene.obj and scene.wrl in one folder shared scene_texture.jpg, so the second run
+    (with --overwrite) replaced, and a later point cloud removed, the first's texture
+    (mesh-fix defect 3)."""
+    src = _planes(tmp_path)
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out / "scene.obj"),
+                            "--texture-size", "64"])
+    assert r.exit_code == 0, r.output
+    obj_tex = (out / "scene_obj_texture.jpg").read_bytes()
+    for extra in ([], ["--overwrite"]):
+        r = runner.invoke(cli, ["mesh", str(src), "--out", str(out / "scene.wrl"),
+                                "--texture-size", "32", *extra])
+        assert r.exit_code == 0 and "skipped" not in r.stderr, r.output
+    assert sorted(os.listdir(out)) == ["scene.mtl", "scene.obj", "scene.wrl",
+                                       "scene_obj_texture.jpg", "scene_wrl_texture.jpg"]
+    assert (out / "scene_obj_texture.jpg").read_bytes() == obj_tex
+    assert read_mesh(out / "scene.obj").visual.material.image.size == (64, 43)
+    assert read_mesh(out / "scene.wrl").visual.material.image.size == (32, 21)
+    # a point cloud over scene.obj takes away the obj's texture only
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(out / "scene.obj"),
+                            "--point-cloud", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert sorted(os.listdir(out)) == ["scene.obj", "scene.wrl", "scene_wrl_texture.jpg"]
+    assert _has_texture(read_mesh(out / "scene.wrl"))
+
+
+def test_the_model_describes_the_photos_camera_not_the_working_copys(runner, tmp_path):
+    """The glTF camera extras and the VRML WorldInfo gave the K and size of the planes'
+    working copy (96 x 64 here) instead of the photo's (192 x 128; mesh-fix defect 4)."""
+    import re
+
+    src = _planes(tmp_path)          # labels 96 x 64 of a 192 x 128 photo, 60 degrees wide
+    k = CameraIntrinsics.from_fov(96, 64, 60.0)
+    photo_k = CameraIntrinsics.from_fov(192, 128, 60.0)
+    for fmt, pc in (("gltf", False), ("wrl", False), ("glb", True)):
+        out = tmp_path / f"m{int(pc)}.{fmt}"
+        args = ["mesh", str(src), "--out", str(out)] + (["--point-cloud"] if pc else [])
+        assert runner.invoke(cli, args).exit_code == 0
+        if fmt == "wrl":
+            text = out.read_text()
+            assert '"size 192x128"' in text
+            K = np.array(json.loads(re.search(r'"K (\[\[.*?\]\])"', text).group(1)))
+            fov = float(re.search(r"fieldOfView ([0-9.]+)", text).group(1))
+            assert fov == pytest.approx(2 * np.arctan(64 / (2 * k.fy)), abs=1e-6)
+        else:
+            if fmt == "glb":
+                from make3d.io.meshes import _glb_split
+                tree = _glb_split(out.read_bytes())[0]
+            else:
+                tree = json.loads(out.read_text())
+            meta = tree["scenes"][0]["extras"]["make3d"]
+            assert (meta["width"], meta["height"]) == (192, 128)
+            K = np.array(meta["K"])
+            (cam,) = tree["cameras"]
+            assert cam["perspective"]["yfov"] == pytest.approx(2 * np.arctan(32 / k.fy))
+            assert cam["perspective"]["aspectRatio"] == pytest.approx(1.5)
+        np.testing.assert_allclose(K, photo_k.K, rtol=1e-9)

@@ -505,3 +505,43 @@ def test_image_edges_open_a_rubber_sheet_the_gap_misses():
     assert m.stats["edge_open_nodes"] > 0
     seams, at_occ = open_seams(m, z)
     assert len(seams) > 10 and at_occ.all()         # the box outline, and no crack
+
+
+class _FoldingSimplifier:
+    """A stand-in for fast_simplification that folds a sheet over, as the real one does at
+    two or three faces on some photos: two triangles on one half of the photo, one of them
+    wound away from the camera, the other half of the photo left out."""
+
+    @staticmethod
+    def simplify(v, f, target_count):
+        corners = [np.argmin(v[:, 0] + v[:, 1]), np.argmax(v[:, 0] - v[:, 1]),
+                   np.argmax(v[:, 0] + v[:, 1])]            # TL, TR, BR of the sheet
+        return v[corners], np.array([[0, 2, 1], [0, 1, 2]])
+
+
+def _photo_area(mesh):
+    t = mesh.uv[mesh.faces]
+    return 0.5 * ((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                  - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
+
+
+def test_quadric_decimation_that_folds_the_mesh_over_is_refused(monkeypatch):
+    """--max-faces 2 gave two faces lying on each other, one wound away, half the photo
+    missing (mesh-fix defect 2): such a result is refused, and build_mesh falls back to
+    the grid, one quad over the whole photo."""
+    import make3d.core.mesh as core
+
+    monkeypatch.setattr(core, "_fast_simplification", lambda: _FoldingSimplifier)
+    k = CameraIntrinsics.from_fov(32, 24, 60.0)
+    lab = np.zeros((24, 32), np.int32)
+    full = mesh_from_planes(lab, [[0.0, 0.02, 0.5]], k, step=4)
+    assert (_photo_area(full) > 0).all()                   # a photo's mesh has no fold
+    with pytest.raises(InvalidInputError, match="folds the mesh over"):
+        simplify_mesh(full, 2)
+    for n in (2, 3):
+        m = build_mesh(lab, [[0.0, 0.02, 0.5]], k, max_faces=n)
+        assert m.n_faces == 2 and m.stats["simplify"] == "grid"
+        area = _photo_area(m)
+        assert (area > 0).all() and area.sum() == pytest.approx(1.0)   # the whole photo
+    with pytest.raises(InvalidInputError, match="folds"):
+        build_mesh(lab, [[0.0, 0.02, 0.5]], k, max_faces=2, simplify="quadric")

@@ -180,9 +180,9 @@ def test_vrml_is_make3d_style(scene, tmp_path):
     text = files[0].read_text()
     assert text.startswith("#VRML V2.0 utf8\n")
     for part in ("Viewpoint", "IndexedFaceSet", "TextureCoordinate", "ImageTexture",
-                 '"scene_texture.jpg"', "coordIndex"):
+                 '"scene_wrl_texture.jpg"', "coordIndex"):
         assert part in text
-    assert files[1].name == "scene_texture.jpg" and files[1].read_bytes()[:2] == b"\xff\xd8"
+    assert files[1].name == "scene_wrl_texture.jpg" and files[1].read_bytes()[:2] == b"\xff\xd8"
 
 
 def test_unknown_extension_and_empty_inputs(scene, tmp_path):
@@ -217,10 +217,10 @@ def test_unwritable_path_leaves_nothing(scene, tmp_path):
     with pytest.raises(FormatError, match="cannot write"):
         write_mesh(blocker / "scene.glb", mesh, photo)
     # a companion that cannot be renamed into place: the whole group is left out
-    (tmp_path / "scene_texture.jpg").mkdir()
-    with pytest.raises(FormatError, match="scene_texture.jpg"):
+    (tmp_path / "scene_obj_texture.jpg").mkdir()
+    with pytest.raises(FormatError, match="scene_obj_texture.jpg"):
         write_mesh(tmp_path / "scene.obj", mesh, photo)
-    assert sorted(os.listdir(tmp_path)) == ["file", "scene_texture.jpg"]
+    assert sorted(os.listdir(tmp_path)) == ["file", "scene_obj_texture.jpg"]
 
 
 def test_texture_is_shrunk_to_its_limit():
@@ -285,3 +285,35 @@ def test_texture_of_another_size_is_used_with_a_warning(scene, tmp_path, caplog)
         img, _ = texture_for_planes(path, planes, photo=tmp_path / "half.png")
     assert img.shape == (48, 64, 3)
     assert len(caplog.records) == 1 and "64x48" in caplog.text and "128x96" in caplog.text
+
+
+def test_the_camera_written_is_the_photos(scene, tmp_path):
+    """The camera node, the extras and the VRML WorldInfo described the mesh's label grid,
+    the photo's downscaled working copy (mesh-fix defect 4): with ``camera`` they give the
+    photo's K and size, with the same field of view; a camera of another view is refused."""
+    import re
+
+    from make3d.core.camera import scale_intrinsics
+
+    k, lab, alpha, photo, mesh = scene
+    photo_k = scale_intrinsics(k, 640, 480)                 # the photo: 10 x the label grid
+    tree = json.loads(write_mesh(tmp_path / "s.gltf", mesh, photo, camera=photo_k)[0]
+                      .read_text())
+    meta = tree["scenes"][0]["extras"]["make3d"]
+    np.testing.assert_allclose(meta["K"], photo_k.K)
+    assert (meta["width"], meta["height"]) == (640, 480)
+    assert tree["cameras"][0]["perspective"]["yfov"] == pytest.approx(
+        2 * np.arctan(k.height / (2 * k.fy)))
+    cloud = point_cloud_from_planes(lab, alpha, k, photo)
+    for path in (write_mesh(tmp_path / "s.wrl", mesh, photo, camera=photo_k)[0],
+                 write_point_cloud(tmp_path / "p.wrl", cloud, camera=photo_k)[0]):
+        text = path.read_text()
+        assert '"size 640x480"' in text
+        K = json.loads(re.search(r'"K (\[\[.*?\]\])"', text).group(1))
+        np.testing.assert_allclose(K, photo_k.K)
+        fov = float(re.search(r"fieldOfView ([0-9.]+)", text).group(1))
+        assert fov == pytest.approx(2 * np.arctan(k.height / (2 * k.fy)), abs=1e-6)
+    wide = CameraIntrinsics.from_fov(640, 480, 90.0)
+    with pytest.raises(InvalidInputError, match="field of view"):
+        write_mesh(tmp_path / "w.glb", mesh, photo, camera=wide)
+    assert not (tmp_path / "w.glb").exists()

@@ -72,14 +72,16 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     Returns
     -------
     dict
-        ``labels``, ``alpha``, ``intrinsics`` (of the label grid), ``texture``
-        (the photo), ``texture_source``, ``sky_mask`` (or None), ``edges``
+        ``labels``, ``alpha``, ``intrinsics`` (of the label grid), ``camera``
+        (the photo's intrinsics, in its pixels: what the model file describes),
+        ``texture`` (the photo), ``texture_source``, ``sky_mask`` (or None), ``edges``
         and ``y`` (the plane MRF's neighbour pairs and their y_ij, or None),
         ``occluded_pairs`` (or None; from an ``occluded`` flag per edge in
         older plane files), ``min_depth``, ``max_depth``.
     """
     import numpy as np
 
+    from make3d.core.camera import scale_intrinsics
     from make3d.core.model import DEFAULT_SETTINGS
 
     if is_planes_file(src):
@@ -104,8 +106,11 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
             raise InvalidInputError(f"{src}: its sky_mask is {sky.dtype} {sky.shape}, not a "
                                     f"bool mask of the labels' shape {pl.labels.shape}; "
                                     f"re-create the file")
+        # the planes' camera is the working copy's; the photo's has the same field of view
+        H, W = (int(v) for v in pl.image_shape[:2])
         return {"labels": pl.labels, "alpha": pl.alpha, "intrinsics": pl.intrinsics,
-                "texture": texture, "texture_source": source, "sky_mask": sky,
+                "camera": scale_intrinsics(pl.intrinsics, W, H), "texture": texture,
+                "texture_source": source, "sky_mask": sky,
                 "edges": edges, "y": y, "occluded_pairs": occluded,
                 "min_depth": float(pl.meta.get("min_depth", DEFAULT_SETTINGS["min_depth"])),
                 "max_depth": float(pl.meta.get("max_depth", DEFAULT_SETTINGS["max_depth"]))}
@@ -116,7 +121,8 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     res = estimate_depth(ph.image, ph.intrinsics, model, solver=solver)
     s = model.settings
     return {"labels": res.labels, "alpha": res.alpha, "intrinsics": res.work_intrinsics,
-            "texture": ph.image, "texture_source": str(src), "sky_mask": None,
+            "camera": ph.intrinsics, "texture": ph.image, "texture_source": str(src),
+            "sky_mask": None,
             "edges": res.edges, "y": res.y, "occluded_pairs": None,
             "min_depth": float(s["min_depth"]), "max_depth": float(s["max_depth"])}
 
@@ -137,7 +143,9 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     (another run's: skipped too, none of this run's files is kept); with it, those this run
     does not write are removed once the new files are in place. The new files appear
     together, once all are complete (:class:`make3d.cli.outputs.Staging`). With
-    ``point_cloud``, ``max_faces`` caps the points and ``grid_step`` is their spacing. With
+    ``point_cloud``, ``max_faces`` caps the points and ``grid_step`` is their spacing, and
+    the preview and fly-through show those points. The file's camera is the photo's (size
+    and focal length in its pixels), not the working copy's. With
     ``image_edges`` the texture's edges set the occlusion gap per node
     (:func:`make3d.core.mesh.mesh_from_planes`, ``image``).
     """
@@ -175,8 +183,14 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
               max_depth=data["max_depth"])
     planes = (data["labels"], data["alpha"], data["intrinsics"])
     summary = {"input": str(src), "texture": data["texture_source"]}
-    mesh = None
-    if not point_cloud or preview is not None or flythrough is not None:
+    mesh = cloud = None
+    if point_cloud:
+        cap = {} if max_faces is None else {"max_points": max_faces}
+        cloud = point_cloud_from_planes(*planes, data["texture"], step=grid_step, **cap, **kw)
+        if not (~cloud.backdrop).any():
+            raise _no_depth(src, data["max_depth"])
+        summary["points"] = cloud.n_points
+    else:
         mesh = build_mesh(*planes, max_faces=max_faces, step=grid_step,
                           occlusion_gap=OCCLUSION_GAP if occlusion_gap is None
                           else occlusion_gap,
@@ -198,24 +212,20 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
         # model, preview and frames appear together, or none of them
         with Staging(overwrite=overwrite, family=family) as stage:
             if point_cloud:
-                cap = {} if max_faces is None else {"max_points": max_faces}
-                cloud = point_cloud_from_planes(*planes, data["texture"], step=grid_step,
-                                                **cap, **kw)
-                if not (~cloud.backdrop).any():
-                    raise _no_depth(src, data["max_depth"])
-                write_point_cloud(stage.path(out), cloud)
-                summary["points"] = cloud.n_points
+                write_point_cloud(stage.path(out), cloud, camera=data["camera"])
             else:
-                write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size)
+                write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size,
+                           camera=data["camera"])
+            model = cloud if point_cloud else mesh   # the views show what was written
             if preview is not None:
                 from make3d.sim.meshview import render_preview
 
-                write_image(stage.path(preview), render_preview(mesh, data["texture"]))
+                write_image(stage.path(preview), render_preview(model, data["texture"]))
             if flythrough is not None:
                 from make3d.sim.meshview import render_flythrough
 
                 for path, rgb in zip(groups["flythrough"],
-                                     render_flythrough(mesh, data["texture"], frames)):
+                                     render_flythrough(model, data["texture"], frames)):
                     write_image(stage.path(path), rgb)
     except WrittenMeanwhile as exc:  # another run, started alongside, was first
         return {"input": str(src), "skipped": True, "reason": exc.reason,
@@ -316,8 +326,11 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
                    "backdrop. The shipped model, trained indoors, has no sky detector: it "
                    "puts sky on near planes like any other region.")
 @click.option("--max-faces", type=click.IntRange(min=2), default=None,
-              help="At most this many triangles (quadric decimation if fast-simplification "
-                   "is installed, else a coarser grid); with --point-cloud, points.")
+              help="At most this many triangles, at least 2 (quadric decimation if "
+                   "fast-simplification is installed and it does not fold the model over, "
+                   "else a coarser grid: 2 faces are one textured quad; a budget whose grid "
+                   "sees only sky is refused, naming the one needed); with --point-cloud, "
+                   "points.")
 @click.option("--grid-step", type=click.IntRange(min=1), default=None,
               help="Vertex spacing in working-copy pixels (default: adapted to the size).")
 @click.option("--occlusion-gap", type=click.FloatRange(min=0.0), default=OCCLUSION_GAP,
@@ -356,7 +369,11 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
     texture is the photo (--photo, else the photo the plane file names, else
     NAME.jpg beside it, else the photo half of NAME.preview.png). Models are
     in metres, +Y up, with the photo's camera at the origin looking down -Z
-    (a camera node in glTF). `-` reads input paths from stdin.
+    (a camera node in glTF, a Viewpoint in VRML: the photo's size and focal
+    length, in its pixels). .obj and .wrl keep their texture beside them as
+    NAME_obj_texture.jpg and NAME_wrl_texture.jpg. --max-faces is at least 2
+    (a crude but valid textured model). With --point-cloud, --preview and
+    --flythrough render the points. `-` reads input paths from stdin.
 
     \b
     Examples:

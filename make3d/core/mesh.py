@@ -825,7 +825,7 @@ def _fast_simplification():
     return fast_simplification
 
 
-def simplify_mesh(mesh, max_faces):
+def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
     """Quadric edge-collapse decimation to at most ``max_faces`` faces, UVs re-projected.
 
     Scene and backdrop are decimated separately, in proportion to their face
@@ -834,10 +834,19 @@ def simplify_mesh(mesh, max_faces):
     coordinates are recomputed by projection into the photo
     (:func:`project_uv`), which is exact for any point of the model.
 
+    Seen from the photo's camera a mesh of a photo has no fold: every face is
+    wound toward the camera.  Decimation to very few faces can fold it over
+    (with 2 faces, one lying on top of the other, wound away, and half the
+    photo left out); a result whose faces wound away (or edge-on) cover more
+    than ``max_fold`` of its area in the photo is refused.
+
     Parameters
     ----------
     mesh : SceneMesh
     max_faces : int
+    max_fold : float, optional
+        Largest share of the photo-space area (in the texture's ``uv``) of
+        faces not wound toward the camera.
 
     Returns
     -------
@@ -849,7 +858,8 @@ def simplify_mesh(mesh, max_faces):
     DependencyNotInstalled
         If ``fast-simplification`` is not installed.
     InvalidInputError
-        If ``max_faces`` is below 2.
+        If ``max_faces`` is below 2, or decimation cannot reach it, or it
+        folds the mesh over by more than ``max_fold``.
     """
     fs = _fast_simplification()
     if fs is None:
@@ -886,9 +896,18 @@ def simplify_mesh(mesh, max_faces):
         offset += len(v)
     V = np.concatenate(verts)
     F = np.concatenate(faces)
+    uv = project_uv(V, mesh.intrinsics)
+    t = uv[F]  # signed area in the photo (v up): > 0 when wound toward the camera
+    area = 0.5 * ((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                  - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
+    folded = ~(area > 0) | (V[F][:, :, 2] <= 0).any(axis=1)
+    total = np.abs(area).sum()
+    if not (total > 0) or np.abs(area[folded]).sum() > max_fold * total:
+        raise InvalidInputError(f"quadric decimation to {max_faces} faces folds the mesh over "
+                                f"({int(folded.sum())} of {len(F)} faces wound away from the "
+                                f"camera); use simplify='grid' or more faces")
     stats = dict(mesh.stats, simplified_from=mesh.n_faces)
-    return SceneMesh(V, F, project_uv(V, mesh.intrinsics), mesh.intrinsics,
-                     np.concatenate(back), 0, stats)
+    return SceneMesh(V, F, uv, mesh.intrinsics, np.concatenate(back), 0, stats)
 
 
 def _drop_unused(v, f):
@@ -905,11 +924,15 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
     labels, alpha, intrinsics
         As in :func:`mesh_from_planes`.
     max_faces : int, optional
-        At most this many faces.
+        At most this many faces, at least 2 (one quad).  The result is never
+        folded over (:func:`simplify_mesh`); so few faces that the coarse
+        grid sees only sky are refused, naming the budget needed.
     simplify : {"auto", "quadric", "grid"}
         How to meet ``max_faces``: quadric decimation of the default grid
         (:func:`simplify_mesh`, needs ``fast-simplification``), or a coarser
-        grid; ``"auto"`` takes quadric decimation when it is installed.
+        grid; ``"auto"`` takes quadric decimation when it is installed and
+        it succeeds (it cannot always go as low as a tiny budget, nor
+        without folding the mesh over), else the grid.
     **kwargs
         Passed to :func:`mesh_from_planes` (``occlusion_gap``, the MRF's
         ``edges`` and ``y``, ``occlusion_y``, ...; ``step`` and ``max_cells``
@@ -922,7 +945,8 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
     Raises
     ------
     InvalidInputError
-        If ``simplify`` or ``max_faces`` is bad, a keyword is not one of
+        If ``simplify`` or ``max_faces`` is bad (below 2, or so few faces
+        that the grid sees only sky), a keyword is not one of
         :func:`mesh_from_planes`, ``step`` or ``max_cells`` comes with
         ``max_faces``, and as :func:`mesh_from_planes`.
 
@@ -966,9 +990,23 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
             out.stats["simplify"] = "quadric"
             return out
     # a coarser grid: two faces per cell at most
-    m = mesh_from_planes(labels, alpha, intrinsics, max_cells=max(1, max_faces // 2), **kwargs)
+    cells = max(1, max_faces // 2)
+    m = mesh_from_planes(labels, alpha, intrinsics, max_cells=cells, **kwargs)
     m.stats["simplify"] = "grid"
-    return m
+    if (~m.backdrop).any():
+        return m
+    # every cell of so coarse a grid is sky (its centre pixel is): the first finer grid
+    # that sees the scene says how many faces are needed
+    while cells < MAX_CELLS:
+        cells = min(2 * cells, MAX_CELLS)
+        if (~mesh_from_planes(labels, alpha, intrinsics, max_cells=cells,
+                              **kwargs).backdrop).any():
+            n = m.stats["cells"]
+            raise InvalidInputError(f"{max_faces} faces are too few for this model: a grid of "
+                                    f"{n} cell{'s' if n != 1 else ''} sees only sky or no "
+                                    f"plane there; allow at least {2 * cells} faces "
+                                    f"(--max-faces)")
+    return m  # no depth anywhere, at any resolution: the caller says so
 
 
 # --------------------------------------------------------------------------- planes from depth

@@ -14,12 +14,24 @@ OpenCV camera frame.  What each format holds:
 ``.gltf``  the same as JSON with the buffers (and the texture) embedded as
            data URIs: still a single file.
 ``.obj``   Wavefront OBJ with ``vt`` texture coordinates, plus ``NAME.mtl``
-           and the texture ``NAME_texture.jpg`` beside it.
+           and the texture ``NAME_obj_texture.jpg`` beside it.
 ``.ply``   binary PLY with a colour per vertex (sampled from the photo).
 ``.wrl``   VRML 2.0 as Make3D wrote it: a ``Viewpoint`` at the camera and an
            ``IndexedFaceSet`` with ``TextureCoordinate`` and an
-           ``ImageTexture`` naming ``NAME_texture.jpg`` beside it.
+           ``ImageTexture`` naming ``NAME_wrl_texture.jpg`` beside it.
 =========  ================================================================
+
+Each format's companion files carry the format in their name, so
+``scene.obj`` and ``scene.wrl`` in one folder never share (or overwrite, or
+remove) each other's texture.
+
+The camera every format describes (glTF's camera node and
+``scenes[0].extras.make3d``, VRML's ``Viewpoint`` and ``WorldInfo``) is
+the one given to :func:`write_mesh` / :func:`write_point_cloud` as
+``camera``: ``make3d mesh`` passes the photo's own (its size and focal
+length in the photo's pixels, as ``make3d depth`` reports them), not that of
+the downscaled working copy the planes were found on (the mesh's
+``intrinsics``); both have the same field of view.
 
 Point clouds (:func:`write_point_cloud`) go to the same extensions: glTF
 ``POINTS`` with ``COLOR_0``, OBJ ``v x y z r g b`` lines, PLY vertices with
@@ -45,6 +57,7 @@ import numpy as np
 
 import make3d
 from make3d.core._checks import check_image_values
+from make3d.core.camera import CameraIntrinsics
 from make3d.core.mesh import PointCloud, SceneMesh, sample_colors, to_y_up
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
@@ -62,7 +75,7 @@ TEXTURE_SIZE = 4096
 #: JPEG quality of the texture.
 TEXTURE_QUALITY = 90
 #: Companion files per format, as suffixes appended to the output's stem.
-_COMPANIONS = {"obj": (".mtl", "_texture.jpg"), "wrl": ("_texture.jpg",)}
+_COMPANIONS = {"obj": (".mtl", "_obj_texture.jpg"), "wrl": ("_wrl_texture.jpg",)}
 _FRAME = ("metres; +Y up: x right, y up, the photo's camera at the origin looking down -Z "
           "(OpenCV camera frame rotated 180 degrees about x)")
 
@@ -109,11 +122,16 @@ def mesh_format(path):
 def output_files(path, *, point_cloud=False):
     """Every file that writing ``path`` creates: the file itself, then its companions.
 
+    A companion's name holds the format (``NAME_obj_texture.jpg``,
+    ``NAME_wrl_texture.jpg``), so outputs of different formats never share one.
+
     Examples
     --------
     >>> from make3d.io.meshes import output_files
     >>> [p.name for p in output_files("out/scene.obj")]
-    ['scene.obj', 'scene.mtl', 'scene_texture.jpg']
+    ['scene.obj', 'scene.mtl', 'scene_obj_texture.jpg']
+    >>> [p.name for p in output_files("out/scene.wrl")]
+    ['scene.wrl', 'scene_wrl_texture.jpg']
     >>> [p.name for p in output_files("out/scene.obj", point_cloud=True)]
     ['scene.obj']
     """
@@ -207,6 +225,26 @@ def _check_mesh(mesh):
         raise InvalidInputError(f"mesh must be a SceneMesh, got {type(mesh).__name__}")
     if mesh.n_faces == 0:
         raise InvalidInputError("the mesh has no faces: nothing to write")
+
+
+def _camera(camera, intr):
+    """The camera to describe in the file: ``camera``, or the model's ``intr`` if None.
+
+    ``camera`` must have the field of view of ``intr`` (e.g. the photo, of
+    which ``intr`` is a resized working copy), within 1%.
+    """
+    if camera is None:
+        return intr
+    if not isinstance(camera, CameraIntrinsics):
+        raise InvalidInputError(f"camera must be a CameraIntrinsics, got "
+                                f"{type(camera).__name__}")
+    for a, b, what in ((camera.width / camera.fx, intr.width / intr.fx, "horizontal"),
+                       (camera.height / camera.fy, intr.height / intr.fy, "vertical")):
+        if abs(a - b) > 0.01 * b:
+            raise InvalidInputError(f"camera has another {what} field of view than the "
+                                    f"model's ({camera} against {intr}); give the camera of "
+                                    f"the photo the model was made from")
+    return camera
 
 
 def _camera_meta(intr):
@@ -325,9 +363,9 @@ def _rows(arr, fmt):
     return (fmt * len(arr)) % tuple(arr.ravel().tolist())
 
 
-def _vrml_mesh(mesh, texture_name, title):
+def _vrml_mesh(mesh, texture_name, title, camera):
     v = to_y_up(mesh.vertices)
-    return (_vrml_header(mesh.intrinsics, title)
+    return (_vrml_header(camera, title)
             + "Shape {\n appearance Appearance {\n  texture ImageTexture { url [ "
             + json.dumps(texture_name) + " ] repeatS FALSE repeatT FALSE }\n }\n"
             + " geometry IndexedFaceSet {\n  solid FALSE\n  ccw TRUE\n"
@@ -337,9 +375,9 @@ def _vrml_mesh(mesh, texture_name, title):
             + " }\n}\n").encode("utf-8")
 
 
-def _vrml_points(cloud, title):
+def _vrml_points(cloud, title, camera):
     v = to_y_up(cloud.points)
-    return (_vrml_header(cloud.intrinsics, title)
+    return (_vrml_header(camera, title)
             + "Shape {\n geometry PointSet {\n  coord Coordinate { point [\n"
             + _rows(v, "%.6f %.6f %.6f,\n") + "  ] }\n  color Color { color [\n"
             + _rows(cloud.colors / 255.0, "%.4f %.4f %.4f,\n") + "  ] }\n }\n}\n"
@@ -352,7 +390,7 @@ def _mtl(name, texture_name):
 
 
 def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY,
-               unlit=True):
+               unlit=True, camera=None):
     """Write a textured mesh; the format comes from the extension (see the module notes).
 
     Parameters
@@ -370,6 +408,10 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
         JPEG quality of the texture.
     unlit : bool, optional
         glTF: mark the material ``KHR_materials_unlit``.
+    camera : CameraIntrinsics, optional
+        The camera the file describes (glTF camera node and extras, VRML
+        Viewpoint): the photo's, in its pixels.  Default: the mesh's
+        ``intrinsics`` (its label grid's).  Same field of view as those.
 
     Returns
     -------
@@ -379,8 +421,9 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     Raises
     ------
     InvalidInputError
-        For an unknown extension, an empty mesh, or a texture that is not
-        (H, W, 3) uint8 or float in [0, 1].
+        For an unknown extension, an empty mesh, a texture that is not
+        (H, W, 3) uint8 or float in [0, 1], or a ``camera`` of another
+        field of view.
     FormatError
         If a file cannot be written (nothing is left behind).
     DependencyNotInstalled
@@ -398,11 +441,12 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     files = write_mesh(f"{tmp}/scene.obj", mesh, np.ones((24, 32, 3)))
     ...     [f.name for f in files], len(read_mesh(files[0]).vertices) == mesh.n_vertices
-    (['scene.obj', 'scene.mtl', 'scene_texture.jpg'], True)
+    (['scene.obj', 'scene.mtl', 'scene_obj_texture.jpg'], True)
     """
     paths = output_files(path)
     fmt = mesh_format(path)
     _check_mesh(mesh)
+    camera = _camera(camera, mesh.intrinsics)
     name = re.sub(r"\s+", "_", Path(path).stem) or "model"
     if fmt == "ply":
         trimesh = _trimesh()
@@ -413,8 +457,8 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
         return _write_files({paths[0]: data})
     jpeg = encode_texture(texture, texture_size, quality)
     if fmt in ("glb", "gltf"):
-        scene = _scene(_trimesh_mesh(mesh, jpeg, name), mesh.intrinsics)
-        return _write_files({paths[0]: _gltf_bytes(scene, fmt, mesh.intrinsics, unlit)})
+        scene = _scene(_trimesh_mesh(mesh, jpeg, name), camera)
+        return _write_files({paths[0]: _gltf_bytes(scene, fmt, camera, unlit)})
     if fmt == "obj":
         trimesh = _trimesh()
         tm = _trimesh_mesh(mesh, jpeg, name)
@@ -425,10 +469,11 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
         return _write_files({paths[0]: text.encode("utf-8"),
                              paths[1]: _mtl(name, paths[2].name), paths[2]: jpeg})
     # wrl
-    return _write_files({paths[0]: _vrml_mesh(mesh, paths[1].name, name), paths[1]: jpeg})
+    return _write_files({paths[0]: _vrml_mesh(mesh, paths[1].name, name, camera),
+                         paths[1]: jpeg})
 
 
-def write_point_cloud(path, cloud):
+def write_point_cloud(path, cloud, *, camera=None):
     """Write a coloured point cloud; the format comes from the extension.
 
     Parameters
@@ -437,6 +482,8 @@ def write_point_cloud(path, cloud):
         ``.glb``, ``.gltf``, ``.obj``, ``.ply`` or ``.wrl``.
     cloud : PointCloud
         In the OpenCV camera frame (converted to +Y up here).
+    camera : CameraIntrinsics, optional
+        As in :func:`write_mesh` (default: the cloud's ``intrinsics``).
 
     Returns
     -------
@@ -445,7 +492,8 @@ def write_point_cloud(path, cloud):
     Raises
     ------
     InvalidInputError
-        For an unknown extension or an empty cloud.
+        For an unknown extension, an empty cloud, or a ``camera`` of another
+        field of view.
     FormatError
         If the file cannot be written.
     DependencyNotInstalled
@@ -456,14 +504,15 @@ def write_point_cloud(path, cloud):
         raise InvalidInputError(f"cloud must be a PointCloud, got {type(cloud).__name__}")
     if cloud.n_points == 0:
         raise InvalidInputError("the point cloud is empty: nothing to write")
+    camera = _camera(camera, cloud.intrinsics)
     path = Path(path)
     if fmt == "wrl":
-        return _write_files({path: _vrml_points(cloud, path.stem)})
+        return _write_files({path: _vrml_points(cloud, path.stem, camera)})
     trimesh = _trimesh()
     rgba = np.concatenate([cloud.colors, np.full((cloud.n_points, 1), 255, np.uint8)], axis=1)
     pc = trimesh.PointCloud(to_y_up(cloud.points), colors=rgba)
     if fmt in ("glb", "gltf"):
-        data = _gltf_bytes(_scene(pc, cloud.intrinsics), fmt, cloud.intrinsics, unlit=False)
+        data = _gltf_bytes(_scene(pc, camera), fmt, camera, unlit=False)
     elif fmt == "ply":
         data = trimesh.exchange.ply.export_ply(pc, encoding="binary")
     else:

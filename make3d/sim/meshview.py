@@ -13,6 +13,12 @@ Viewpoints orbit a pivot on the optical axis at the scene's median depth
 (:func:`preview_pose`): a yaw of 15 degrees to the side and a step forward of
 10% of the median depth by default, so that near objects visibly move
 against far ones.
+
+A point cloud (:class:`make3d.core.mesh.PointCloud`) is rendered as what it
+is, points: each becomes a small square facing the photo's camera
+(:func:`splat_mesh`), :data:`SPLAT_SCALE` times its sampling step wide in
+the photo, in the point's own colour (from a texture of one pixel per
+point), so the render shows the points written, not a surface.
 """
 
 import math
@@ -24,10 +30,12 @@ import numpy as np
 from make3d.core._checks import check_image_values
 from make3d.core.camera import scale_intrinsics
 from make3d.core.imageops import fit_size
+from make3d.core.mesh import PointCloud, SceneMesh, _quads_to_triangles
 from make3d.errors import InvalidInputError
 
 __all__ = ["MeshView", "preview_pose", "flythrough_poses", "render_preview",
-           "render_flythrough", "PREVIEW_YAW_DEG", "PREVIEW_FORWARD"]
+           "render_flythrough", "splat_mesh", "PREVIEW_YAW_DEG", "PREVIEW_FORWARD",
+           "SPLAT_SCALE", "MAX_SPLATS"]
 
 #: Default yaw of the preview viewpoint, degrees (positive: to the right).
 PREVIEW_YAW_DEG = 15.0
@@ -37,6 +45,105 @@ PREVIEW_FORWARD = 0.1
 #: triangles; meshes are loaded in chunks of this many faces (<= 120000 vertices).
 _CHUNK_FACES = 40_000
 _NO_LIGHT = {"ambient": 1.0, "diffuse": 0.0, "specular": 0.0}
+#: Side of a point's square in a render, in sampling steps of the cloud (above 1, so
+#: neighbouring points still touch when seen from a little aside).
+SPLAT_SCALE = 1.5
+#: Most points drawn (two triangles each, about the faces of a default mesh, so a preview
+#: takes as long); a denser cloud is drawn as every k-th point of its grid, k times larger.
+MAX_SPLATS = 40_000
+
+
+def splat_mesh(cloud, *, scale=SPLAT_SCALE, max_splats=MAX_SPLATS):
+    """A point cloud as a mesh of small squares, one per point, and their colours as a texture.
+
+    Point ``i`` at depth ``z`` becomes a square in the plane of constant
+    ``z`` (facing the photo's camera), centred on it, ``scale * step``
+    pixels of the cloud's camera wide (``scale * step * z / fx`` metres),
+    textured with pixel ``i`` of a ``T`` x ``T`` texture holding the point's
+    colour (``T = ceil(sqrt(N))``).  A cloud of more than ``max_splats``
+    points is thinned to every ``k``-th point of its sampling grid in each
+    direction (``k = ceil(sqrt(N / max_splats))``), each drawn ``k`` times
+    as wide over the ``k`` x ``k`` block it stands for.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+    scale : float, optional
+    max_splats : int, optional
+
+    Returns
+    -------
+    mesh : SceneMesh
+        ``4 N`` vertices and ``2 N`` faces (``backdrop`` from the points').
+    texture : ndarray of shape (T, T, 3), uint8
+
+    Raises
+    ------
+    InvalidInputError
+        If ``cloud`` is not a non-empty PointCloud or ``scale`` is not positive.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from make3d.core.camera import CameraIntrinsics
+    >>> from make3d.core.mesh import point_cloud_from_planes
+    >>> from make3d.sim.meshview import splat_mesh
+    >>> k = CameraIntrinsics.from_fov(4, 3, 60.0)
+    >>> pc = point_cloud_from_planes(np.zeros((3, 4), np.int32), [[0, 0, 0.5]], k,
+    ...                              np.ones((3, 4, 3)))
+    >>> mesh, tex = splat_mesh(pc)
+    >>> mesh.n_vertices, mesh.n_faces, tex.shape
+    (48, 24, (4, 4, 3))
+    """
+    if not isinstance(cloud, PointCloud):
+        raise InvalidInputError(f"cloud must be a PointCloud, got {type(cloud).__name__}")
+    if cloud.n_points == 0:
+        raise InvalidInputError("the point cloud is empty: nothing to render")
+    if not scale > 0:
+        raise InvalidInputError(f"scale must be positive, got {scale}")
+    k = cloud.intrinsics
+    step = max(int(cloud.step), 1)
+    pts = np.asarray(cloud.points, np.float64)
+    colors = np.asarray(cloud.colors, np.uint8)
+    backdrop = np.asarray(cloud.backdrop, bool)
+    n = len(pts)
+    thin = max(1, math.ceil(math.sqrt(n / max(int(max_splats), 1))))
+    if thin > 1:    # grid position of each point (it lies on its pixel's ray)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = np.rint((k.fx * pts[:, 0] / pts[:, 2] + k.cx - step // 2) / step)
+            row = np.rint((k.fy * pts[:, 1] / pts[:, 2] + k.cy - step // 2) / step)
+        keep = (np.nan_to_num(col) % thin == 0) & (np.nan_to_num(row) % thin == 0)
+        pts, colors, backdrop = pts[keep], colors[keep], backdrop[keep]
+        n = len(pts)
+    z = pts[:, 2]
+    half = 0.5 * float(scale) * step * thin * z
+    shift = 0.5 * (thin - 1) * step * z     # to the centre of the block
+    dx, dy = half / k.fx, half / k.fy
+    # corners TL TR BR BL in the image (x right, y down)
+    sx = np.array([-1.0, 1.0, 1.0, -1.0])
+    sy = np.array([-1.0, -1.0, 1.0, 1.0])
+    v = np.repeat(pts[:, None, :], 4, axis=1)
+    v[:, :, 0] += (shift / k.fx)[:, None] + dx[:, None] * sx
+    v[:, :, 1] += (shift / k.fy)[:, None] + dy[:, None] * sy
+    side = max(1, math.ceil(math.sqrt(n)))
+    tex = np.zeros((side * side, 3), np.uint8)
+    tex[:n] = colors
+    i = np.arange(n)
+    uv = np.stack([(i % side + 0.5) / side, 1.0 - (i // side + 0.5) / side], axis=1)
+    faces = _quads_to_triangles(np.arange(4 * n, dtype=np.int64).reshape(n, 4))
+    mesh = SceneMesh(v.reshape(-1, 3), faces, np.repeat(uv, 4, axis=0), k,
+                     np.repeat(backdrop, 2), 0, {"splats": n, "thin": thin})
+    return mesh, tex.reshape(side, side, 3)
+
+
+def _viewable(model, texture):
+    """(mesh, texture, texture_size) to render ``model``: a SceneMesh, or a PointCloud's splats."""
+    if isinstance(model, PointCloud):
+        mesh, tex = splat_mesh(model)
+        return mesh, tex, max(2048, tex.shape[0])   # one pixel per point: never resized
+    if texture is None:
+        raise InvalidInputError("a mesh needs its texture (the photo) to be rendered")
+    return model, texture, 2048
 
 
 def _scene_depth(mesh):
@@ -221,16 +328,24 @@ def _enlarge(width, height, size):
     return max(1, round(width * s)), max(1, round(height * s))
 
 
-def render_preview(mesh, texture, *, yaw_deg=PREVIEW_YAW_DEG, forward=PREVIEW_FORWARD,
+def render_preview(mesh, texture=None, *, yaw_deg=PREVIEW_YAW_DEG, forward=PREVIEW_FORWARD,
                    size=800, background=(0, 0, 0)):
     """One view of the model from :func:`preview_pose`.
+
+    Parameters
+    ----------
+    mesh : SceneMesh or PointCloud
+        A point cloud is rendered as its points (:func:`splat_mesh`).
+    texture : ndarray of shape (H, W, 3), optional
+        The photo; needed for a mesh, not used for a point cloud.
 
     Returns
     -------
     ndarray of shape (h, w, 3), uint8
         Longest side ``size``.
     """
-    with MeshView(mesh, texture) as view:
+    mesh, texture, tsize = _viewable(mesh, texture)
+    with MeshView(mesh, texture, texture_size=tsize) as view:
         return view.render(preview_pose(mesh, yaw_deg, forward), size=size,
                            background=background)[0]
 
@@ -239,12 +354,16 @@ def render_flythrough(mesh, texture, frames, *, yaw_deg=PREVIEW_YAW_DEG,
                       forward=PREVIEW_FORWARD, size=640, background=(0, 0, 0), callback=None):
     """Frames of :func:`flythrough_poses`, one at a time.
 
+    ``mesh`` and ``texture`` are as in :func:`render_preview` (a point cloud
+    is rendered as its points).
+
     Yields
     ------
     ndarray of shape (h, w, 3), uint8
     """
+    mesh, texture, tsize = _viewable(mesh, texture)
     poses = flythrough_poses(mesh, frames, yaw_deg, forward)
-    with MeshView(mesh, texture) as view:
+    with MeshView(mesh, texture, texture_size=tsize) as view:
         for i, T in enumerate(poses):
             yield view.render(T, size=size, background=background)[0]
             if callback is not None:
