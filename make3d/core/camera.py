@@ -211,6 +211,10 @@ def z_to_range(depth, intr):
     return (depth / _zfactor(intr, depth.shape)).astype(np.float32)
 
 
+#: Pixels per block of rows in :func:`depth_from_planes` (float32 temporaries of 1 MB).
+_BLOCK_PIXELS = 1 << 18
+
+
 def depth_from_planes(labels, alpha, intr, *, max_depth=None):
     """Per-pixel z-depth of a piecewise-planar scene.
 
@@ -247,18 +251,27 @@ def depth_from_planes(labels, alpha, intr, *, max_depth=None):
     if labels.max(initial=-1) >= len(alpha):
         raise InvalidInputError(
             f"labels go up to {labels.max()} but there are only {len(alpha)} planes")
-    lab = np.clip(labels, 0, None)
-    a = alpha.astype(np.float32)
-    x32 = x.astype(np.float32)[None, :]
-    y32 = y.astype(np.float32)[:, None]
-    # three gathers of float32 coefficients: ~4x faster than alpha[lab] on (H, W, 3) float64
-    denom = a[:, 0][lab] * x32
-    denom += a[:, 1][lab] * y32
-    denom += a[:, 2][lab]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = np.float32(1.0) / denom
-    bad = (labels < 0) | ~(z > 0) | ~np.isfinite(z)
-    if max_depth is not None:
-        bad |= z > max_depth
-    z[bad] = np.nan
-    return z.astype(np.float32)
+    a0, a1, a2 = (np.ascontiguousarray(alpha[:, k], np.float32) for k in range(3))
+    x32 = x.astype(np.float32)
+    y32 = y.astype(np.float32)
+    z = np.empty((H, W), np.float32)
+    # Blocks of rows whose temporaries stay in the cache (a 48-megapixel photo: 2.5x faster
+    # than whole-image arrays); per pixel, three gathers of float32 coefficients (~4x faster
+    # than alpha[labels] on (H, W, 3) float64).
+    step = max(1, _BLOCK_PIXELS // W)
+    for r0 in range(0, H, step):
+        lab = labels[r0:r0 + step]
+        neg = lab < 0
+        idx = np.where(neg, 0, lab) if neg.any() else lab
+        d = a0.take(idx)
+        d *= x32
+        d += a1.take(idx) * y32[r0:r0 + step, None]
+        d += a2.take(idx)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zb = np.divide(np.float32(1.0), d, out=d)
+        bad = neg | ~(zb > 0) | ~np.isfinite(zb)
+        if max_depth is not None:
+            bad |= zb > max_depth
+        zb[bad] = np.nan
+        z[r0:r0 + step] = zb
+    return z

@@ -145,10 +145,17 @@ def write_depth_png(path, depth):
     2.5
     """
     arr = _check_depth(depth)
-    valid = np.isfinite(arr)
-    mm = np.zeros(arr.shape, np.uint16)
-    mm[valid] = np.clip(np.rint(arr[valid].astype(np.float64) * 1000.0), 1, 65535)
-    clipped = int((arr[valid] > 65.535).sum())
+    mm = np.empty(arr.shape, np.uint16)
+    # blocks of rows, in float64 (exact millimetres), without whole-image temporaries
+    step = max(1, (1 << 17) // max(arr.shape[1], 1))
+    for r0 in range(0, arr.shape[0], step):
+        v = arr[r0:r0 + step].astype(np.float64)
+        v *= 1000.0
+        np.rint(v, out=v)
+        np.clip(v, 1, 65535, out=v)          # NaN stays NaN ...
+        v[np.isnan(v)] = 0                   # ... and is stored as 0
+        mm[r0:r0 + step] = v
+    clipped = int(np.count_nonzero(arr > 65.535))
     if clipped:
         log.info("%s: %d depths beyond 65.535 m clipped to 65.535 m", path, clipped)
     ok, buf = cv2.imencode(".png", mm)
