@@ -499,18 +499,20 @@ def test_planes_file_of_a_stereo_result_follows_its_depth(runner, tmp_path):
     assert np.nanmin(zp) > 0.5 * np.nanmin(d)
 
 
-def test_a_roughly_rectified_pair_is_warned_about(runner, tmp_path):
-    # rows 1 px apart: accepted (under MAX_ROW_OFFSET_PX), but matching degrades, so say so
-    left, right = write_pair(tmp_path / "in", dy=1, h=160, w=224)
-    calib = write_calib(tmp_path / "in" / "calib.txt", w=224, h=160)
+@pytest.mark.parametrize("h, w", [(160, 224), (480, 720)])
+def test_a_roughly_rectified_pair_is_warned_about(runner, tmp_path, h, w):
+    # rows 1 px apart: accepted (under MAX_ROW_OFFSET_PX), but matching degrades, so say so;
+    # also on a pair over 480 px, whose features are found on a shrunk copy
+    left, right = write_pair(tmp_path / "in", dy=1, h=h, w=w)
+    calib = write_calib(tmp_path / "in" / "calib.txt", w=w, h=h)
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
                             "--out", str(tmp_path / "o"), "--fusion", "none", "--no-preview",
                             "--json"])
     assert r.exit_code == 0, r.output
-    assert json.loads(r.stdout)["row_offset_px"] >= 1.0
-    assert "1.0 px apart vertically" in r.stderr and "rectified only roughly" in r.stderr
+    assert abs(json.loads(r.stdout)["row_offset_px"] - 1.0) < 0.2
+    assert "px apart vertically" in r.stderr and "rectified only roughly" in r.stderr
     # a rectified pair: no such warning
-    left, right = write_pair(tmp_path / "in2", h=160, w=224)
+    left, right = write_pair(tmp_path / "in2", h=h, w=w)
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
                             "--out", str(tmp_path / "o2"), "--fusion", "none", "--no-preview"])
     assert r.exit_code == 0 and "apart vertically" not in r.stderr

@@ -133,11 +133,12 @@ LARGE_BASELINE_M = 10.0
 #: matched features is larger than this (pixels) ...
 MAX_ROW_OFFSET_PX = 2.0
 #: A smaller offset from this on is worth a warning (``make3d stereo`` gives one): on
-#: scikit-image's Motorcycle pair at half size, the right view moved down by 1 and 1.5 px
-#: (measured offsets 1.0 and 1.44) raised make3d's SGBM bad-2 from 6.4 % to 8.1 and 11.9 %
-#: and its unmatched pixels from 7.9 % to 10.1 and 15.1 %; half a pixel measures 0 and
-#: costs 0.3 points.  Every pair of bench/stereo.py measures 0.
-WARN_ROW_OFFSET_PX = 1.0
+#: scikit-image's Motorcycle pair at half size, the right view moved down by 0.5, 1 and
+#: 1.5 px raised make3d's SGBM bad-2 from 6.4 % to 6.7, 8.1 and 11.9 % and its unmatched
+#: pixels from 7.9 % to 8.1, 10.1 and 15.1 %.  The 25 pairs of bench/stereo.py measure
+#: 0.0-0.3 px as they are (Middlebury 2014's Motorcycle is 0.3 px off), 0.66-1.16 px with
+#: the right view 1 px down and 1.14-1.63 px with it 1.5 px down (2026-12-20).
+WARN_ROW_OFFSET_PX = 0.75
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20
 #: ORB features the check looks for on a pair whose long side is 480 px or more; a smaller
@@ -461,7 +462,13 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
 
     Matches are mutual nearest neighbours in Hamming distance that also pass
     Lowe's ratio test (0.8).  Features are found on copies shrunk to at most
-    ``max_side`` pixels (offsets are given at full resolution).
+    ``max_side`` pixels; each match is then refined at full resolution by
+    tracking the left feature's patch (21 x 21) into the right view from the
+    matched position (Lucas-Kanade, ``cv2.calcOpticalFlowPyrLK``), since ORB's
+    positions are whole pixels of the shrunk copy or of a coarser pyramid level
+    (steps of 1.5 px and more at full size, too coarse to see a 1 px
+    misalignment).  A match whose tracking fails or moves over 2 px keeps
+    ORB's position.
 
     Returns
     -------
@@ -471,7 +478,7 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
         ``y_right - y_left``: 0 on a rectified pair.
     """
     orb = cv2.ORB_create(nfeatures=n_features)
-    to8 = [np.clip(g, 0, 255).astype(np.uint8) for g in (left_gray, right_gray)]
+    to8 = full = [np.clip(g, 0, 255).astype(np.uint8) for g in (left_gray, right_gray)]
     H, W = to8[0].shape
     f = min(1.0, max_side / max(H, W))
     if f < 1.0:
@@ -495,6 +502,14 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
     if not p1:
         return np.zeros(0), np.zeros(0)
     p1, p2 = np.array(p1) / f, np.array(p2) / f
+    q, ok, _ = cv2.calcOpticalFlowPyrLK(
+        full[0], full[1], p1.astype(np.float32).reshape(-1, 1, 2),
+        p2.astype(np.float32).reshape(-1, 1, 2), winSize=(21, 21), maxLevel=0,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+    q = q.reshape(-1, 2).astype(np.float64)
+    good = (ok.ravel() == 1) & np.isfinite(q).all(axis=1) & (np.abs(q - p2).max(axis=1) < 2.0)
+    p2 = np.where(good[:, None], q, p2)
     return p1[:, 0] - p2[:, 0], p2[:, 1] - p1[:, 1]
 
 
@@ -518,7 +533,7 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
     Returns
     -------
     dict
-        ``matches`` (int), ``row_offset_px`` (median ``|dy|`` of the window's
+        ``matches`` (int), ``row_offset_px`` (``|median dy|`` of the window's
         matches, or None with too few matches), ``dx`` (the disparities of
         the matches on one row, for :func:`disparity_range`).
 
@@ -547,7 +562,7 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
             f"the pair is not rectified: matched features do not lie on common rows (at most "
             f"{100 * frac:.0f}% of {n} share a vertical offset); rectify it first "
             f"(cv2.stereoRectify) or check that the images are one pair")
-    off = float(np.median(np.abs(dy[inl])))
+    off = abs(float(np.median(dy[inl])))
     info["row_offset_px"] = round(off, 3)
     if off > max_row_offset:
         raise InvalidInputError(
