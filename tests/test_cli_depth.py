@@ -440,3 +440,17 @@ def test_library_warnings_are_one_line(runner, tmp_path):
     warn = [x for x in r.stderr.splitlines() if "floating-point" in x]
     assert len(warn) == 1 and warn[0].startswith("make3d: warning: ")
     assert "UserWarning" not in r.stderr
+
+
+def test_library_log_warnings_read_as_the_commands_own():
+    """A library's log warning prints as one ``make3d: warning:`` line; -v shows its module."""
+    import logging
+
+    from make3d.cli.main import _LogFormat
+
+    record = logging.LogRecord("make3d.io.meshes", logging.WARNING, __file__, 1,
+                               "%s is small;\n texturing anyway", ("a.jpg",), None)
+    assert _LogFormat(0).format(record) == "make3d: warning: a.jpg is small; texturing anyway"
+    assert _LogFormat(1).format(record).startswith("WARNING make3d.io.meshes: a.jpg")
+    info = logging.LogRecord("make3d.core.l1", logging.INFO, __file__, 1, "ipm", (), None)
+    assert _LogFormat(0).format(info) == "INFO make3d.core.l1: ipm"

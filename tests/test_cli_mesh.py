@@ -735,3 +735,21 @@ def test_the_model_describes_the_photos_camera_not_the_working_copys(runner, tmp
             assert cam["perspective"]["yfov"] == pytest.approx(2 * np.arctan(32 / k.fy))
             assert cam["perspective"]["aspectRatio"] == pytest.approx(1.5)
         np.testing.assert_allclose(K, photo_k.K, rtol=1e-9)
+
+
+def test_preview_without_pybullet_fails_before_any_model(runner, tmp_path, monkeypatch):
+    """Without pybullet, --preview is refused up front in one line: no model is built."""
+    import make3d.sim.camera
+    from make3d.errors import DependencyNotInstalled
+
+    def missing():
+        raise DependencyNotInstalled("pybullet is not installed; run: pip install pybullet")
+
+    monkeypatch.setattr(make3d.sim.camera, "import_pybullet", missing)
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "m.glb"),
+                            "--preview", str(tmp_path / "v.png")])
+    assert r.exit_code == 1
+    assert r.stderr.count("\n") == 1 and "pip install pybullet" in r.stderr
+    assert "Traceback" not in r.output
+    assert not (tmp_path / "m.glb").exists() and not (tmp_path / "v.png").exists()

@@ -516,3 +516,15 @@ def test_a_roughly_rectified_pair_is_warned_about(runner, tmp_path, h, w):
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
                             "--out", str(tmp_path / "o2"), "--fusion", "none", "--no-preview"])
     assert r.exit_code == 0 and "apart vertically" not in r.stderr
+
+
+def test_a_missing_calibration_is_an_error_even_when_outputs_exist(runner, pair, tmp_path):
+    left, right, calib = pair
+    out = tmp_path / "out"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out), "--fusion", "none", "--no-preview"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
+                            str(tmp_path / "nonexist.txt"), "--out", str(out)])
+    assert r.exit_code == 1 and "skipped" not in r.stderr
+    assert "nonexist.txt does not exist" in r.stderr and "Traceback" not in r.output

@@ -393,6 +393,16 @@ def test_train_auto_penalty_chooses_by_scene_cv_and_records_it(runner, synth_dir
     assert "--shared-penalty auto --band-penalty 1 --penalty-folds 2" in cmd
 
 
+def test_train_says_when_there_are_fewer_scenes_than_folds(runner, synth_dir, tmp_path):
+    n = len({scene for scene, _, _ in SCENES})
+    r = run_train(runner, synth_dir, tmp_path / "m.npz", "--no-pointwise", "--shared-penalty",
+                  "auto", "--band-penalty", "1", "--penalty-folds", str(n + 1),
+                  "--max-points", "300")
+    assert r.exit_code == 0, r.output
+    assert f"only {n} scenes: the cross-validation of --shared-penalty uses {n} folds, " \
+           f"not --penalty-folds {n + 1}" in r.stderr
+
+
 @pytest.mark.parametrize("value", ["-1", "lots", "nan", "inf", "1e400"])
 def test_train_bad_penalty_is_a_usage_error(runner, synth_dir, tmp_path, value):
     out = tmp_path / "m.npz"

@@ -257,7 +257,7 @@ def test_without_pybullet_nothing_is_written(runner, tmp_path, monkeypatch):
     monkeypatch.setattr(cam, "_PYBULLET", None)
     monkeypatch.setitem(sys.modules, "pybullet", None)       # import pybullet fails
     r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(tmp_path / "d")])
-    assert r.exit_code == 1 and "make3d[sim]" in r.stderr and "Traceback" not in r.output
+    assert r.exit_code == 1 and "pip install pybullet" in r.stderr and "Traceback" not in r.output
     assert not (tmp_path / "d").exists()
 
 

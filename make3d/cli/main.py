@@ -125,8 +125,9 @@ def cli(ctx, verbose, quiet, seed):
       make3d eval middlebury:../shared/data/stereo/middlebury2014Q
     """
     verbosity = verbose - quiet
-    logging.basicConfig(stream=sys.stderr, level=max(10, 30 - 10 * verbosity),
-                        format="%(levelname)s %(name)s: %(message)s")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_LogFormat(verbosity))
+    logging.basicConfig(level=max(10, 30 - 10 * verbosity), handlers=[handler])
     ctx.ensure_object(dict)
     ctx.obj["verbosity"] = verbosity
     ctx.obj["seed"] = seed
@@ -134,6 +135,21 @@ def cli(ctx, verbose, quiet, seed):
     ctx.with_resource(warnings.catch_warnings())
     warnings.simplefilter("default", UserWarning)   # shown, not raised (whatever the caller set)
     warnings.showwarning = _show_warning
+
+
+class _LogFormat(logging.Formatter):
+    """Library warnings read as the commands' own (``make3d: warning: ...``); with ``-v``
+    and in debug or info records, the level and the module are given instead."""
+
+    def __init__(self, verbosity):
+        super().__init__("%(levelname)s %(name)s: %(message)s")
+        self.plain = verbosity <= 0
+
+    def format(self, record):
+        if self.plain and record.levelno >= logging.WARNING:
+            kind = "warning" if record.levelno == logging.WARNING else "error"
+            return f"make3d: {kind}: {' '.join(record.getMessage().split())}"
+        return super().format(record)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None,

@@ -402,6 +402,16 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
              f"plane files keep the camera and planes make3d depth gave them")
     if photo is not None and not all(planes):
         warn("--photo textures plane files only; a photo is its own texture")
+    if preview is not None or flythrough is not None:
+        # before any model is built: without pybullet every input would fail at the end
+        from make3d.errors import DependencyNotInstalled
+        from make3d.sim.camera import import_pybullet
+
+        try:
+            import_pybullet()
+        except DependencyNotInstalled as exc:
+            fail(f"--preview and --flythrough render with pybullet: {exc}")
+            sys.exit(1)
     model = None
     if not all(planes):
         model = load_model_or_exit(model_path)

@@ -27,7 +27,8 @@ method_opt = click.option(
          "point-wise Gaussian/Laplacian MRF alone.")
 solver_opt = click.option(
     "--solver", type=click.Choice(["fast", "highs"]), default="fast", show_default=True,
-    help="MAP solver: sparse IRLS (fast) or the exact LP in HiGHS.")
+    help="MAP solver: a sparse primal-dual interior-point method (fast) or the exact LP in "
+         "HiGHS.")
 out_opt = click.option(
     "--out", "out_dir", type=click.Path(file_okay=False), default=None,
     help="Output folder (created if missing; default: beside each input).")

@@ -99,7 +99,7 @@ def skip_reason(found):
     """The reason of a skip, naming the first existing file of ``found`` (a non-empty list)."""
     first = found[0]
     what = f"{first} exists" if len(found) == 1 else f"{len(found)} outputs exist, e.g. {first}"
-    return f"{what} (use --overwrite to replace them)"
+    return f"{what} (use --overwrite to replace {'it' if len(found) == 1 else 'them'})"
 
 
 def _key(path):

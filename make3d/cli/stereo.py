@@ -258,11 +258,17 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         if not os.path.isfile(p):
             fail(f"{p}: no such file; check the path")
             sys.exit(1)
+    if calib_path is not None and not os.path.isfile(calib_path):
+        # checked first: even a pair whose outputs exist (and would be skipped)
+        fail(f"calibration {calib_path} does not exist; give the pair's calib.txt "
+             f"(Middlebury or KITTI)")
+        sys.exit(1)
     from make3d.core.stereo import LARGE_BASELINE_M, WARN_ROW_OFFSET_PX
 
     if baseline_m is not None and baseline_m > LARGE_BASELINE_M:
         warn(f"--baseline-m {baseline_m:g} is over {LARGE_BASELINE_M:g} m; it takes metres "
-             f"(millimetres would be 1000 times smaller)")
+             f"(if {baseline_m:g} is in millimetres, give --baseline-m "
+             f"{baseline_m / 1000:g})")
     prepare_out_dir(out_dir)
     model = load_model_or_exit(
         model_path, "point-laplacian" if fusion == "point-laplacian" else None,

@@ -253,6 +253,14 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     n_points = sum(len(r.log_range) if max_points is None else min(len(r.log_range), max_points)
                    for r in rows)
     click.echo(f"fitting on {len(rows)} photos, {n_points} points", err=True)
+    n_scenes = len({scene_of[(spec, i)] for spec, i, _ in kept})
+    cv = [o for o, v in (("--shared-penalty", shared_penalty), ("--band-penalty", band_penalty),
+                         ("--pointwise-ridge", pointwise_ridge if pointwise else None),
+                         ("--pointwise-smoothness", pointwise_smoothness if pointwise else None))
+          if v == "auto"]
+    if cv and 2 <= n_scenes < penalty_folds:
+        warn(f"only {n_scenes} scenes: the cross-validation of {', '.join(cv)} uses "
+             f"{n_scenes} folds, not --penalty-folds {penalty_folds}")
     meta = {"training_data": {"datasets": list(datasets), "images": names},
             "command": _command_line(seed, datasets, out_path, pointwise, max_images,
                                      exclude_scene, max_points, balance, overrides,

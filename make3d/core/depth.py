@@ -473,7 +473,8 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
         :func:`build_plane_mrf`; ``DepthResult.pointwise_blend`` says the
         weight it had).
     solver : {"fast", "highs"}
-        MAP solver: the sparse IRLS solver (default) or the exact LP in HiGHS.
+        MAP solver: :mod:`make3d.core.l1`'s sparse interior-point method
+        (default) or the exact LP in HiGHS.
     terms : iterable of str
         Pairwise terms of the plane MRF (:data:`TERMS`); empty = the data term
         alone (with the point-wise blend, if the model has one).

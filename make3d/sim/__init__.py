@@ -3,7 +3,7 @@
 Each world is generated from a seed (same seed, same world, same pixels) and
 follows the Gymnasium conventions of :mod:`make3d.sim.world`.  Worlds are
 registered here by name with a string entry point, so importing
-``make3d.sim`` stays cheap and pybullet (``pip install "make3d[sim]"``) is
+``make3d.sim`` stays cheap and pybullet (``pip install pybullet``, the ``sim`` extra) is
 imported only when a world is made.
 
 >>> sorted(WORLDS)

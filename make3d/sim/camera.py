@@ -92,7 +92,8 @@ def import_pybullet():
                 import pybullet
         except ImportError as exc:
             raise DependencyNotInstalled(
-                'pybullet is not installed; run: pip install "make3d[sim]"') from exc
+                'pybullet is not installed; run: pip install pybullet (make3d\'s "sim" extra: '
+                '`pip install ".[sim]"` in a make3d checkout)') from exc
         _PYBULLET = pybullet
     return _PYBULLET
 
