@@ -63,3 +63,14 @@ def test_depth_from_planes_negative_label_is_nan():
     k = CameraIntrinsics.from_fov(8, 8, 60.0)
     labels = np.full((8, 8), -1, np.int32)
     assert np.isnan(depth_from_planes(labels, np.zeros((0, 3)), k)).all()
+
+
+def test_intrinsics_refuse_values_that_are_not_pixels():
+    with pytest.raises(InvalidInputError, match="principal point must be finite"):
+        CameraIntrinsics(80, 80, float("nan"), 35.5, 96, 72)
+    with pytest.raises(InvalidInputError, match="fx must be a number of pixels, got '80'"):
+        CameraIntrinsics("80", 80, 47.5, 35.5, 96, 72)
+    with pytest.raises(InvalidInputError, match="width must be a whole number"):
+        CameraIntrinsics(80, 80, 47.5, 35.5, 96.5, 72)
+    k = CameraIntrinsics(np.float32(80), 80, 47.5, 35.5, np.int64(96), 72.0)
+    assert type(k.fx) is float and type(k.width) is int and k.height == 72

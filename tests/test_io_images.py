@@ -629,6 +629,12 @@ def test_write_image_roundtrip(tmp_path):
         write_image(tmp_path / "o.bmp", a)
     with pytest.raises(InvalidInputError, match="JPEG"):
         write_image(tmp_path / "g.jpg", g16)
+    # 0..255 floats or NaN would be written white or black without a word
+    with pytest.raises(InvalidInputError, match=r"values in \[0, 200\].*divide 8-bit data"):
+        write_image(tmp_path / "f.png", a.astype(np.float32))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        write_image(tmp_path / "n.png", np.full((16, 16), np.nan, np.float32))
+    assert not (tmp_path / "f.png").exists() and not (tmp_path / "n.png").exists()
 
 
 def test_write_image_failure_leaves_no_file(tmp_path, monkeypatch):

@@ -210,6 +210,16 @@ def test_float_texture_outside_unit_range_is_refused(scene, tmp_path):
     write_mesh(tmp_path / "b.glb", mesh, np.rint(photo * 255).astype(np.uint8))
 
 
+def test_a_texture_of_another_aspect_ratio_is_refused(scene, tmp_path):
+    k, lab, alpha, photo, mesh = scene
+    for fmt in ("glb", "obj", "ply"):
+        with pytest.raises(InvalidInputError, match=r"texture is 40x96 but the mesh is of a "
+                                                    r"64x48 photo"):
+            write_mesh(tmp_path / f"s.{fmt}", mesh, photo[:, :40])
+    assert os.listdir(tmp_path) == []
+    write_mesh(tmp_path / "s.glb", mesh, photo[:, :127])     # a pixel off: the same photo
+
+
 def test_unwritable_path_leaves_nothing(scene, tmp_path):
     k, lab, alpha, photo, mesh = scene
     blocker = tmp_path / "file"

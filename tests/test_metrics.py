@@ -66,3 +66,11 @@ def test_median_scaling_removes_a_global_scale():
     assert abs(a["log10"] - b["log10"]) < 0.01  # already at scale: median scaling changes little
     with pytest.raises(InvalidInputError, match="scale"):
         compare_to_truth(noisy, truth, "z", k, scale="mean")
+
+
+def test_depth_errors_mask_must_be_a_bool_map_of_the_same_shape():
+    d = np.ones((4, 5))
+    for bad in (np.ones((4, 5), int), np.ones((5, 4), bool)):
+        with pytest.raises(InvalidInputError, match="mask must be a bool array"):
+            depth_errors(d, d, bad)
+    assert depth_errors(d, d, np.ones((4, 5), bool))["n"] == 20

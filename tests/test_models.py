@@ -60,6 +60,9 @@ def test_corrupt_model_is_one_clear_error(tmp_path, content):
 def test_missing_and_foreign_models(tmp_path):
     with pytest.raises(ModelError, match="does not exist"):
         load_model(tmp_path / "nope.npz")
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    with pytest.raises(ModelError, match=r"single NumPy array \(\.npy\), not a make3d model"):
+        load_model(tmp_path / "array.npy")
     with pytest.raises(ModelError, match="is a folder, not a model file"):
         load_model(tmp_path)
     np.savez(tmp_path / "other.npz", a=np.ones(3))

@@ -293,6 +293,21 @@ def test_bad_inputs_raise_invalid_input(model):
         estimate_depth(synthetic_photo(W, H), intr, model, terms=("connect", "gravity"))
 
 
+@pytest.mark.parametrize("dtype", [np.int64, np.int16, np.uint32, bool])
+def test_images_of_other_dtypes_are_refused_not_misread(model, dtype):
+    # an astype(int) copy of an 8-bit photo, divided by int64's maximum, was a black photo
+    # whose depth came out 10 times too far, silently
+    u8 = (synthetic_photo(W, H) * 255).astype(np.uint8)
+    with pytest.raises(InvalidInputError, match=f"dtype {np.dtype(dtype)}.*uint8 .*uint16"):
+        estimate_depth(u8.astype(dtype), CameraIntrinsics.from_fov(W, H), model)
+
+
+def test_8bit_values_in_a_uint16_image_are_warned_about(model):
+    u8 = (synthetic_photo(W, H) * 255).astype(np.uint8)
+    with pytest.warns(UserWarning, match="uint16 but no value exceeds 255"):
+        estimate_depth(u8.astype(np.uint16), CameraIntrinsics.from_fov(W, H), model)
+
+
 @pytest.mark.parametrize("scale, shift", [(255.0, 0.0), (1.0, -0.5)])
 def test_float_image_outside_unit_range_is_refused(model, scale, shift):
     """A 0..255 float (or mean-removed) photo used to give a wrong depth silently."""
@@ -389,3 +404,15 @@ def test_trained_model_beats_constant_depth_on_planar_scenes():
     assert model_err["n"] == z.size
     assert model_err["log10"] < 0.5 * const_err["log10"], (model_err, const_err)
     assert model_err["delta1"] > const_err["delta1"]
+
+
+def test_wrong_kinds_of_arguments_are_refused_before_any_work(model):
+    img = synthetic_photo(W, H)
+    intr = CameraIntrinsics.from_fov(W, H)
+    with pytest.raises(InvalidInputError, match="intrinsics must be a make3d.core.camera."
+                                                "CameraIntrinsics, got ndarray.*from_matrix"):
+        estimate_depth(img, intr.K, model)
+    with pytest.raises(InvalidInputError, match="solver must be one of"):
+        estimate_depth(img, intr, model, solver="bogus", method="point-gaussian")
+    with pytest.raises(InvalidInputError, match="callback must be callable"):
+        estimate_depth(img, intr, model, callback="progress")

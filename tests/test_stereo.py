@@ -637,3 +637,12 @@ def test_stereo_weight_is_saved_with_the_pointwise_model():
                                               v_laplacian=pm.v_laplacian,
                                               u_laplacian=pm.u_laplacian,
                                               floor_laplacian=pm.floor_laplacian)
+
+
+def test_a_pair_in_two_pixel_formats_is_refused():
+    rng = np.random.default_rng(0)
+    left = (rng.uniform(0, 1, (40, 60, 3)) * 255).astype(np.uint8)
+    with pytest.raises(InvalidInputError, match="left is uint8 but right is uint16"):
+        st.check_pair(left, left.astype(np.uint16) * 257)
+    with pytest.raises(InvalidInputError, match="dtype int64"):
+        st.check_pair(left.astype(np.int64), left.astype(np.int64))

@@ -44,18 +44,20 @@ UNIT_RANGE_TOL = 1e-3
 
 
 def check_image_values(image, name="image"):
-    """Check that a float image is finite and in [0, 1]; integer images pass as they are.
+    """Check an image's dtype and, for a float image, that it is finite and in [0, 1].
 
-    The one check of pixel values for every public function documented as
-    taking "float in [0, 1]" images: 0..255 floats (an 8-bit image converted
-    with ``astype(float)``) or a mean-removed image would otherwise run on
-    silently and give wrong results.  Values up to :data:`UNIT_RANGE_TOL`
-    outside the range are accepted, for rounding.
+    The one check of pixel values for every public function that takes
+    images: they are uint8 (0..255), uint16 (0..65535) or float in [0, 1].
+    0..255 floats (an 8-bit image converted with ``astype(float)``), a
+    mean-removed image, or an ``astype(int)`` copy of an 8-bit image (which
+    a division by its dtype's maximum would turn nearly black) would
+    otherwise run on silently and give wrong results.  Values up to
+    :data:`UNIT_RANGE_TOL` outside the range are accepted, for rounding.
 
     Parameters
     ----------
     image : array_like
-        Any shape; only floating-point dtypes are checked.
+        Any shape.
     name : str
         The argument's name, for the message.
 
@@ -67,8 +69,9 @@ def check_image_values(image, name="image"):
     Raises
     ------
     InvalidInputError
-        If a float image has NaN or infinite values, or values outside
-        ``[0, 1]`` (beyond the tolerance).
+        If the dtype is not uint8, uint16 or floating point (signed or wider
+        integers, booleans, objects), or a float image has NaN or infinite
+        values, or values outside ``[0, 1]`` (beyond the tolerance).
 
     Examples
     --------
@@ -82,7 +85,14 @@ def check_image_values(image, name="image"):
     make3d.errors.InvalidInputError: image is a float image with values in [200, 200], but float images must be in [0, 1]; divide 8-bit data by 255 (or pass it as uint8) and rescale other data to [0, 1]
     """
     arr = np.asarray(image)
-    if arr.dtype.kind != "f" or arr.size == 0:
+    if arr.dtype.kind == "u" and arr.dtype.itemsize in (1, 2):
+        return arr
+    if arr.dtype.kind != "f":
+        raise InvalidInputError(
+            f"{name} has dtype {arr.dtype}; images are uint8 (0..255), uint16 (0..65535) or "
+            f"float in [0, 1]: convert it first (e.g. image.astype(np.uint8) for 0..255 "
+            f"values)")
+    if arr.size == 0:
         return arr
     lo, hi = float(arr.min()), float(arr.max())
     if not (np.isfinite(lo) and np.isfinite(hi)):
@@ -93,6 +103,24 @@ def check_image_values(image, name="image"):
             f"{name} is a float image with values in [{lo:.4g}, {hi:.4g}], but float images "
             f"must be in [0, 1]; divide 8-bit data by 255 (or pass it as uint8) and rescale "
             f"other data to [0, 1]")
+    return arr
+
+
+def warn_if_8bit_in_16(image, name="image"):
+    """Warn when a uint16 image holds only values up to 255: likely 8-bit data.
+
+    uint16 images are scaled by 1/65535, so 8-bit values stored as uint16
+    would make a nearly black photo (a truly 16-bit photo that dark is
+    rare).  Returns ``np.asarray(image)``.
+    """
+    import warnings
+
+    arr = np.asarray(image)
+    if arr.dtype.kind == "u" and arr.dtype.itemsize == 2 and arr.size \
+            and int(arr.max()) <= 255:
+        warnings.warn(f"{name} is uint16 but no value exceeds 255: if it is 8-bit data, pass "
+                      f"it as uint8 (uint16 images are read as 0..65535)", UserWarning,
+                      stacklevel=3)
     return arr
 
 

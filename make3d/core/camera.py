@@ -9,10 +9,14 @@ distance along the ray.  The plane MRF works in range along unit rays
 
 from dataclasses import dataclass, replace
 import math
+import numbers
 
 import numpy as np
 
 from make3d.errors import InvalidInputError
+
+__all__ = ["DEFAULT_FOV_DEG", "CameraIntrinsics", "scale_intrinsics", "pixel_rays", "ray_grid",
+           "range_to_z", "z_to_range", "depth_from_planes"]
 
 #: Field of view (along the long side) assumed when a photo says nothing of its focal
 #: length.  60 degrees is a typical phone or compact-camera main lens
@@ -42,10 +46,25 @@ class CameraIntrinsics:
     height: int
 
     def __post_init__(self):
+        for key in ("fx", "fy", "cx", "cy"):       # numbers, stored as float
+            value = getattr(self, key)
+            if isinstance(value, (str, bytes, bool)) or not isinstance(value, numbers.Real):
+                raise InvalidInputError(f"{key} must be a number of pixels, got {value!r}")
+            object.__setattr__(self, key, float(value))
+        for key in ("width", "height"):            # whole numbers, stored as int
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+                    or not float(value).is_integer():
+                raise InvalidInputError(f"{key} must be a whole number of pixels, got "
+                                        f"{value!r}")
+            object.__setattr__(self, key, int(value))
         if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.fx)
                 and math.isfinite(self.fy)):
             raise InvalidInputError(
                 f"focal lengths must be positive and finite, got fx={self.fx}, fy={self.fy}")
+        if not (math.isfinite(self.cx) and math.isfinite(self.cy)):
+            raise InvalidInputError(
+                f"the principal point must be finite, got cx={self.cx}, cy={self.cy}")
         if self.width < 1 or self.height < 1:
             raise InvalidInputError(
                 f"image size must be positive, got {self.width}x{self.height}")

@@ -26,7 +26,7 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core._checks import check_image_values
+from make3d.core._checks import check_image_values, warn_if_8bit_in_16
 from make3d.core.camera import CameraIntrinsics, depth_from_planes, pixel_rays
 from make3d.core.imageops import working_copy
 from make3d.core.learning import interpolate_bands, sigmoid, standardise
@@ -34,6 +34,10 @@ from make3d.core.model import DEFAULT_SETTINGS, check_model
 from make3d.errors import InvalidInputError, ModelError
 
 log = logging.getLogger(__name__)
+
+__all__ = ["METHODS", "TERMS", "SceneData", "DepthResult", "check_intrinsics",
+           "analysis_threads", "analyse_image", "build_plane_mrf", "uses_pointwise_blend",
+           "check_method", "estimate_depth", "solve_scene", "upsample_labels", "planes_to_depth"]
 
 #: Depth methods, for the CLI's choice.
 METHODS = ("plane", "point-gaussian", "point-laplacian")
@@ -137,6 +141,16 @@ class DepthResult:
     timings: dict = field(default_factory=dict)
     pointwise_blend: float = 0.0
 
+def check_intrinsics(intrinsics, name="intrinsics"):
+    """Raise InvalidInputError unless ``intrinsics`` is a :class:`CameraIntrinsics`."""
+    if not isinstance(intrinsics, CameraIntrinsics):
+        raise InvalidInputError(
+            f"{name} must be a make3d.core.camera.CameraIntrinsics, got "
+            f"{type(intrinsics).__name__}; make one with CameraIntrinsics.from_matrix(K, "
+            f"width, height) or CameraIntrinsics.from_fov(width, height, fov_deg)")
+    return intrinsics
+
+
 def _check_image(image):
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:
@@ -145,7 +159,8 @@ def _check_image(image):
         raise InvalidInputError(
             f"image is {image.shape[1]}x{image.shape[0]} pixels; make3d needs at least 16 on a side")
     check_image_values(image, "image")
-    if image.dtype.kind in "ui":
+    if image.dtype.kind == "u":
+        warn_if_8bit_in_16(image)
         image = image.astype(np.float32) / np.iinfo(image.dtype).max
     return np.ascontiguousarray(image, dtype=np.float32)
 
@@ -210,6 +225,7 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
 
     s = dict(DEFAULT_SETTINGS)
     s.update(settings or {})
+    check_intrinsics(intrinsics)
     image = _check_image(image)
     timings = {}
 
@@ -488,12 +504,19 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     Raises
     ------
     InvalidInputError
-        If the image is not (H, W, 3) or smaller than 16 pixels on a side, or
-        is a float image with values outside [0, 1] (or NaN), if ``model`` is
-        not a :class:`~make3d.core.model.DepthModel`, or the method needs
-        parts the model lacks.
+        If the image is not (H, W, 3) or smaller than 16 pixels on a side, is
+        not uint8, uint16 or float, or is a float image with values outside
+        [0, 1] (or NaN); if ``intrinsics`` is not a
+        :class:`~make3d.core.camera.CameraIntrinsics` of the image's size, if
+        ``model`` is not a :class:`~make3d.core.model.DepthModel`, the method
+        or solver is unknown, or the method needs parts the model lacks.
     SolverError
         If the MAP solve fails (with the solver's status).
+
+    Warns
+    -----
+    UserWarning
+        For a uint16 image with no value above 255 (likely 8-bit data).
 
     Notes
     -----
@@ -503,7 +526,15 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     """
     if method not in METHODS:
         raise InvalidInputError(f"unknown method {method!r}; choose from {METHODS}")
+    from make3d.core.mrf_plane import SOLVERS
+
+    if solver not in SOLVERS:     # before the analysis, not after it
+        raise InvalidInputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if callback is not None and not callable(callback):
+        raise InvalidInputError(f"callback must be callable (callback(stage_name)), got "
+                                f"{type(callback).__name__}")
     check_model(model, "estimate_depth")
+    check_intrinsics(intrinsics)
     image = _check_image(image)
     H, W = image.shape[:2]
     if (intrinsics.width, intrinsics.height) != (W, H):

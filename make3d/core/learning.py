@@ -29,6 +29,10 @@ from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 
+__all__ = ["N_ROW_BANDS", "TrainingSet", "row_band_weights", "band_predict", "interpolate_bands",
+           "standardise", "l1_regression", "fit_l1_bands", "fit_logistic", "sigmoid",
+           "fit_planes_to_points", "boundary_labels"]
+
 #: Number of image row bands with their own regressor (seed: 11; "5 to 55 gave
 #: very similar results").
 N_ROW_BANDS = 11

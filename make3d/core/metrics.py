@@ -4,6 +4,9 @@ import numpy as np
 
 from make3d.errors import InvalidInputError
 
+__all__ = ["METRIC_NAMES", "depth_errors", "summarise", "resample_to", "PROTOCOLS",
+           "compare_to_truth"]
+
 #: Names of the metrics, in report order.
 METRIC_NAMES = ("rel", "log10", "rms", "delta1", "delta2", "delta3")
 
@@ -24,6 +27,11 @@ def depth_errors(pred, true, mask=None):
         ``n`` (valid pixels) and the *sums* ``rel``, ``log10``, ``sq`` and
         ``delta1..3`` counts, so errors can be pooled over images with
         :func:`summarise`.
+
+    Raises
+    ------
+    InvalidInputError
+        If the maps differ in shape, or ``mask`` is not a bool array of it.
     """
     pred = np.asarray(pred, dtype=np.float64)
     true = np.asarray(true, dtype=np.float64)
@@ -31,6 +39,10 @@ def depth_errors(pred, true, mask=None):
         raise InvalidInputError(f"prediction {pred.shape} and truth {true.shape} differ in shape")
     ok = np.isfinite(pred) & np.isfinite(true) & (pred > 0) & (true > 0)
     if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != pred.shape or mask.dtype != np.bool_:
+            raise InvalidInputError(f"mask must be a bool array of the depth maps' shape "
+                                    f"{pred.shape}, got {mask.dtype} {mask.shape}")
         ok &= mask
     p, t = pred[ok], true[ok]
     ratio = np.maximum(p / t, t / p)

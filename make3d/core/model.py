@@ -8,6 +8,9 @@ import numpy as np
 
 from make3d.errors import InvalidInputError
 
+__all__ = ["DEFAULT_SETTINGS", "MIN_WORK_SIDE", "check_settings", "parse_settings",
+           "format_setting", "DepthModel", "check_model"]
+
 #: Defaults of the inference pipeline; a model stores the values it was trained
 #: with in ``settings`` and inference uses those.
 DEFAULT_SETTINGS = {

@@ -73,7 +73,7 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core._checks import check_image_values, check_options
+from make3d.core._checks import check_image_values, check_options, warn_if_8bit_in_16
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
 from make3d.core.model import check_model
 from make3d.errors import InvalidInputError, import_kernels
@@ -404,14 +404,26 @@ def log_depth_sigma(disparity, calib, sigma_g=SIGMA_G):
 def to_gray(image, name="image"):
     """(H, W) float32 grey levels in [0, 255] of an RGB or grey image.
 
-    Integer images are scaled by their dtype's maximum, floats must be in
-    [0, 1].
+    uint8 and uint16 images are scaled by their dtype's maximum, floats must
+    be in [0, 1] (:func:`make3d.core._checks.check_image_values`); an RGBA
+    image's alpha is ignored.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4)
+    name : str, optional
+        How messages call the image.
+
+    Returns
+    -------
+    ndarray of shape (H, W), float32
 
     Raises
     ------
     InvalidInputError
         If the array is not (H, W) or (H, W, 3), is smaller than 16 px a side,
-        or is a float image with values outside [0, 1] (or NaN).
+        is not uint8, uint16 or float, or is a float image with values
+        outside [0, 1] (or NaN).
     """
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] == 1:
@@ -421,14 +433,11 @@ def to_gray(image, name="image"):
     if min(a.shape[:2]) < 16:
         raise InvalidInputError(f"{name} is {a.shape[1]}x{a.shape[0]} px; stereo needs at "
                                 f"least 16 on a side")
-    if a.dtype.kind in "ui":
+    check_image_values(a, name)
+    if a.dtype.kind == "u":
         a = a.astype(np.float32) * np.float32(255.0 / np.iinfo(a.dtype).max)
-    elif a.dtype.kind == "f":
-        a = check_image_values(a, name).astype(np.float32) * np.float32(255.0)
-    elif a.dtype == bool:
-        a = a.astype(np.float32) * np.float32(255.0)
     else:
-        raise InvalidInputError(f"{name} must be numeric, got dtype {a.dtype}")
+        a = a.astype(np.float32) * np.float32(255.0)
     if a.ndim == 3:
         a = a[:, :, :3] @ np.array([0.299, 0.587, 0.114], np.float32)
     return np.ascontiguousarray(a, dtype=np.float32)
@@ -454,6 +463,11 @@ def check_pair(left, right):
             f"left is {L.shape[1] if L.ndim > 1 else '?'}x{L.shape[0]} but right is "
             f"{R.shape[1] if R.ndim > 1 else '?'}x{R.shape[0]} px; a rectified pair has one "
             f"size: give the two views of one rectified pair")
+    if L.dtype != R.dtype:     # e.g. uint8 and uint16: scaled differently, nothing matches
+        raise InvalidInputError(f"left is {L.dtype} but right is {R.dtype}; give both views "
+                                f"in one pixel format")
+    warn_if_8bit_in_16(L, "left")
+    warn_if_8bit_in_16(R, "right")
     return to_gray(L, "left"), to_gray(R, "right")
 
 
@@ -1944,6 +1958,13 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     """
     if backend not in BACKENDS:
         raise InvalidInputError(f"unknown stereo backend {backend!r}; choose from {BACKENDS}")
+    if callback is not None and not callable(callback):
+        raise InvalidInputError(f"callback must be callable (callback(stage_name)), got "
+                                f"{type(callback).__name__}")
+    if not isinstance(calib, StereoCalib):
+        raise InvalidInputError(
+            f"calib must be a make3d.core.stereo.StereoCalib, got {type(calib).__name__}; make "
+            f"one with StereoCalib.from_middlebury, .from_kitti or .from_focal_baseline")
     if fusion not in FUSIONS:
         raise InvalidInputError(f"unknown fusion {fusion!r}; choose from {FUSIONS}")
     if fusion != "none" and model is None:
@@ -2141,7 +2162,7 @@ def _as_rgb(image):
     a = np.asarray(image)
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
-    a = a[:, :, :3]
-    if a.dtype.kind in "ui":
+    a = check_image_values(a[:, :, :3])
+    if a.dtype.kind == "u":
         return a.astype(np.float32) / np.float32(np.iinfo(a.dtype).max)
     return np.ascontiguousarray(a, dtype=np.float32)

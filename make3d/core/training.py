@@ -21,6 +21,13 @@ from make3d.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 
+__all__ = ["RELIABLE_FACTOR", "SceneRows", "truth_range", "sample_truth", "collect_scene_data",
+           "SHARED_PENALTY_GRID", "BAND_PENALTY_GRID", "parse_penalty", "PenaltySelection",
+           "scene_folds", "held_out_predictions", "select_penalties", "train_depth_model",
+           "pointwise_training_data", "POINTWISE_RIDGE_GRID", "RidgeSelection",
+           "select_pointwise_ridge", "POINTWISE_SMOOTHNESS_GRID", "PointwiseRegularisation",
+           "select_pointwise_regularisation"]
+
 #: A prediction within this factor of the truth counts as reliable (for nu).
 RELIABLE_FACTOR = 1.25
 

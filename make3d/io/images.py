@@ -28,6 +28,7 @@ import numpy as np
 from PIL import Image, ImageFile, ImageOps, UnidentifiedImageError
 from PIL.ExifTags import IFD
 
+from make3d.core._checks import check_image_values
 from make3d.core.camera import DEFAULT_FOV_DEG, CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
@@ -686,15 +687,16 @@ def write_image(path, image, *, quality=95):
     path : str or os.PathLike
         ``.png``, ``.jpg`` or ``.jpeg`` (any case).
     image : ndarray of shape (H, W) or (H, W, 3)
-        float in [0, 1] (clipped, rounded to 8 bits), uint8, or uint16
-        (PNG only, written at 16 bits).  RGB order.
+        float in [0, 1] (rounded to 8 bits), bool (0 or 255), uint8, or
+        uint16 (PNG only, written at 16 bits).  RGB order.
     quality : int, optional
         JPEG quality, 1..100.
 
     Raises
     ------
     InvalidInputError
-        If the extension, shape or dtype is not one of the above.
+        If the extension, shape or dtype is not one of the above, or a float
+        image has NaN or values outside [0, 1].
     FormatError
         If the file cannot be written.
 
@@ -731,8 +733,11 @@ def _image_for_writing(image, allow16):
             raise InvalidInputError("JPEG holds 8 bits; write 16-bit images as .png, or "
                                     "pass floats in [0, 1]")
         return arr
-    if np.issubdtype(arr.dtype, np.floating) or arr.dtype == np.bool_:
-        a = np.nan_to_num(arr.astype(np.float32), nan=0.0)
+    if arr.dtype == np.bool_:
+        return arr.astype(np.uint8) * np.uint8(255)
+    if np.issubdtype(arr.dtype, np.floating):
+        # NaN, or 0..255 floats, would be written as black or white without a word
+        a = check_image_values(arr, "image").astype(np.float32)
         return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     raise InvalidInputError(f"image must be float in [0, 1], uint8 or uint16, got "
                             f"{arr.dtype=}")

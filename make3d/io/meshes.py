@@ -422,8 +422,9 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     ------
     InvalidInputError
         For an unknown extension, an empty mesh, a texture that is not
-        (H, W, 3) uint8 or float in [0, 1], or a ``camera`` of another
-        field of view.
+        (H, W, 3) uint8 or float in [0, 1] or not of the mesh's photo's aspect
+        ratio (its UVs would stretch it), or a ``camera`` of another field of
+        view.
     FormatError
         If a file cannot be written (nothing is left behind).
     DependencyNotInstalled
@@ -447,6 +448,7 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     fmt = mesh_format(path)
     _check_mesh(mesh)
     camera = _camera(camera, mesh.intrinsics)
+    _check_texture_aspect(texture, mesh.intrinsics)
     name = re.sub(r"\s+", "_", Path(path).stem) or "model"
     if fmt == "ply":
         trimesh = _trimesh()
@@ -551,6 +553,18 @@ def _photo_in(folder, stem):
             if cand.is_file():
                 return cand
     return None
+
+
+def _check_texture_aspect(texture, intr):
+    """The UVs span the photo: a texture of another aspect ratio would be stretched."""
+    t = np.asarray(texture)
+    if t.ndim < 2 or min(t.shape[:2]) < 1:
+        return              # the texture checks that follow say what is wrong
+    H, W = t.shape[:2]
+    if abs(W / H - intr.width / intr.height) > 0.02 * (intr.width / intr.height) + 1.0 / H:
+        raise InvalidInputError(f"the texture is {W}x{H} but the mesh is of a "
+                                f"{intr.width}x{intr.height} photo (another aspect ratio: it "
+                                f"would be stretched); texture it with that photo")
 
 
 def _check_aspect(image, image_shape, source):

@@ -20,6 +20,8 @@ from make3d.errors import InvalidInputError, ModelError
 from make3d.io._npy import load_error_reason
 from make3d.io.atomic import atomic_write
 
+__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "default_model_path", "save_model", "load_model"]
+
 MODEL_FORMAT = "make3d-depth-model"
 MODEL_VERSION = 1
 _ARRAYS = ("feat_mean", "feat_scale", "theta", "phi", "psi")
@@ -112,8 +114,15 @@ def load_model(path=None):
     if not path.is_file():
         raise ModelError(f"model {path} does not exist; {fix}")
     try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        with open(path, "rb") as fh:
+            z = np.load(fh, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):     # a .npy array
+                raise ModelError(f"model {path} is a single NumPy array (.npy), not a make3d "
+                                 f"model .npz; {fix}")
+            with z:
+                data = {k: z[k] for k in z.files}
+    except ModelError:
+        raise
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
         raise ModelError(f"model {path} is not a valid make3d model "
                          f"({load_error_reason(path, exc)}); {fix}") from None

@@ -255,7 +255,7 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
     Raises
     ------
     InvalidInputError
-        On a bad count, seed or jobs, or a resume with other settings.
+        On a bad count, seed, jobs or callback, or a resume with other settings.
     FormatError
         If the folder cannot be made or written, or holds samples and neither
         ``resume`` nor ``overwrite`` is given.
@@ -269,6 +269,9 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
         raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
     if not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise InvalidInputError(f"jobs must be a positive integer, got {jobs!r}")
+    if callback is not None and not callable(callback):
+        raise InvalidInputError(f"callback must be callable (callback(done, total, result)), "
+                                f"got {type(callback).__name__}")
     from make3d.sim.camera import import_pybullet
 
     import_pybullet()            # before the folder and its index exist: nothing left behind
