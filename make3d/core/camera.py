@@ -90,6 +90,12 @@ class CameraIntrinsics:
         -------
         CameraIntrinsics
 
+        Raises
+        ------
+        InvalidInputError
+            If ``fov_deg`` is not in (0, 180), ``side`` is not ``"width"`` or
+            ``"long"``, or the size is not positive.
+
         Examples
         --------
         >>> from make3d.core.camera import CameraIntrinsics
@@ -109,13 +115,52 @@ class CameraIntrinsics:
 
     @classmethod
     def from_focal(cls, width, height, focal_px):
-        """Intrinsics with square pixels of focal ``focal_px`` and a centred principal point."""
+        """Intrinsics with square pixels of focal ``focal_px`` and a centred principal point.
+
+        Parameters
+        ----------
+        width, height : int
+            Image size in pixels; the principal point is ``((width - 1) / 2,
+            (height - 1) / 2)``.
+        focal_px : float
+            Focal length in pixels (``fx = fy``).
+
+        Returns
+        -------
+        CameraIntrinsics
+
+        Raises
+        ------
+        InvalidInputError
+            If the focal length is not positive and finite, or the size is
+            not positive.
+        """
         return cls(float(focal_px), float(focal_px), (width - 1) / 2.0, (height - 1) / 2.0,
                    int(width), int(height))
 
     @classmethod
     def from_matrix(cls, K, width, height):
-        """Intrinsics from a (3, 3) matrix ``K`` (skew must be zero)."""
+        """Intrinsics from a (3, 3) matrix ``K`` (skew must be zero).
+
+        Parameters
+        ----------
+        K : array_like of shape (3, 3)
+            Camera matrix in pixels, OpenCV convention (centre of pixel
+            (0, 0) at (0, 0)); ``K[2]`` is not checked.
+        width, height : int
+            Image size in pixels.
+
+        Returns
+        -------
+        CameraIntrinsics
+
+        Raises
+        ------
+        InvalidInputError
+            If ``K`` is not (3, 3), has a skew, or gives non-positive or
+            non-finite focal lengths, a non-finite principal point or a
+            non-positive size.
+        """
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3):
             raise InvalidInputError(f"K must be (3, 3), got {K.shape=}")
@@ -134,7 +179,14 @@ class CameraIntrinsics:
         return math.degrees(2 * math.atan(0.5 * self.width / self.fx))
 
     def to_dict(self):
-        """JSON-friendly dict of the six fields."""
+        """JSON-friendly dict of the six fields.
+
+        Returns
+        -------
+        dict
+            ``fx``, ``fy``, ``cx``, ``cy`` (float, pixels) and ``width``,
+            ``height`` (int): the constructor's keywords.
+        """
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
                 "width": self.width, "height": self.height}
 
@@ -186,9 +238,16 @@ def pixel_rays(intr, rows, cols):
 def ray_grid(intr):
     """Unit rays of every pixel.
 
+    Parameters
+    ----------
+    intr : CameraIntrinsics
+        Gives the image size (H, W) = ``(intr.height, intr.width)``.
+
     Returns
     -------
     rays : ndarray of shape (H, W, 3), float64
+        Unit vectors in the camera frame; ``rays[r, c]`` is pixel
+        ``(row r, col c)``'s.
     """
     r, c = np.mgrid[0:intr.height, 0:intr.width]
     return pixel_rays(intr, r.ravel(), c.ravel()).reshape(intr.height, intr.width, 3)
@@ -225,7 +284,20 @@ def range_to_z(range_m, intr):
 
 
 def z_to_range(depth, intr):
-    """Convert z-depth to range along the ray (inverse of :func:`range_to_z`)."""
+    """Convert z-depth to range along the ray (inverse of :func:`range_to_z`).
+
+    Parameters
+    ----------
+    depth : ndarray of shape (H, W)
+        z-depth, metres; NaN stays NaN.  ``(H, W)`` may differ from the
+        intrinsics' size: the map is taken to cover the same field of view.
+    intr : CameraIntrinsics
+
+    Returns
+    -------
+    range_m : ndarray of shape (H, W), float32
+        Distance from the camera centre along each pixel's ray, metres.
+    """
     depth = np.asarray(depth)
     return (depth / _zfactor(intr, depth.shape)).astype(np.float32)
 
@@ -255,6 +327,12 @@ def depth_from_planes(labels, alpha, intr, *, max_depth=None):
     -------
     depth : ndarray of shape (H, W), float32
         z-depth in metres, NaN where unknown.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``labels`` is not of the intrinsics' size, or has a label with no
+        row in ``alpha``.
     """
     labels = np.asarray(labels)
     alpha = np.asarray(alpha, dtype=np.float64)

@@ -133,10 +133,28 @@ def working_copy(image, intrinsics, max_long, max_short):
     pixels on its short side instead, and its long side exceeds ``max_long``
     (up to 1200:1 the copy has no more pixels than ``max_long x max_short``).
 
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3), float
+        RGB in [0, 1], of the intrinsics' size.
+    intrinsics : CameraIntrinsics
+        Of ``image``.
+    max_long, max_short : int
+        Limits for the long and the short side, pixels (see :func:`fit_size`).
+
     Returns
     -------
     image : ndarray of shape (h, w, 3), float32
+        The photo itself (as C-contiguous float32, not copied if it already
+        is) when it fits, else a resized copy.
     intrinsics : CameraIntrinsics
+        Of the returned image (:func:`make3d.core.camera.scale_intrinsics`).
+
+    Raises
+    ------
+    InvalidInputError
+        If a limit is not positive, or (when resizing) the image is not of
+        the intrinsics' size.
 
     Examples
     --------

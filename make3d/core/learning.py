@@ -56,6 +56,9 @@ class TrainingSet:
         Boundary features of superpixel edges.
     y : ndarray of shape (M,), float
         1 where the edge is neither an occlusion nor a fold (from true depth).
+    names : list of str, optional
+        Names of the training images, ``names[i]`` for ``image_id == i``;
+        empty (the default) when not recorded.
     """
 
     X: np.ndarray
@@ -136,6 +139,15 @@ def interpolate_bands(scores, index, row_frac):
 def standardise(X, mean=None, scale=None):
     """Z-score features and prepend a column of ones.
 
+    Parameters
+    ----------
+    X : array_like of shape (N, D)
+        Features.
+    mean, scale : ndarray of shape (D,), optional
+        Statistics to apply (e.g. a model's).  When ``mean`` is None both are
+        computed from ``X`` (a feature's scale is its standard deviation, 1
+        where that is below 1e-8) and ``scale`` is ignored.
+
     Returns
     -------
     Z : ndarray of shape (N, D+1), float64
@@ -168,10 +180,15 @@ def l1_regression(A, b, w, *, tol=1e-5, max_iter=30):
     b : ndarray of shape (m,)
     w : ndarray of shape (m,)
         Non-negative weights.
+    tol : float, optional
+        Stop once an iteration lowers the weighted L1 objective by less than
+        this fraction of it (and the smoothing is below 1e-4).
+    max_iter : int, optional
+        Most reweighting iterations.
 
     Returns
     -------
-    x : ndarray of shape (n,)
+    x : ndarray of shape (n,), float64
     """
     from scipy.linalg import cho_factor, cho_solve, LinAlgError
     from make3d.core._blas import one_blas_thread
@@ -240,6 +257,9 @@ def fit_l1_bands(Z, target, row_frac, *, n_bands=N_ROW_BANDS, shared_penalty=1e-
         Subsample (without replacement, ``rng``) to at most this many points
         for the shared fit and for each band's fit, to bound time on big
         training sets.
+    rng : {numpy.random.Generator, int, None}, optional
+        Source of the subsampling (``np.random.default_rng(rng)``); None:
+        fresh entropy, so the fit repeats only when no subsampling happens.
 
     Returns
     -------
@@ -287,12 +307,26 @@ def fit_logistic(Z, y, *, l2=1e-2, sample_weight=None, coef0=None, max_points=40
         Targets in [0, 1] (soft labels allowed).
     l2 : float
         Penalty on the non-bias weights, per point.
+    sample_weight : ndarray of shape (N,), optional
+        Non-negative per-point weights (normalised to sum 1, so only their
+        ratios matter); default all equal.
+    coef0 : ndarray of shape (D+1,), optional
+        Starting coefficients (e.g. a previous fit); default zeros with the
+        bias at the log-odds of ``y``'s mean.
     max_points : int
         Fit on a random subsample (``rng``) of at most this many points.
+    rng : {numpy.random.Generator, int, None}, optional
+        Source of the subsample (``np.random.default_rng(rng)``); the default
+        0 makes the fit repeatable.
 
     Returns
     -------
-    coef : ndarray of shape (D+1,)
+    coef : ndarray of shape (D+1,), float64
+
+    Raises
+    ------
+    InvalidInputError
+        If ``Z`` and ``y`` have different numbers of rows.
     """
     Z = np.asarray(Z, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -325,7 +359,18 @@ def fit_logistic(Z, y, *, l2=1e-2, sample_weight=None, coef0=None, max_points=40
 
 
 def sigmoid(s):
-    """Numerically stable logistic function."""
+    """Numerically stable logistic function.
+
+    Parameters
+    ----------
+    s : array_like
+        Scores, any shape.
+
+    Returns
+    -------
+    ndarray, float64
+        ``1 / (1 + exp(-s))``, of the shape of ``s``.
+    """
     return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(s, dtype=np.float64)))
 
 

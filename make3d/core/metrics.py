@@ -83,6 +83,19 @@ def resample_to(pred, shape):
 
     Both maps are taken to cover the same field of view; the value at each
     truth cell centre is taken by bilinear interpolation.
+
+    Parameters
+    ----------
+    pred : ndarray of shape (H, W)
+        Dense prediction (e.g. z-depth, metres).
+    shape : tuple of int
+        ``(h, w)`` of the truth grid.
+
+    Returns
+    -------
+    ndarray of shape (h, w), float32
+        ``pred`` as float32 (not copied) when it already has that shape;
+        edges replicate outward.
     """
     import cv2
 
@@ -130,6 +143,11 @@ def compare_to_truth(pred_z, truth, truth_kind, intrinsics, *, max_truth=None, s
     -------
     dict
         As :func:`depth_errors`.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``scale`` or ``truth_kind`` is unknown.
     """
     if scale not in ("none", "median"):
         raise InvalidInputError(f"scale must be 'none' or 'median', got {scale!r}")

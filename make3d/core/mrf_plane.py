@@ -180,6 +180,22 @@ class PlaneMRF:
     def empty(cls, n_planes):
         """An MRF over ``n_planes`` superpixels with no terms yet.
 
+        Parameters
+        ----------
+        n_planes : int
+            Number K of superpixels (planes), >= 1.
+
+        Returns
+        -------
+        PlaneMRF
+            With ``n_data == n_pairs == 0``; add terms with
+            :func:`add_data_terms` and :func:`add_pairs`.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``n_planes`` is not a positive int.
+
         Examples
         --------
         >>> from make3d.core.mrf_plane import PlaneMRF
@@ -505,6 +521,11 @@ def synthetic_plane_problem(K, points_per_plane, rng=None, *, noise=0.15, outlie
     -------
     mrf : PlaneMRF
     true_alpha : ndarray of shape (K, 3), float64
+
+    Raises
+    ------
+    InvalidInputError
+        If ``K`` or ``points_per_plane`` is below 1.
 
     Examples
     --------

@@ -237,6 +237,13 @@ def consensus_depth(depths, *, agree=0.01, min_count=2):
     count : ndarray of shape (h, w), int
         Number of agreeing maps.
 
+    Raises
+    ------
+    InvalidInputError
+        If ``depths`` is empty, the maps are not 2-D, ``agree`` is negative or
+        ``min_count`` is not a whole number >= 1.  (Maps of different sizes
+        make ``numpy.stack`` raise ``ValueError``.)
+
     Examples
     --------
     >>> import numpy as np

@@ -211,7 +211,30 @@ class StereoCalib:
 
     @classmethod
     def from_focal_baseline(cls, focal_px, baseline_m, width, height, *, doffs=0.0):
-        """Square pixels, principal point at the image centre."""
+        """Square pixels, principal point at the image centre.
+
+        Parameters
+        ----------
+        focal_px : float
+            Focal length in pixels (``fx = fy``).
+        baseline_m : float
+            Distance between the camera centres, metres (> 0).
+        width, height : int
+            Image size, pixels; the principal point is ``((width - 1) / 2,
+            (height - 1) / 2)``.
+        doffs : float, optional
+            Disparity offset ``cx_right - cx_left``, pixels.
+
+        Returns
+        -------
+        StereoCalib
+
+        Raises
+        ------
+        InvalidInputError
+            If the focal length or the baseline is not positive and finite,
+            or the size is not positive.
+        """
         return cls(float(focal_px), float(focal_px), (width - 1) / 2.0, (height - 1) / 2.0,
                    float(baseline_m), int(width), int(height), float(doffs))
 
@@ -229,7 +252,15 @@ class StereoCalib:
             (millimetres), optionally ``width``, ``height``, ``ndisp``.
         width, height : int, optional
             The images' size; if the calibration names another size it is
-            an error (calibrations are per resolution).
+            an error (calibrations are per resolution).  None: the
+            calibration's ``width``/``height``, else ``2 * c + 1`` of cam0's
+            principal point.
+
+        Returns
+        -------
+        StereoCalib
+            Of cam0 (the left view); ``ndisp`` from the file when positive,
+            else None.
 
         Raises
         ------
@@ -285,6 +316,22 @@ class StereoCalib:
         ``B = (P2[0, 3] - P3[0, 3]) / f``.  A rectified size given for the
         cameras (``S_rect_02`` ...) must be the pair's.
 
+        Parameters
+        ----------
+        calib : dict
+            Calibration entries by name (``"P2"`` ...), each a sequence of
+            numbers; a projection has 12 (a (3, 4) matrix, row-major).
+        width, height : int
+            The pair's image size, pixels.
+        grey : bool, optional
+            Prefer the grey cameras' projections (a grey pair).
+
+        Returns
+        -------
+        StereoCalib
+            Of the left camera of the chosen pair, with ``doffs`` the
+            difference of the two principal points' ``cx``.
+
         Raises
         ------
         InvalidInputError
@@ -336,14 +383,45 @@ class StereoCalib:
                                 float(self.cy), int(self.width), int(self.height))
 
     def depth(self, disparity):
-        """z-depth (metres, float32) of a disparity map; ``g + doffs <= 0`` or NaN -> NaN."""
+        """z-depth (metres, float32) of a disparity map; ``g + doffs <= 0`` or NaN -> NaN.
+
+        Parameters
+        ----------
+        disparity : array_like
+            Disparity, pixels, any shape.
+
+        Returns
+        -------
+        ndarray, float32
+            Of the shape of ``disparity``; see :func:`disparity_to_depth`.
+        """
         return disparity_to_depth(disparity, self)
 
     def disparity(self, depth):
-        """Disparity (pixels, float32) of a z-depth map; NaN stays NaN."""
+        """Disparity (pixels, float32) of a z-depth map; NaN stays NaN.
+
+        Parameters
+        ----------
+        depth : array_like
+            z-depth, metres, any shape.
+
+        Returns
+        -------
+        ndarray, float32
+            Of the shape of ``depth``; see :func:`depth_to_disparity`.
+        """
         return depth_to_disparity(depth, self)
 
     def to_dict(self):
+        """The calibration as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``fx``, ``fy``, ``cx``, ``cy``, ``baseline_m``, ``doffs`` (float),
+            ``width``, ``height`` (int) and ``ndisp`` (int or None): the
+            constructor's keywords, so ``StereoCalib(**c.to_dict())`` is ``c``.
+        """
         return {"fx": float(self.fx), "fy": float(self.fy), "cx": float(self.cx),
                 "cy": float(self.cy), "baseline_m": float(self.baseline_m),
                 "width": int(self.width), "height": int(self.height),
@@ -352,6 +430,18 @@ class StereoCalib:
 
 def disparity_to_depth(disparity, calib):
     """``z = fx * B / (g + doffs)`` in metres, float32; invalid (NaN, ``g + doffs <= 0``) -> NaN.
+
+    Parameters
+    ----------
+    disparity : array_like
+        Disparity ``g``, pixels, any shape; NaN = unknown.
+    calib : StereoCalib
+        Gives ``fx``, ``baseline_m`` and ``doffs``.
+
+    Returns
+    -------
+    ndarray, float32
+        z-depth, metres, of the shape of ``disparity``.
 
     Examples
     --------
@@ -368,7 +458,21 @@ def disparity_to_depth(disparity, calib):
 
 
 def depth_to_disparity(depth, calib):
-    """Inverse of :func:`disparity_to_depth`: ``g = fx * B / z - doffs`` (float32)."""
+    """Inverse of :func:`disparity_to_depth`: ``g = fx * B / z - doffs`` (float32).
+
+    Parameters
+    ----------
+    depth : array_like
+        z-depth, metres, any shape; NaN or ``z <= 0`` = unknown.
+    calib : StereoCalib
+        Gives ``fx``, ``baseline_m`` and ``doffs``.
+
+    Returns
+    -------
+    ndarray, float32
+        Disparity, pixels, of the shape of ``depth``; NaN where the depth is
+        unknown.
+    """
     z = np.asarray(depth, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         g = np.where(z > 0, calib.fx * calib.baseline_m / np.where(z > 0, z, 1.0), np.nan)
@@ -379,6 +483,15 @@ def log_depth_sigma(disparity, calib, sigma_g=SIGMA_G):
     """Standard deviation of ``log z`` from a disparity error ``sigma_g`` (seed §3.2.2).
 
     ``sigma = sigma_g / (g + doffs)``: it grows linearly with depth.
+
+    Parameters
+    ----------
+    disparity : array_like
+        Disparity ``g``, pixels, any shape; NaN = unknown.
+    calib : StereoCalib
+        Gives ``doffs``.
+    sigma_g : float, optional
+        Standard deviation of the disparity, pixels (default :data:`SIGMA_G`).
 
     Returns
     -------
@@ -446,6 +559,13 @@ def to_gray(image, name="image"):
 def check_pair(left, right):
     """Grey copies of a stereo pair of one size.
 
+    Warns (``warnings.warn``) when a uint16 image holds only 8-bit values.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4)
+        The two views, of one size and one dtype (see :func:`to_gray`).
+
     Returns
     -------
     left_gray, right_gray : ndarray of shape (H, W), float32 in [0, 255]
@@ -453,8 +573,8 @@ def check_pair(left, right):
     Raises
     ------
     InvalidInputError
-        If the images differ in size or are not images (float images must be
-        in [0, 1]).
+        If the images differ in size or dtype, or are not images (see
+        :func:`to_gray`; float images must be in [0, 1]).
     """
     L = np.asarray(left)
     R = np.asarray(right)
@@ -484,12 +604,24 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
     misalignment).  A match whose tracking fails or moves over 2 px keeps
     ORB's position.
 
+    Parameters
+    ----------
+    left_gray, right_gray : ndarray of shape (H, W), float
+        Grey levels in [0, 255] (:func:`check_pair`'s output).
+    n_features : int, optional
+        Most ORB features found in each view.
+    max_side : int, optional
+        Longest side, pixels, of the copies features are found on.
+
     Returns
     -------
     dx : ndarray of shape (n,), float64
         ``x_left - x_right`` of each match: its disparity.
     dy : ndarray of shape (n,), float64
         ``y_right - y_left``: 0 on a rectified pair.
+
+    Both are empty when fewer than two features are found in a view or
+    nothing matches.
     """
     orb = cv2.ORB_create(nfeatures=n_features)
     to8 = full = [np.clip(g, 0, 255).astype(np.uint8) for g in (left_gray, right_gray)]
@@ -963,6 +1095,23 @@ def opencv_sgbm(min_disparity, num_disparities, block=5, uniqueness=10,
 
     ``P1 = 8 * block**2``, ``P2 = 32 * block**2``, ``disp12MaxDiff = 1``,
     ``speckleWindowSize = 100``, ``speckleRange = 2``.
+
+    Parameters
+    ----------
+    min_disparity, num_disparities : int
+        Search range, pixels; ``num_disparities`` a positive multiple of 16
+        (OpenCV checks it when matching).
+    block : int, optional
+        Odd block size, pixels.
+    uniqueness : int, optional
+        OpenCV's uniqueness ratio (percent).
+    mode : int, optional
+        An OpenCV ``cv2.STEREO_SGBM_MODE_*`` constant.
+
+    Returns
+    -------
+    cv2.StereoSGBM
+        Its ``compute`` gives disparities times 16 (int16).
     """
     return cv2.StereoSGBM_create(minDisparity=min_disparity, numDisparities=num_disparities,
                                  blockSize=block, P1=8 * block * block, P2=32 * block * block,
@@ -978,6 +1127,22 @@ _MATCH_ARGS = ("left", "right", "min_disparity", "num_disparities")
 
 def match(left, right, backend="sgbm", min_disparity=0, num_disparities=64, **options):
     """Disparity of the left image with ``backend`` (:data:`BACKENDS`).
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W) or (H, W, 3)
+        A rectified pair (see :func:`to_gray`).
+    backend : {"sgbm", "sad"}, optional
+        :func:`match_sgbm` or :func:`match_sad`.
+    min_disparity, num_disparities : int, optional
+        Search range, pixels (a multiple of 16 for ``"sgbm"``).
+    **options
+        Keyword options of the backend's function.
+
+    Returns
+    -------
+    StereoMatch
+        The backend's result.
 
     Raises
     ------
@@ -1114,11 +1279,23 @@ def occlusion_holes(disparity, jump=3.0):
     width of the occluded band is the disparity jump).  They belong to the
     background, i.e. the left neighbour.
 
+    Parameters
+    ----------
+    disparity : ndarray of shape (H, W)
+        Disparity, pixels; NaN = unmatched.
+    jump : float, optional
+        Smallest disparity step, pixels, that counts as an occluding edge.
+
     Returns
     -------
     mask : ndarray of shape (H, W), bool
     background : ndarray of shape (H, W), float32
         The left neighbour's disparity (NaN outside ``mask``).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``disparity`` is not 2-D.
 
     Examples
     --------
@@ -1327,6 +1504,11 @@ def planes_for_depth(res):
     -------
     alpha : ndarray of shape (K, 3), float64
         For ``res.labels`` on ``res.work_intrinsics``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``res`` has no planes (``labels`` or ``alpha`` is None).
     """
     from make3d.core.mesh import planes_from_depth
 
@@ -1667,7 +1849,27 @@ STEREO_WEIGHT_MAX_PAIRS = 40
 
 
 def spread_subset(n, k):
-    """Indices of at most ``k`` of ``n`` items, evenly spaced, in order (all if ``n <= k``)."""
+    """Indices of at most ``k`` of ``n`` items, evenly spaced, in order (all if ``n <= k``).
+
+    Parameters
+    ----------
+    n : int
+        Number of items.
+    k : int
+        Most indices to pick.
+
+    Returns
+    -------
+    list of int
+        Sorted and distinct; when ``n > k >= 2`` they include ``0`` and
+        ``n - 1`` (rounding may merge some, giving fewer than ``k``).
+
+    Examples
+    --------
+    >>> from make3d.core.stereo import spread_subset
+    >>> spread_subset(10, 3)
+    [0, 4, 9]
+    """
     if n <= k:
         return list(range(n))
     return sorted({int(i) for i in np.linspace(0, n - 1, k).round()})

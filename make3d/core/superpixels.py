@@ -530,6 +530,11 @@ def relabel(labels):
     labels : ndarray of the same shape, int32
         Label values replaced by their rank among the distinct values, so
         the order of the original values is kept.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``labels`` does not have an integer dtype.
     """
     arr = np.asarray(labels)
     if arr.dtype.kind not in "iu":

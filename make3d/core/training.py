@@ -53,6 +53,26 @@ def truth_range(sample, max_range=None):
     Where ``sample.meta["sky"]`` (a boolean mask, given by synthetic worlds)
     is set and ``max_range`` is given, the range is ``max_range``: the sky is
     farther than anything, as Make3D's laser reports its 80 m cap there.
+
+    Parameters
+    ----------
+    sample : object
+        With ``name``, ``depth`` ((h, w) metres, or None), ``depth_kind``
+        (``"z"`` or ``"range"``), ``intrinsics`` and ``meta`` -- a
+        :class:`make3d.io.datasets.DepthSample`.
+    max_range : float, optional
+        Largest range kept, metres; None keeps every positive value.
+
+    Returns
+    -------
+    ndarray of shape (h, w), float32
+        Range along each pixel's ray, metres; NaN unknown.
+
+    Raises
+    ------
+    InvalidInputError
+        If the sample has no depth, an unknown ``depth_kind``, or (with
+        ``max_range``) a sky mask of another shape than its depth.
     """
     if sample.depth is None:
         raise InvalidInputError(f"{sample.name} has no true depth")
@@ -78,6 +98,21 @@ def sample_truth(truth, rows, cols, work_shape):
     """Nearest truth value at working-copy pixel positions.
 
     ``truth`` may have any resolution covering the same field of view.
+
+    Parameters
+    ----------
+    truth : ndarray of shape (th, tw)
+        True depth or range, metres, NaN unknown.
+    rows, cols : array_like of shape (N,)
+        Pixel positions in the working copy (may be fractional).
+    work_shape : tuple of int
+        ``(h, w)`` of the working copy.
+
+    Returns
+    -------
+    ndarray of shape (N,)
+        The truth cell nearest each position (positions outside the image
+        take the border's), of ``truth``'s dtype.
     """
     th, tw = truth.shape
     h, w = work_shape
@@ -448,6 +483,16 @@ def train_depth_model(rows, *, settings=None, n_bands=N_ROW_BANDS, shared_penalt
     Returns
     -------
     DepthModel
+
+    Raises
+    ------
+    InvalidInputError
+        If ``image_weights`` or ``groups`` does not have one entry per row
+        (weights finite and >= 0), ``nu_from`` is unknown, a penalty is
+        neither a finite number >= 0 nor ``"auto"``, ``groups`` is missing
+        for an ``"auto"`` penalty or ``nu_from="held-out"`` (which also need
+        at least 2 scenes with true depth), or no row has a point with true
+        depth.
     """
     image_weights = _check_image_weights(rows, image_weights)
     if groups is not None and len(groups) != len(rows):

@@ -174,6 +174,15 @@ class Dataset:
     ``len(ds)``, ``ds[i]`` (reads sample ``i``), ``for s in ds`` and the
     cheap listings ``ds.sample_names`` and ``ds.scenes`` (no pixels read).
 
+    Parameters
+    ----------
+    name : str
+        Short name, used as the prefix of the sample names.
+    entries : iterable
+        One record per sample, in order, each with ``name`` and ``scene``
+        (str) and whatever the subclass's reader needs to load it (the
+        readers here pass a private ``_Entry`` with an ``info`` dict).
+
     Attributes
     ----------
     name : str
@@ -255,10 +264,12 @@ class ConcatDataset(Dataset):
 
     @property
     def sample_names(self):
+        """list of str: the parts' sample names, in order."""
         return [n for d in self.datasets for n in d.sample_names]
 
     @property
     def scenes(self):
+        """list of str: each sample's scene, in order."""
         return [s for d in self.datasets for s in d.scenes]
 
     def __repr__(self):
@@ -266,7 +277,24 @@ class ConcatDataset(Dataset):
 
 
 class Subset(Dataset):
-    """The samples ``indices`` of ``dataset``, in that order (lazy)."""
+    """The samples ``indices`` of ``dataset``, in that order (lazy).
+
+    Parameters
+    ----------
+    dataset : Dataset
+    indices : iterable of int
+        Positions in ``dataset``; negative ones count from the end, and
+        repeats are kept.
+    name : str, optional
+        Defaults to ``dataset.name``.
+
+    Raises
+    ------
+    TypeError
+        If an index is not an integer.
+    IndexError
+        If an index is out of range for ``dataset``.
+    """
 
     kind = "subset"
 
@@ -284,11 +312,13 @@ class Subset(Dataset):
 
     @property
     def sample_names(self):
+        """list of str: the chosen samples' names, in order."""
         names = self.dataset.sample_names
         return [names[i] for i in self.indices]
 
     @property
     def scenes(self):
+        """list of str: each chosen sample's scene, in order."""
         scenes = self.dataset.scenes
         return [scenes[i] for i in self.indices]
 
@@ -1139,7 +1169,25 @@ def _u16_to_m(raw, per_metre):
 # ---------------------------------------------------------------------------
 
 def read_kitti_calib(path):
-    """A KITTI calibration text file as {key: float64 array} (non-numeric lines skipped)."""
+    """A KITTI calibration text file as {key: float64 array} (non-numeric lines skipped).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``KEY: v1 v2 ...`` text file (``calib_cam_to_cam.txt``, an object
+        or odometry ``calib/*.txt``).
+
+    Returns
+    -------
+    dict of str to ndarray of shape (n,), float64
+        The numbers of each line, flat (a projection ``P2`` has 12, row-major
+        (3, 4)); lines without a colon or with a non-number are left out.
+
+    Raises
+    ------
+    FormatError
+        If the file cannot be read.
+    """
     out = {}
     try:
         text = Path(path).read_text()
@@ -1686,7 +1734,18 @@ def _synth_disparity(depth, right_depth_path, fx, baseline_m):
 
 
 def has_stereo_pair(sample):
-    """Whether :func:`stereo_pair` gives a pair for this sample (without reading it)."""
+    """Whether :func:`stereo_pair` gives a pair for this sample (without reading it).
+
+    Parameters
+    ----------
+    sample : DepthSample
+
+    Returns
+    -------
+    bool
+        True when the sample has a right view's path, a disparity and a
+        calibration (``meta["calib"]`` or ``meta["stereo_baseline_m"]``).
+    """
     return (sample.meta.get("image_right_path") is not None and sample.disparity is not None
             and ("calib" in sample.meta or "stereo_baseline_m" in sample.meta))
 

@@ -97,6 +97,11 @@ def write_depth_npy(path, depth):
 def read_depth_npy(path):
     """Read a depth map written by :func:`write_depth_npy`.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.npy`` file.
+
     Returns
     -------
     depth : ndarray of shape (H, W), float32

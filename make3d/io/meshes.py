@@ -125,6 +125,23 @@ def output_files(path, *, point_cloud=False):
     A companion's name holds the format (``NAME_obj_texture.jpg``,
     ``NAME_wrl_texture.jpg``), so outputs of different formats never share one.
 
+    Parameters
+    ----------
+    path : str or Path
+        The mesh file; its extension gives the format (:data:`MESH_FORMATS`).
+    point_cloud : bool, optional
+        A point cloud is written without companions (no material or texture).
+
+    Returns
+    -------
+    list of Path
+        ``path`` first, then its companions, beside it.
+
+    Raises
+    ------
+    InvalidInputError
+        If the extension is not a known mesh format.
+
     Examples
     --------
     >>> from make3d.io.meshes import output_files
@@ -533,6 +550,17 @@ _PLANES_SUFFIX = ".planes.npz"
 
 def planes_stem(path):
     """``NAME`` of ``NAME.planes.npz`` (or of ``NAME.npz``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A plane file (``.planes.npz`` matched in any case).
+
+    Returns
+    -------
+    str
+        The file name without ``.planes.npz``, or else without its last
+        suffix.
 
     Examples
     --------

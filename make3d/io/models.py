@@ -68,7 +68,13 @@ def _array_problem(data):
 
 
 def default_model_path():
-    """Path of the model shipped inside the package."""
+    """Path of the model shipped inside the package.
+
+    Returns
+    -------
+    Path
+        ``make3d/models/default.npz`` in the installed package.
+    """
     return Path(str(resources.files("make3d") / "models" / "default.npz"))
 
 
@@ -94,6 +100,12 @@ def save_model(path, model):
 
 def load_model(path=None):
     """Read a depth model; ``None`` gives the shipped default.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A model .npz as :func:`save_model` writes; None:
+        :func:`default_model_path`.
 
     Returns
     -------

@@ -30,6 +30,17 @@ WORLDS = {
 def world_class(name):
     """The class of a registered world.
 
+    Parameters
+    ----------
+    name : str
+        A key of :data:`WORLDS` (``make3d synth``'s world names).
+
+    Returns
+    -------
+    type
+        The :class:`make3d.sim.world.SimWorld` subclass (its module is
+        imported on first use).
+
     Raises
     ------
     InvalidInputError

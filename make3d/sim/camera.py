@@ -105,6 +105,11 @@ def connect():
     -------
     int
         The ``physicsClientId`` to pass to every pybullet call.
+
+    Raises
+    ------
+    DependencyNotInstalled
+        If pybullet is not installed (or cannot start a client).
     """
     p = import_pybullet()
     with _quiet_c_output():
@@ -129,6 +134,12 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)):
     ndarray of shape (4, 4), float64
         Columns are the camera's x (right), y (down) and z (forward) axes and
         its centre, in world coordinates.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``target`` equals ``eye``, or the view direction is parallel to
+        ``up``.
 
     Examples
     --------
@@ -157,10 +168,17 @@ def view_matrix(world_from_camera):
     Parameters
     ----------
     world_from_camera : array_like of shape (4, 4)
+        Camera pose, OpenCV frame (x right, y down, z forward), metres.
 
     Returns
     -------
     list of float
+        16 floats: OpenGL's ``gl_from_world``, column-major.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``world_from_camera`` is not (4, 4).
     """
     T = np.asarray(world_from_camera, dtype=np.float64)
     if T.shape != (4, 4):
@@ -184,6 +202,12 @@ def projection_matrix(intrinsics, near, far):
     Returns
     -------
     list of float
+        16 floats, column-major.
+
+    Raises
+    ------
+    InvalidInputError
+        Unless ``0 < near < far < inf``.
     """
     if not 0 < near < far or not math.isfinite(far):
         raise InvalidInputError(f"need 0 < near < far < inf, got near={near}, far={far}")
@@ -242,7 +266,8 @@ def render_camera(client, intrinsics, world_from_camera, near=0.05, far=200.0, *
         Clipping distances in metres; nothing beyond ``far`` is seen.
     light : dict, optional
         ``direction`` (3,), ``color`` (3,), ``ambient``, ``diffuse``,
-        ``specular`` coefficients for TinyRenderer's single light.
+        ``specular`` coefficients and ``distance`` for TinyRenderer's single
+        light; missing keys keep pybullet's defaults.
     shadow : bool
         Cast shadows (slower).
 
@@ -253,6 +278,13 @@ def render_camera(client, intrinsics, world_from_camera, near=0.05, far=200.0, *
         z-depth in metres, NaN where nothing was hit.
     seg : ndarray of shape (H, W), int32
         pybullet body id per pixel, -1 where nothing was hit.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``world_from_camera`` is not (4, 4) or not ``0 < near < far < inf``.
+    DependencyNotInstalled
+        If pybullet is not installed.
     """
     p = import_pybullet()
     kw = {}

@@ -84,7 +84,7 @@ def handle_mesh(kind, length, rose_r=0.03):
         Lever length from the axis to its free end (metres); for a knob
         its diameter.
     rose_r : float
-        Radius of the round plate on the door.
+        Radius of the round plate on the door (metres).
 
     Returns
     -------
@@ -93,6 +93,11 @@ def handle_mesh(kind, length, rose_r=0.03):
         Collision boxes in the same frame.
     points : dict
         ``grasp``, ``axis``, ``end`` (3,) points and ``outline`` (N, 3).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``kind`` is not one of :data:`HANDLE_TYPES`.
 
     Examples
     --------
@@ -209,6 +214,33 @@ class DoorWorld(SimWorld):
     ``ground_texture`` (floor and wall materials), ``kinds`` (varied colours
     and handle metals, double doors), ``sizes``, ``lighting``.  Shadows are
     never rendered: TinyRenderer's shadow map speckles walls lit at a slant.
+
+    Parameters
+    ----------
+    width, height : int
+        Render size in pixels.
+    detail : int
+        1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`make3d.sim.world.View`.
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+    near, far : float
+        Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet (default: a
+        private temporary folder, removed by :meth:`close`).
+
+    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
+    has no constructor of its own).
+
+    Raises
+    ------
+    InvalidInputError
+        As :class:`make3d.sim.world.SimWorld`; and from :meth:`reset`, for an
+        unknown ``kind``, ``handle`` or ``panel`` option.
+    DependencyNotInstalled
+        If pybullet is not installed.
 
     Examples
     --------
@@ -427,6 +459,11 @@ class DoorWorld(SimWorld):
 
     def handle_keypoints(self, index=0):
         """Keypoints of handle ``index`` where its joints are now (after a robot moved them).
+
+        Parameters
+        ----------
+        index : int, optional
+            Which handle (a pair of doors has two).
 
         Returns
         -------

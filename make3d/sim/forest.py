@@ -71,15 +71,23 @@ class ForestWorld(SimWorld):
     Parameters
     ----------
     width, height : int
-    detail : int
-        1..8, Fig. 4.5 (a)-(h).
+        Render size in pixels.
     camera_height_m : float
-        The car's camera above the ground.
+        The car's camera above the ground, metres.
     max_range_m : float
-        Trees are placed up to this distance; stripe labels count obstacles
-        up to it.
+        Trees are placed up to this distance (metres); stripe labels count
+        obstacles up to it.
     **kw
-        Passed to :class:`make3d.sim.world.SimWorld`.
+        Passed to :class:`make3d.sim.world.SimWorld`: ``detail``,
+        ``render_mode``, ``collision``, ``near``, ``far``,
+        ``texture_folder``.  ``detail`` (int, 1..8, default 8) is the level
+        of Fig. 4.5 (a)-(h); it is not a parameter of this class's own
+        signature.
+
+    Raises
+    ------
+    InvalidInputError, DependencyNotInstalled
+        As :class:`make3d.sim.world.SimWorld`.
     """
 
     name = "forest"

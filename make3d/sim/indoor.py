@@ -119,6 +119,32 @@ class IndoorWorld(SimWorld):
     furniture), ``object_texture`` (wood and fabric on furniture),
     ``ground_texture`` (floor, wall and ceiling materials), ``lighting``.
 
+    Parameters
+    ----------
+    width, height : int
+        Render size in pixels.
+    detail : int
+        1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`make3d.sim.world.View`.
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+    near, far : float
+        Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet (default: a
+        private temporary folder, removed by :meth:`close`).
+
+    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
+    has no constructor of its own).
+
+    Raises
+    ------
+    InvalidInputError
+        As :class:`make3d.sim.world.SimWorld`.
+    DependencyNotInstalled
+        If pybullet is not installed.
+
     Examples
     --------
     >>> with IndoorWorld(64, 48) as w:  # doctest: +SKIP

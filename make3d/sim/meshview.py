@@ -201,9 +201,27 @@ def flythrough_poses(mesh, frames, yaw_deg=PREVIEW_YAW_DEG, forward=PREVIEW_FORW
     forward step ``forward * (1 - cos(2 pi t)) / 2`` of the median depth, so
     the sequence starts at the photo's viewpoint and loops smoothly.
 
+    Parameters
+    ----------
+    mesh : SceneMesh
+        Gives the median depth (of its non-backdrop vertices).
+    frames : int
+        Number of frames n, >= 1.
+    yaw_deg : float
+        Largest swing, degrees (as :func:`preview_pose`).
+    forward : float
+        Largest forward step, as a fraction of the median scene depth.
+
     Returns
     -------
-    list of ndarray of shape (4, 4)
+    list of ndarray of shape (4, 4), float64
+        ``world_from_camera`` of each frame in the photo's camera frame
+        (OpenCV convention); frame 0 is ``np.eye(4)``.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``frames < 1``, or the mesh has no faces or lies behind the camera.
     """
     frames = int(frames)
     if frames < 1:
@@ -338,11 +356,27 @@ def render_preview(mesh, texture=None, *, yaw_deg=PREVIEW_YAW_DEG, forward=PREVI
         A point cloud is rendered as its points (:func:`splat_mesh`).
     texture : ndarray of shape (H, W, 3), optional
         The photo; needed for a mesh, not used for a point cloud.
+    yaw_deg, forward : float
+        The viewpoint, as :func:`preview_pose`: degrees of orbit (positive:
+        to the right) and a step forward as a fraction of the median depth.
+    size : int
+        Longest side of the image, pixels.
+    background : tuple of 3 int
+        RGB (0-255) where nothing is hit.
 
     Returns
     -------
     ndarray of shape (h, w, 3), uint8
         Longest side ``size``.
+
+    Raises
+    ------
+    InvalidInputError
+        If a mesh comes without its texture, the texture is not an (H, W, 3)
+        image, or there is nothing to render (no faces, an empty point cloud,
+        everything behind the camera).
+    DependencyNotInstalled
+        If pybullet is not installed.
     """
     mesh, texture, tsize = _viewable(mesh, texture)
     with MeshView(mesh, texture, texture_size=tsize) as view:
@@ -357,9 +391,33 @@ def render_flythrough(mesh, texture, frames, *, yaw_deg=PREVIEW_YAW_DEG,
     ``mesh`` and ``texture`` are as in :func:`render_preview` (a point cloud
     is rendered as its points).
 
+    Parameters
+    ----------
+    mesh : SceneMesh or PointCloud
+    texture : ndarray of shape (H, W, 3) or None
+        The photo; needed for a mesh, not used for a point cloud.
+    frames : int
+        Number of frames, >= 1 (:func:`flythrough_poses`).
+    yaw_deg, forward : float
+        Largest swing (degrees) and forward step (fraction of the median
+        depth), as :func:`flythrough_poses`.
+    size : int
+        Longest side of each frame, pixels.
+    background : tuple of 3 int
+        RGB (0-255) where nothing is hit.
+    callback : callable, optional
+        Called as ``callback(done, total)`` after each frame is yielded.
+
     Yields
     ------
     ndarray of shape (h, w, 3), uint8
+        One frame, longest side ``size``.
+
+    Raises
+    ------
+    InvalidInputError, DependencyNotInstalled
+        As :func:`render_preview` and :func:`flythrough_poses` (raised when
+        the first frame is asked for: this is a generator).
     """
     mesh, texture, tsize = _viewable(mesh, texture)
     poses = flythrough_poses(mesh, frames, yaw_deg, forward)

@@ -85,6 +85,11 @@ def add_tree(world, x, y, kind, height, width, *, bark=None, leaves=None, colour
         Textures; flat colours when None.
     colours : ((4,), (4,)), optional
         Trunk and crown RGBA.
+
+    Returns
+    -------
+    list of int
+        pybullet body ids: the crown only for a bush, else trunk and crown.
     """
     trunk_rgba, crown_rgba = colours or ((0.42, 0.3, 0.2, 1), (0.2, 0.45, 0.15, 1))
     if bark is not None:
@@ -129,10 +134,26 @@ class OutdoorWorld(SimWorld):
     Parameters
     ----------
     width, height : int
+        Render size in pixels.
     detail : int
         1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
-    **kw
-        Passed to :class:`make3d.sim.world.SimWorld`.
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`make3d.sim.world.View`.
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+    near, far : float
+        Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet (default: a
+        private temporary folder, removed by :meth:`close`).
+
+    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
+    has no constructor of its own).
+
+    Raises
+    ------
+    InvalidInputError, DependencyNotInstalled
+        As :class:`make3d.sim.world.SimWorld`.
 
     Examples
     --------

@@ -48,6 +48,7 @@ class Mesh:
 
     @property
     def n_triangles(self):
+        """int: the number M of triangles."""
         return len(self.indices)
 
     @functools.cached_property
@@ -254,7 +255,9 @@ def cylinder(radius, height, *, segments=12, tile=1.0, caps=True, top_radius=Non
     Parameters
     ----------
     radius, height : float
+        Metres; ``height`` > 0.
     segments : int
+        Divisions around the axis.
     tile : float
         Metres per texture repeat.
     caps : bool
@@ -297,6 +300,15 @@ def cylinder(radius, height, *, segments=12, tile=1.0, caps=True, top_radius=Non
 def cone(radius, height, *, segments=12, tile=1.0):
     """A vertical cone standing on the origin (a conifer's crown).
 
+    Parameters
+    ----------
+    radius, height : float
+        Base radius and height, metres (``height`` > 0).
+    segments : int
+        Divisions around the axis.
+    tile : float
+        Metres per texture repeat.
+
     Returns
     -------
     Mesh
@@ -310,6 +322,7 @@ def ellipsoid(radii, *, rings=8, segments=12, tile=1.0):
     Parameters
     ----------
     radii : (float, float, float)
+        Semi-axes along x, y and z, metres.
     rings, segments : int
         Latitude and longitude divisions.
     tile : float
@@ -338,6 +351,23 @@ def ellipsoid(radii, *, rings=8, segments=12, tile=1.0):
 def rotation(axis, angle):
     """A (3, 3) rotation of ``angle`` radians about ``axis`` ("x", "y", "z" or a vector).
 
+    Parameters
+    ----------
+    axis : {"x", "y", "z"} or array_like of shape (3,)
+        Rotation axis; a vector is normalised (it must not be zero).
+    angle : float
+        Radians, counter-clockwise looking down the axis (right-hand rule).
+
+    Returns
+    -------
+    ndarray of shape (3, 3), float64
+        Entries below 1e-15 in magnitude are set to exactly 0.
+
+    Raises
+    ------
+    KeyError
+        If ``axis`` is a string other than "x", "y" or "z".
+
     Examples
     --------
     >>> rotation("z", math.pi / 2) @ [1.0, 0.0, 0.0]
@@ -354,6 +384,16 @@ def rotation(axis, angle):
 
 def quaternion(R):
     """The unit quaternion ``(x, y, z, w)`` of a (3, 3) rotation matrix (pybullet's order).
+
+    Parameters
+    ----------
+    R : array_like of shape (3, 3)
+        A rotation matrix (not checked).
+
+    Returns
+    -------
+    list of float
+        ``[x, y, z, w]``, normalised, as pybullet's ``orientation`` takes it.
 
     Examples
     --------
@@ -379,6 +419,26 @@ def quaternion(R):
 
 
 def pose_matrix(R=None, t=(0.0, 0.0, 0.0)):
+    """The rigid (4, 4) transform of rotation ``R`` and translation ``t``.
+
+    Parameters
+    ----------
+    R : array_like of shape (3, 3), optional
+        Rotation; None: the identity.
+    t : array_like of shape (3,), optional
+        Translation, metres.
+
+    Returns
+    -------
+    ndarray of shape (4, 4), float64
+        ``[[R, t], [0, 0, 0, 1]]``.
+
+    Examples
+    --------
+    >>> from make3d.sim.shapes import pose_matrix
+    >>> pose_matrix(t=(1.0, 2.0, 3.0))[:3, 3].tolist()
+    [1.0, 2.0, 3.0]
+    """
     T = np.eye(4)
     if R is not None:
         T[:3, :3] = R
@@ -522,6 +582,12 @@ def lathe(profile_r, profile_z, segments=16, *, tile=0.1, smooth_deg=50.0):
     -------
     Mesh
 
+    Raises
+    ------
+    InvalidInputError
+        If the profiles are not 1-d of one length >= 2, a radius is negative,
+        or no segment of the profile has a positive length.
+
     Examples
     --------
     >>> cup = lathe([0, 0.04, 0.04, 0.035, 0.035, 0], [0, 0, 0.1, 0.1, 0.005, 0.005], 8)
@@ -593,6 +659,11 @@ def tube(path, radius, segments=8, *, tile=0.05):
     -------
     Mesh
 
+    Raises
+    ------
+    InvalidInputError
+        If ``path`` is not (N, 3) with N >= 2.
+
     Examples
     --------
     >>> tube([[0, 0, 0], [0.1, 0, 0], [0.1, 0, 0.1]], 0.01, 6).n_triangles
@@ -627,9 +698,25 @@ def tube(path, radius, segments=8, *, tile=0.05):
 def rod(p0, p1, radius, segments=6, *, caps=False):
     """A thin cylinder from ``p0`` to ``p1`` (wires, tines, legs).
 
+    Parameters
+    ----------
+    p0, p1 : array_like of shape (3,)
+        Ends of the rod, metres.
+    radius : float
+        Metres.
+    segments : int
+        Divisions around the rod.
+    caps : bool
+        Close the ends.
+
     Returns
     -------
     Mesh
+
+    Raises
+    ------
+    InvalidInputError
+        If ``p0`` equals ``p1``.
     """
     p0, p1 = np.asarray(p0, np.float64), np.asarray(p1, np.float64)
     axis = p1 - p0
@@ -663,6 +750,12 @@ def rods(p0, p1, radius, segments=6, *, max_len=0.06, tile=0.05):
     Returns
     -------
     Mesh
+
+    Raises
+    ------
+    InvalidInputError
+        If the ends are not (R, 3) arrays of one shape, or a rod has
+        ``p0 == p1``.
 
     Examples
     --------

@@ -79,6 +79,14 @@ class SynthOptions:
             raise InvalidInputError(f"views must be an integer 0..99, got {self.views!r}")
 
     def to_json(self):
+        """The options as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``world``, ``width``, ``height``, ``detail``,
+            ``stereo_baseline_m`` (metres or None) and ``views``.
+        """
         return {"world": self.world, "width": int(self.width), "height": int(self.height),
                 "detail": int(self.detail), "stereo_baseline_m": self.stereo_baseline_m,
                 "views": int(self.views)}
@@ -86,6 +94,19 @@ class SynthOptions:
 
 def sample_seed(seed, index):
     """The world seed of sample ``index`` of a run seeded with ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed (``make3d synth --seed``), >= 0.
+    index : int
+        Sample number, >= 0.
+
+    Returns
+    -------
+    int
+        A 64-bit seed from ``numpy.random.SeedSequence(seed,
+        spawn_key=(index,))``: it depends only on ``(seed, index)``.
 
     Examples
     --------
@@ -135,11 +156,34 @@ def _seg_u16(seg):
 def write_sample(folder, index, main, extras, info, options, seed):
     """Write one rendered sample into a synth folder (JSON last).
 
+    Besides the image, depth and JSON it writes ``NNNNNN.depth.png``
+    (millimetres, uint16, 0 unknown), ``NNNNNN.seg.png`` (body id + 1,
+    uint16) and, when present, the right view and extra views.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Existing folder.
+    index : int
+        Sample number, 0 .. 999999 (file names ``NNNNNN.*``).
+    main, extras, info
+        As :func:`render_sample` returns them.
+    options : SynthOptions
+        Gives the world, detail and stereo baseline recorded in the JSON.
+    seed : int
+        The world seed (:func:`sample_seed`), stored as a string.
+
     Returns
     -------
     dict
-        ``index``, ``seconds`` is not included; ``median_depth_m``,
-        ``sky_fraction`` and the paths written.
+        ``index``, ``json`` (the JSON file's path, str), ``median_depth_m``
+        (metres, None if nothing was hit) and ``sky_fraction`` (of pixels
+        that hit nothing).
+
+    Raises
+    ------
+    InvalidInputError, FormatError
+        As :func:`make3d.io.datasets.write_synth_sample`.
     """
     files = {"depth.png": _depth_mm(main.depth), "seg.png": _seg_u16(main.seg)}
     meta = {"scene": f"{options.world}/{index:06d}", "world_from_camera": main.world_from_camera,

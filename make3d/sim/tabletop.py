@@ -327,7 +327,23 @@ def make_bowl(rng, sizes=True, texture=False):
 
 
 def random_urdf_path(index):
-    """Path of ``random_urdfs/NNN/NNN.urdf`` in pybullet_data (0 <= index < 1000)."""
+    """Path of ``random_urdfs/NNN/NNN.urdf`` in pybullet_data (0 <= index < 1000).
+
+    Parameters
+    ----------
+    index : int
+        Which model; taken modulo :data:`N_RANDOM_URDFS` (1000).
+
+    Returns
+    -------
+    str
+        The URDF's path (not checked to exist).
+
+    Raises
+    ------
+    ImportError
+        If ``pybullet_data`` (installed with pybullet) is missing.
+    """
     import pybullet_data
 
     name = f"{int(index) % N_RANDOM_URDFS:03d}"
@@ -388,6 +404,11 @@ def make_object(cls, rng, *, sizes=True, texture=False):
     Returns
     -------
     ObjectModel
+
+    Raises
+    ------
+    InvalidInputError
+        If ``cls`` is not one of :data:`OBJECT_CLASSES`.
 
     Examples
     --------
@@ -545,6 +566,34 @@ class TabletopWorld(_GraspWorld):
     ``object_texture`` (cloth books, wooden bowls), ``ground_texture``
     (wooden table, textured floor and wall), ``lighting``, ``shadows``.
 
+    Parameters
+    ----------
+    width, height : int
+        Render size in pixels.
+    detail : int
+        1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`make3d.sim.world.View`.
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+    near, far : float
+        Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet (default: a
+        private temporary folder, removed by :meth:`close`).
+
+    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
+    has no constructor of its own).
+
+    Raises
+    ------
+    InvalidInputError
+        As :class:`make3d.sim.world.SimWorld`; and from :meth:`reset`, if
+        ``n_objects`` is not an integer >= 0 or ``classes`` is not a
+        non-empty list of :data:`OBJECT_CLASSES`.
+    DependencyNotInstalled
+        If pybullet is not installed.
+
     Examples
     --------
     >>> with TabletopWorld(64, 48) as w:  # doctest: +SKIP
@@ -634,6 +683,32 @@ class DishwasherWorld(_GraspWorld):
     labels hold ``rack``: its body, the middle of its front top rail
     (``front_3d``/``front_2d``/``front_visible``, where to pull) and the
     directions to pull it out or push it in (seed Table 6.5).
+
+    Parameters
+    ----------
+    width, height : int
+        Render size in pixels.
+    detail : int
+        1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
+    render_mode : {"rgbd"}
+        ``render()`` returns a :class:`make3d.sim.world.View`.
+    collision : bool
+        Give static bodies exact collision shapes (ray-casts, robots).
+    near, far : float
+        Clipping distances in metres.
+    texture_folder : str, optional
+        Folder for the texture files uploaded to pybullet (default: a
+        private temporary folder, removed by :meth:`close`).
+
+    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
+    has no constructor of its own).
+
+    Raises
+    ------
+    InvalidInputError
+        As :class:`make3d.sim.world.SimWorld`.
+    DependencyNotInstalled
+        If pybullet is not installed.
     """
 
     name = "dishwasher"

@@ -278,7 +278,24 @@ def pooled_texture(name, variant, size=128):
 
 @functools.lru_cache(maxsize=512)
 def pooled_facade(floors, bays, variant, size=256):
-    """Variant ``variant`` of a facade with ``floors`` x ``bays`` windows (see :func:`facade`)."""
+    """Variant ``variant`` of a facade with ``floors`` x ``bays`` windows (see :func:`facade`).
+
+    Made once per process and argument set, as :func:`pooled_texture`.
+
+    Parameters
+    ----------
+    floors, bays : int
+        Window rows and columns.
+    variant : int
+        Variant number (any integer).
+    size : int
+        Side of the image, pixels.
+
+    Returns
+    -------
+    ndarray of shape (size, size, 3), uint8
+        Read-only (shared between calls).
+    """
     img = facade(_variant_rng("facade", int(floors), int(bays), int(variant), size),
                  int(floors), int(bays), size)
     img.setflags(write=False)

@@ -72,6 +72,11 @@ def detail_flags(level):
         ``dense`` (more objects), ``object_texture``, ``ground_texture``,
         ``lighting`` (varied light and exposure), ``shadows``.
 
+    Raises
+    ------
+    InvalidInputError
+        If ``level`` is not one of 1 .. 8.
+
     Examples
     --------
     >>> detail_flags(6)["ground_texture"], detail_flags(6)["object_texture"]
@@ -147,6 +152,15 @@ class SimWorld:
         private temporary folder, removed by :meth:`close`; a given folder
         is the caller's to remove (so a process pool whose workers may be
         terminated without ``close`` leaves nothing behind).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``render_mode`` is not in ``metadata["render_modes"]``, the size
+        is not whole numbers >= 8 pixels (or too many pixels), or ``detail``
+        is not 1..8.
+    DependencyNotInstalled
+        If pybullet is not installed.
     """
 
     metadata = {"render_modes": ["rgbd"]}
@@ -195,6 +209,12 @@ class SimWorld:
         obs : View
         info : dict
             ``seed``, ``world``, ``detail``, ``n_bodies`` and ``labels``.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``seed`` is not a non-negative integer or the world is closed
+            (and as the world's :meth:`build_scene`).
         """
         self._check_open()
         if seed is not None:
@@ -252,15 +272,44 @@ class SimWorld:
         ``self.world_from_camera``, ``self.intrinsics`` (of the render size),
         and optionally ``self.light``, ``self.shadow``, ``self.exposure``
         ``(gain, gamma)`` and ``self.labels``.
+
+        Parameters
+        ----------
+        options : dict
+            The ``options`` given to :meth:`reset` (a copy; may be empty).
+
+        Raises
+        ------
+        NotImplementedError
+            In this base class.
         """
         raise NotImplementedError
 
     def finish_view(self, view):
-        """Post-process a raw render in place (sky, haze, exposure). Override as needed."""
+        """Post-process a raw render in place (sky, haze, exposure). Override as needed.
+
+        The default applies :meth:`apply_exposure`.
+
+        Parameters
+        ----------
+        view : View
+            Its ``rgb`` (and possibly ``depth``) are changed in place.
+        """
         self.apply_exposure(view)
 
     def view_labels(self, view):
-        """Labels of the world as seen in ``view`` (override). JSON-serialisable dict."""
+        """Labels of the world as seen in ``view`` (override). JSON-serialisable dict.
+
+        Parameters
+        ----------
+        view : View
+            A finished render.
+
+        Returns
+        -------
+        dict
+            Stored as ``view.labels``; empty in this base class.
+        """
         return {}
 
     # ------------------------------------------------------------------ helpers for subclasses
@@ -269,9 +318,30 @@ class SimWorld:
             collision=None, mass=0.0):
         """Add a mesh body (see :func:`make3d.sim.shapes.add_body`); returns its id.
 
-        ``texture`` may be a material name of
-        :data:`make3d.sim.textures.TEXTURES` (a pooled variant is drawn), an
-        ``(S, S, 3)`` uint8 image (uploaded once) or a pybullet texture id; ``collision`` defaults to the world's setting.
+        Parameters
+        ----------
+        mesh : make3d.sim.shapes.Mesh
+            In the body's frame, metres.
+        position : (3,) float
+            Of the body's origin in the world, metres.
+        yaw : float
+            Rotation about the world's z axis, radians.
+        rgba : (4,) float
+            Colour (multiplies the texture).
+        texture : str, ndarray or int, optional
+            A material name of :data:`make3d.sim.textures.TEXTURES` (a
+            pooled variant is drawn from ``self.np_random``), an
+            ``(S, S, 3)`` uint8 image (uploaded once) or a pybullet texture
+            id; None: untextured.
+        collision : bool, optional
+            Give the body a collision shape; None: the world's ``collision``.
+        mass : float
+            kg; 0 makes a static body.
+
+        Returns
+        -------
+        int
+            The pybullet body id.
         """
         p = import_pybullet()
         if isinstance(texture, str):
@@ -284,7 +354,14 @@ class SimWorld:
                         collision=self.collision if collision is None else collision, mass=mass)
 
     def apply_exposure(self, view):
-        """Apply ``self.exposure = (gain, gamma)`` to ``view.rgb`` in place."""
+        """Apply ``self.exposure = (gain, gamma)`` to ``view.rgb`` in place.
+
+        Parameters
+        ----------
+        view : View
+            ``rgb`` becomes ``255 * clip(gain * rgb / 255, 0, 1) ** gamma``
+            (unchanged when both are 1).
+        """
         gain, gamma = self.exposure
         if gain == 1.0 and gamma == 1.0:
             return
@@ -293,7 +370,18 @@ class SimWorld:
         view.rgb[...] = np.rint(x * 255.0).astype(np.uint8)
 
     def random_light(self):
-        """A random sun: direction from above, warm or cool colour, ambient level."""
+        """A random sun: direction from above, warm or cool colour, ambient level.
+
+        Draws from ``self.np_random``.
+
+        Returns
+        -------
+        dict
+            ``direction`` (unit (3,) list, 25-75 degrees above the horizon),
+            ``color``, ``ambient``, ``diffuse``, ``specular`` and
+            ``distance``: the ``light`` of
+            :func:`make3d.sim.camera.render_camera`.
+        """
         rng = self.np_random
         az, el = rng.uniform(0, 2 * math.pi), rng.uniform(math.radians(25), math.radians(75))
         return {"direction": [math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)],
@@ -309,11 +397,20 @@ class SimWorld:
         Parameters
         ----------
         world_from_camera : array_like of shape (4, 4), optional
+            Camera pose, OpenCV frame, metres; None: the main camera's.
         intrinsics : CameraIntrinsics, optional
+            None: the main camera's (``self.intrinsics``).
 
         Returns
         -------
         View
+            Finished (:meth:`finish_view`) and labelled (:meth:`view_labels`).
+
+        Raises
+        ------
+        InvalidInputError
+            If the world is closed or not yet :meth:`reset`, or the pose is
+            not (4, 4).
         """
         self._check_open()
         if not self._built:
@@ -340,11 +437,32 @@ class SimWorld:
         -------
         left, right : View
             Same intrinsics and orientation; disparity = fx * B / z.
+
+        Raises
+        ------
+        InvalidInputError
+            As :meth:`stereo_pose` and :meth:`render`.
         """
         return self.render(), self.render(self.stereo_pose(baseline_m))
 
     def stereo_pose(self, baseline_m):
-        """``world_from_camera`` of the right camera of a rectified pair (see :meth:`render_stereo`)."""
+        """``world_from_camera`` of the right camera of a rectified pair (:meth:`render_stereo`).
+
+        Parameters
+        ----------
+        baseline_m : float
+            Distance to the right of the main camera, along its x axis, metres.
+
+        Returns
+        -------
+        ndarray of shape (4, 4), float64
+            The main camera's pose moved ``baseline_m`` along its x axis.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``baseline_m`` is not positive and finite.
+        """
         if not baseline_m > 0 or not math.isfinite(baseline_m):
             raise InvalidInputError(f"stereo baseline must be positive metres, got {baseline_m!r}")
         right_pose = self.world_from_camera.copy()
@@ -360,6 +478,18 @@ class SimWorld:
         0, so no view repeats the main one.  ``depth`` is the main view's
         depth if already rendered (else it is).  :meth:`render_views` swings a
         view that turns out blocked less far.
+
+        Parameters
+        ----------
+        n : int
+            Number of views.
+        depth : ndarray of shape (H, W), optional
+            The main view's z-depth, metres (NaN unknown); None renders it.
+
+        Returns
+        -------
+        list of ndarray of shape (4, 4), float64
+            ``world_from_camera`` of each view.
         """
         return [pose for pose, _ in self._view_arc(n, depth)]
 
@@ -390,11 +520,25 @@ class SimWorld:
         something (a room's wall: its median depth under
         :data:`MIN_VIEW_DEPTH_RATIO` of the main view's) is rendered again
         swung half as far, up to four times; the pose returned is the one
-        rendered.
+        rendered.  A world that overrides :meth:`view_poses` gets its poses
+        rendered as given.
+
+        Parameters
+        ----------
+        n : int
+            Number of views, >= 1.
+        depth : ndarray of shape (H, W), optional
+            The main view's z-depth, metres; None renders it.
 
         Returns
         -------
         list of View
+            ``n`` views, each with its ``world_from_camera``.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``n`` is not a positive integer (and as :meth:`render`).
         """
         if int(n) != n or n < 1:
             raise InvalidInputError(f"views must be a positive integer, got {n!r}")
@@ -440,7 +584,23 @@ class SimWorld:
         return np.stack([u, v], 1), cam[:, 2]
 
     def camera_intrinsics(self, fov_deg):
-        """Centred intrinsics of the render size with a horizontal field of view."""
+        """Centred intrinsics of the render size with a horizontal field of view.
+
+        Parameters
+        ----------
+        fov_deg : float
+            Horizontal field of view, degrees, in (0, 180).
+
+        Returns
+        -------
+        CameraIntrinsics
+            Of ``self.width`` x ``self.height``, square pixels.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``fov_deg`` is not in (0, 180).
+        """
         return CameraIntrinsics.from_fov(self.width, self.height, fov_deg)
 
 
@@ -467,7 +627,10 @@ def keypoint_visibility(world, view, points, slack=0.0, *, tol=0.003, pixels=1.0
         World coordinates, metres.
     slack : float or array_like of shape (N,)
         How far (metres) the seen surface may lie in front of each point.
-    tol, pixels : float
+    tol : float
+        Depth tolerance, metres.
+    pixels : float
+        How many pixels' worth of local depth change is also tolerated.
 
     Returns
     -------
