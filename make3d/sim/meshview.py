@@ -416,9 +416,13 @@ def render_flythrough(mesh, texture, frames, *, yaw_deg=PREVIEW_YAW_DEG,
     Raises
     ------
     InvalidInputError, DependencyNotInstalled
-        As :func:`render_preview` and :func:`flythrough_poses` (raised when
-        the first frame is asked for: this is a generator).
+        As :func:`render_preview` and :func:`flythrough_poses`, or for a
+        ``callback`` that is not callable (raised when the first frame is
+        asked for: this is a generator).
     """
+    if callback is not None and not callable(callback):
+        raise InvalidInputError(f"callback must be callable (callback(done, total)), got "
+                                f"{type(callback).__name__}")
     mesh, texture, tsize = _viewable(mesh, texture)
     poses = flythrough_poses(mesh, frames, yaw_deg, forward)
     with MeshView(mesh, texture, texture_size=tsize) as view:
