@@ -629,6 +629,10 @@ def test_dataset_protocol(tmp_path):
     assert both.scenes[3:] == ["outdoor-0", "outdoor-0"]
     with pytest.raises(InvalidInputError, match="share sample names"):
         D.ConcatDataset([ds, D.Subset(ds, [2], name="other")])
+    # slices are lazy subsets, of every kind of dataset
+    part = ds[1:]
+    assert isinstance(part, D.Subset) and part.sample_names == ["syn/000001", "syn/000002"]
+    assert part[::-1][0].name == "syn/000002" and both[-2:].sample_names == both.sample_names[3:]
 
 
 def _scene_dataset(tmp_path, scenes):

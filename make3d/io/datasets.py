@@ -171,8 +171,9 @@ def _check_index(index, n):
 class Dataset:
     """A lazy, indexable list of :class:`DepthSample`.
 
-    ``len(ds)``, ``ds[i]`` (reads sample ``i``), ``for s in ds`` and the
-    cheap listings ``ds.sample_names`` and ``ds.scenes`` (no pixels read).
+    ``len(ds)``, ``ds[i]`` (reads sample ``i``), ``ds[a:b]`` (a lazy
+    :class:`Subset`), ``for s in ds`` and the cheap listings
+    ``ds.sample_names`` and ``ds.scenes`` (no pixels read).
 
     Parameters
     ----------
@@ -199,6 +200,8 @@ class Dataset:
         return len(self._entries)
 
     def __getitem__(self, index):
+        if isinstance(index, slice):          # ds[:10]: the samples, still lazy
+            return Subset(self, range(len(self))[index])
         return self._load(self._entries[_check_index(index, len(self))])
 
     def __iter__(self):
@@ -258,6 +261,8 @@ class ConcatDataset(Dataset):
         return self._offsets[-1]
 
     def __getitem__(self, index):
+        if isinstance(index, slice):
+            return Subset(self, range(len(self))[index])
         i = _check_index(index, len(self))
         k = bisect.bisect_right(self._offsets, i) - 1
         return self.datasets[k][i - self._offsets[k]]
@@ -308,6 +313,8 @@ class Subset(Dataset):
         return len(self.indices)
 
     def __getitem__(self, index):
+        if isinstance(index, slice):
+            return Subset(self.dataset, self.indices[index], name=self.name)
         return self.dataset[self.indices[_check_index(index, len(self))]]
 
     @property

@@ -189,8 +189,8 @@ def encode_texture(image, max_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY):
     Raises
     ------
     InvalidInputError
-        If the image is not (H, W, 3) uint8 or float in [0, 1], or
-        ``max_size`` is below 16.
+        If the image is not (H, W, 3) uint8 or float in [0, 1],
+        ``max_size`` is below 16 or ``quality`` is not 1..100.
     """
     import cv2
     from PIL import Image
@@ -198,6 +198,9 @@ def encode_texture(image, max_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY):
     img = _to_u8(image)
     if not max_size >= 16:
         raise InvalidInputError(f"texture size must be at least 16 pixels, got {max_size}")
+    if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)) \
+            or not 1 <= quality <= 100:
+        raise InvalidInputError(f"JPEG quality must be a whole number 1..100, got {quality!r}")
     H, W = img.shape[:2]
     if max(H, W) > max_size:
         s = max_size / max(H, W)

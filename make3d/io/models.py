@@ -85,7 +85,17 @@ def save_model(path, model):
     ----------
     path : str or Path
     model : DepthModel
+
+    Raises
+    ------
+    InvalidInputError
+        If ``model`` is not a :class:`~make3d.core.model.DepthModel`.
+    FormatError
+        If the file cannot be written (nothing is left behind).
     """
+    from make3d.core.model import check_model
+
+    check_model(model, "save_model")
     meta = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "make3d": __version__,
             "settings": model.settings, **model.meta}
     arrays = {name: np.asarray(getattr(model, name)) for name in _ARRAYS}
