@@ -6,7 +6,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from make3d.core.camera import CameraIntrinsics, depth_from_planes
-from make3d.core.mesh import (EDGE_STRONG, EDGE_WEAK, SceneMesh, build_mesh, edge_contrast,
+from make3d.core.mesh import (EDGE_STRONG, EDGE_WEAK, OCCLUSION_GAP, OCCLUSION_Y, SceneMesh, build_mesh, edge_contrast,
                               grid_step, mesh_from_planes, occlusion_edges, open_seams,
                               planes_from_depth, point_cloud_from_planes, project_uv,
                               sample_colors, sample_surface, simplify_mesh, spanning_faces,
@@ -338,37 +338,54 @@ def test_low_y_opens_a_boundary_the_planes_agree_on_within_the_gap():
     joined_v = 21 * 16                              # step 2: 21 x 16 grid nodes, all shared
     plain = mesh_from_planes(lab, alpha, k, step=2)
     assert plain.n_vertices == joined_v and plain.stats["open_nodes"] == 0
-    low = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2])
+    low = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2], occlusion_y=0.5)
     # the 16 nodes on the boundary column get a vertex on each side
     assert low.n_vertices == joined_v + 16
     assert low.stats["open_nodes"] == low.stats["y_open_nodes"] == 16
     assert n_components(low) == 2
     np.testing.assert_allclose(np.unique(np.round(low.vertices[:, 2], 9)), [2.0, 2.1])
     # the pair's order does not matter, and build_mesh passes the MRF through
-    rev = build_mesh(lab, alpha, k, step=2, edges=np.array([[1, 0]]), y=np.array([0.2]))
+    rev = build_mesh(lab, alpha, k, step=2, edges=np.array([[1, 0]]), y=np.array([0.2]),
+                     occlusion_y=0.5)
     assert rev.n_vertices == joined_v + 16
     # switched off, or a small-gap threshold above the 5% gap: joined again
     assert mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2],
                             occlusion_y=0).n_vertices == joined_v
-    assert mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2],
+    assert mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.2], occlusion_y=0.5,
                             occlusion_y_gap=0.06).n_vertices == joined_v
     # a large gap opens the boundary whatever y says
     k, lab, far = _two_planes(3.0)
-    m = mesh_from_planes(lab, far, k, step=2, edges=[[0, 1]], y=[0.99])
+    m = mesh_from_planes(lab, far, k, step=2, edges=[[0, 1]], y=[0.99], occlusion_y=0.5)
     assert m.n_vertices == joined_v + 16 and m.stats["y_open_nodes"] == 0
+
+
+def test_default_rule_takes_only_sure_y_and_opens_above_nine_percent():
+    # by default only y_ij below 0.4 opens a 5% gap (0.45 did at the old 0.5)
+    k, lab, alpha = _two_planes(2.1)
+    assert OCCLUSION_Y == 0.4 and OCCLUSION_GAP == 0.09
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.45])
+    assert m.stats["open_nodes"] == m.stats["y_open_nodes"] == 0
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.35])
+    assert m.stats["open_nodes"] == m.stats["y_open_nodes"] == 16
+    # 8% stays joined, 9.5% opens (the old 10% default joined it)
+    assert mesh_from_planes(lab, _two_planes(2.16)[2], k, step=2).stats["open_nodes"] == 0
+    assert mesh_from_planes(lab, _two_planes(2.19)[2], k, step=2).stats["open_nodes"] == 16
+    assert mesh_from_planes(lab, _two_planes(2.19)[2], k, step=2,
+                            occlusion_gap=0.1).stats["open_nodes"] == 0
 
 
 def test_high_y_keeps_a_boundary_shared():
     k, lab, alpha = _two_planes(2.1)
     for y in (0.5, 0.6, 0.99):                     # not below occlusion_y = 0.5
-        m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[y])
+        m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[y], occlusion_y=0.5)
         assert m.n_vertices == 21 * 16 and m.stats["open_nodes"] == 0
         assert n_components(m) == 1
     # a threshold above y opens it
     m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1]], y=[0.6], occlusion_y=0.7)
     assert m.stats["y_open_nodes"] == 16
     # of repeated pairs the lowest y counts
-    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1], [1, 0]], y=[0.9, 0.2])
+    m = mesh_from_planes(lab, alpha, k, step=2, edges=[[0, 1], [1, 0]], y=[0.9, 0.2],
+                         occlusion_y=0.5)
     assert m.stats["y_open_nodes"] == 16
 
 
@@ -379,14 +396,14 @@ def test_low_y_keeps_a_fold_joined_and_unknown_pairs_go_by_the_gap():
     fold = np.array([[0.0, 0.0, 0.5], [0.8, 0.0, 0.5 - 0.8 * xb]])
     z_right = 1.0 / (fold[1, 0] * ((np.arange(41) - 0.5 - k.cx) / k.fx) + fold[1, 2])
     assert z_right[40] / z_right[20] < 0.9           # really a fold, not one plane
-    m = mesh_from_planes(lab, fold, k, step=2, edges=[[0, 1]], y=[0.1])
+    m = mesh_from_planes(lab, fold, k, step=2, edges=[[0, 1]], y=[0.1], occlusion_y=0.5)
     assert m.n_vertices == 21 * 16 and m.stats["open_nodes"] == 0
     # a pair the MRF did not list (here only 0-2 is listed) is judged by the gap alone
     k, lab, alpha = _two_planes(2.1)
     lab3 = lab.copy()
     lab3[:2, :2] = 2
     alpha3 = np.vstack([alpha, [[0.0, 0.0, 0.5]]])
-    m = mesh_from_planes(lab3, alpha3, k, step=2, edges=[[0, 2]], y=[0.1])
+    m = mesh_from_planes(lab3, alpha3, k, step=2, edges=[[0, 2]], y=[0.1], occlusion_y=0.5)
     assert m.stats["open_nodes"] == 0
 
 
@@ -492,10 +509,10 @@ def test_no_image_edge_joins_a_larger_gap():
 
 
 def test_image_edges_open_a_rubber_sheet_the_gap_misses():
-    """The depth model puts the box 9% before the wall, the truth 15%: only the edge opens it."""
+    """The depth model puts the box 8% before the wall, the truth 15%: only the edge opens it."""
     k, z, lab, img, box = box_scene()
     z_est = z.copy()
-    z_est[box] = 6.0 / 1.09
+    z_est[box] = 6.0 / 1.08
     z[box] = 6.0 / 1.15
     lab2, alpha = planes_from_depth(lab, z_est, k)
     plain = mesh_from_planes(lab2, alpha, k, step=2)

@@ -20,9 +20,11 @@ turns that into a triangle mesh:
    no "rubber sheet" is stretched across the depth jump.  The plane MRF's
    own verdict counts too: given its ``edges`` and ``y`` (``y_ij`` = the
    model's probability that the boundary of superpixels ``i``, ``j`` is not
-   an occlusion), a boundary with ``y_ij < occlusion_y`` (default
-   :data:`OCCLUSION_Y`) is opened already where its gap exceeds the smaller
-   ``occlusion_y_gap`` (default :data:`OCCLUSION_Y_GAP`).  In short, the
+   an occlusion), a boundary with ``y_ij < occlusion_y`` is opened already
+   where its gap exceeds the smaller ``occlusion_y_gap`` (default
+   :data:`OCCLUSION_Y_GAP`).  Its default :data:`OCCLUSION_Y` (0.4) takes
+   only the MRF's surest occlusions, since on synthetic scenes the cracks
+   its other calls cost buy fewer spanning faces than a smaller gap does.  In short, the
    node pair of ``i`` and ``j`` stays apart when::
 
        gap > occlusion_gap  or  (y_ij < occlusion_y  and  gap > occlusion_y_gap)
@@ -33,10 +35,10 @@ turns that into a triangle mesh:
    pair beside one is as rare, about 1 in 20, at any gap up to 20 %): a node
    on a strong image edge (a grey-level step of at least ``edge_strong``, default
    :data:`EDGE_STRONG`: a quarter of the range, within two pixels) is opened
-   already above ``edge_gap_scale`` times ``occlusion_gap`` (0.5: 5 %), and
+   already above ``edge_gap_scale`` times ``occlusion_gap`` (0.5: 4.5 %), and
    one with no image edge nearby (a step below ``edge_weak``,
    :data:`EDGE_WEAK`: a texture-less surface, seldom an occlusion) is joined
-   up to ``flat_gap_scale`` times it (2.5: 25 %).  The small gap is kept
+   up to ``flat_gap_scale`` times it (2.8: 25 %).  The small gap is kept
    because ``y_ij`` also drops at folds, where the planes meet (gap near 0)
    and must stay joined, and because the model's ``y_ij`` alone is a weak
    occlusion detector.  Because the decision is made per node, a boundary
@@ -90,14 +92,23 @@ SKY_MODES = ("drop", "backdrop")
 #: an occlusion (not joined).  The MRF's connectivity term makes connected
 #: neighbours meet exactly at their boundary points, so their gap at the
 #: grid nodes nearby is a few percent at most; real occlusions in photos are
-#: jumps of tens of percent.
-OCCLUSION_GAP = 0.1
+#: jumps of tens of percent.  9 % rather than 10 %: with the MRF's ``y_ij`` test
+#: kept to its surest calls (:data:`OCCLUSION_Y`) it leaves about as many cracks
+#: on the 64 synthetic scenes of bench/mesh_accuracy.py and fewer faces spanning
+#: a true occlusion (25 against 32 with 10 % and 0.5; on 32 other scenes 17
+#: against 21).
+OCCLUSION_GAP = 0.09
 #: ``y_ij`` (the MRF's probability of "no occlusion") below which a boundary
 #: counts as an occlusion for the MRF: the probability's decision boundary.
 #: The shipped model's ``y_ij`` lie in about [0.4, 0.6]; below 0.5 it flags
 #: ~10% of the boundaries, with ~3 times the base rate of true occlusions on
-#: synthetic scenes (bench/mesh_accuracy.py; docs/conventions.md).
-OCCLUSION_Y = 0.5
+#: synthetic scenes (bench/mesh_accuracy.py; docs/conventions.md).  The
+#: default is the lower 0.4 (~1 % of the boundary points with a 3-9 % gap):
+#: with a 10 % gap, 0.5 kept 5 faces from spanning a true occlusion on the 64
+#: synthetic scenes for 529 more cracks, and none on 32 other scenes for 367
+#: more, so those openings are better spent on a smaller :data:`OCCLUSION_GAP`.
+#: 0 turns the test off (at a 9 % gap: the same spanning faces, ~50 fewer cracks).
+OCCLUSION_Y = 0.4
 #: Relative gap at a node above which a boundary the MRF calls an occlusion
 #: (``y_ij < OCCLUSION_Y``) is opened: above the gaps of most neighbours the
 #: MRF calls connected (90% of them are below 0.03 indoors, 0.01 outdoors),
@@ -110,17 +121,18 @@ OCCLUSION_Y_GAP = 0.03
 #: pairs whose planes part by 3-20 % are beside a true occlusion 13-17 % of the
 #: time there, against 4 % overall (bench/mesh_accuracy.py).  Half of it
 #: (0.125) opens more true occlusions on those scenes but also the seams of
-#: real textured stone (fountain-P11: 178 open seam edges against 65, 95 at
-#: 0.25).
+#: real textured stone (fountain-P11, with the 10 % gap and ``y_ij`` < 0.5 then
+#: in force: 178 open seam edges against 65, 95 at 0.25).
 EDGE_STRONG = 0.25
 #: Step below which a boundary node has no image edge nearby: such node pairs
 #: are beside a true occlusion about 1 % of the time.
 EDGE_WEAK = 0.0125
 #: Factor on ``occlusion_gap`` for nodes on a strong image edge (opened above
-#: 5 % by default).
+#: 4.5 % by default).
 EDGE_GAP_SCALE = 0.5
-#: Factor on ``occlusion_gap`` for nodes with no image edge (joined up to 25 %).
-FLAT_GAP_SCALE = 2.5
+#: Factor on ``occlusion_gap`` for nodes with no image edge (joined up to
+#: 25 % by default).
+FLAT_GAP_SCALE = 2.8
 #: Default cell budget of the vertex grid (two triangles per cell): a
 #: 640 x 480 working copy gets a grid step of 3 pixels, about 68k faces
 #: (1.5 MB of glTF geometry, 3.5 MB as OBJ text).
@@ -402,7 +414,7 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         A boundary whose ``y_ij`` is below this is an occlusion for the MRF:
         it is opened at every node where its relative gap exceeds
         ``occlusion_y_gap`` (default :data:`OCCLUSION_Y`; 0 turns the test
-        off).  Pairs of cells whose superpixels are not in ``edges`` are
+        off, 0.5 is the probability's decision boundary).  Pairs of cells whose superpixels are not in ``edges`` are
         judged by the gap alone.
     occlusion_y_gap : float, optional
         The smaller gap that opens an MRF occlusion (default
