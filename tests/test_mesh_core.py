@@ -562,3 +562,16 @@ def test_quadric_decimation_that_folds_the_mesh_over_is_refused(monkeypatch):
         assert (area > 0).all() and area.sum() == pytest.approx(1.0)   # the whole photo
     with pytest.raises(InvalidInputError, match="folds"):
         build_mesh(lab, [[0.0, 0.02, 0.5]], k, max_faces=2, simplify="quadric")
+
+
+def test_uint16_photos_are_read_as_such_by_the_mesh():
+    """A 16-bit photo gives the colours and edge contrast of its 8-bit twin (not 255s)."""
+    from make3d.core.mesh import edge_contrast, sample_colors
+
+    rng = np.random.default_rng(3)
+    u8 = (rng.uniform(0, 1, (24, 32, 3)) * 255).astype(np.uint8)
+    u16 = u8.astype(np.uint16) * 257
+    uv = rng.uniform(0.05, 0.95, (50, 2))
+    np.testing.assert_array_equal(sample_colors(u16, uv), sample_colors(u8, uv))
+    np.testing.assert_allclose(edge_contrast(u16, (24, 32)), edge_contrast(u8, (24, 32)),
+                               atol=1e-5)
