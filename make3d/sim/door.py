@@ -217,22 +217,10 @@ class DoorWorld(SimWorld):
 
     Parameters
     ----------
-    width, height : int
-        Render size in pixels.
-    detail : int
-        1..8, see :data:`make3d.sim.world.DETAIL_LEVELS`.
-    render_mode : {"rgbd"}
-        ``render()`` returns a :class:`make3d.sim.world.View`.
-    collision : bool
-        Give static bodies exact collision shapes (ray-casts, robots).
-    near, far : float
-        Clipping distances in metres.
-    texture_folder : str, optional
-        Folder for the texture files uploaded to pybullet (default: a
-        private temporary folder, removed by :meth:`close`).
-
-    These are :class:`make3d.sim.world.SimWorld`'s parameters (this class
-    has no constructor of its own).
+    width, height, detail, render_mode, collision, near, far, texture_folder
+        As :class:`make3d.sim.world.SimWorld`, whose constructor this class
+        uses (render size in pixels, detail 1..8, clipping distances in
+        metres, ...).
 
     Raises
     ------
