@@ -635,6 +635,12 @@ def test_write_image_roundtrip(tmp_path):
     with pytest.raises(InvalidInputError, match="NaN"):
         write_image(tmp_path / "n.png", np.full((16, 16), np.nan, np.float32))
     assert not (tmp_path / "f.png").exists() and not (tmp_path / "n.png").exists()
+    # the overshoot of a cubic resize is clipped, not refused
+    big = cv2.resize(a.astype(np.float32) / 255, None, fx=3, fy=3,
+                     interpolation=cv2.INTER_CUBIC)
+    big[0, 0] = [-0.08, 1.08, 0.5]
+    write_image(tmp_path / "c.png", big)
+    assert np.asarray(_opened(tmp_path / "c.png"))[0, 0].tolist() == [0, 255, 128]
 
 
 def test_write_image_failure_leaves_no_file(tmp_path, monkeypatch):

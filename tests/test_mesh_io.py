@@ -218,6 +218,10 @@ def test_a_texture_of_another_aspect_ratio_is_refused(scene, tmp_path):
             write_mesh(tmp_path / f"s.{fmt}", mesh, photo[:, :40])
     assert os.listdir(tmp_path) == []
     write_mesh(tmp_path / "s.glb", mesh, photo[:, :127])     # a pixel off: the same photo
+    # a strip photo: its working copy's short side is rounded (1000x29 -> 640x19)
+    k = CameraIntrinsics.from_fov(640, 19, 60.0)
+    strip = mesh_from_planes(np.zeros((19, 640), np.int32), [[0.0, 0.0, 0.5]], k, step=4)
+    write_mesh(tmp_path / "strip.glb", strip, np.zeros((29, 1000, 3), np.uint8))
 
 
 def test_unwritable_path_leaves_nothing(scene, tmp_path):

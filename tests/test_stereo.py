@@ -639,10 +639,43 @@ def test_stereo_weight_is_saved_with_the_pointwise_model():
                                               floor_laplacian=pm.floor_laplacian)
 
 
-def test_a_pair_in_two_pixel_formats_is_refused():
+def test_pair_formats_each_scaled_by_their_own_range():
     rng = np.random.default_rng(0)
     left = (rng.uniform(0, 1, (40, 60, 3)) * 255).astype(np.uint8)
-    with pytest.raises(InvalidInputError, match="left is uint8 but right is uint16"):
-        st.check_pair(left, left.astype(np.uint16) * 257)
+    a, b = st.check_pair(left, left.astype(np.uint16) * 257)     # the same grey levels
+    np.testing.assert_allclose(a, b, atol=1e-3)
+    a, b = st.check_pair(left.astype(np.float32) / 255, left.astype(np.float64) / 255)
+    np.testing.assert_allclose(a, b, atol=1e-3)
     with pytest.raises(InvalidInputError, match="dtype int64"):
         st.check_pair(left.astype(np.int64), left.astype(np.int64))
+
+
+def test_a_8bit_uint16_pair_is_warned_about_once():
+    import warnings
+
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 1, (64, 112, 3)).astype(np.float32), (0, 0), 1)
+    u16 = np.rint(tex * 255).astype(np.uint16)
+    calib = st.StereoCalib.from_focal_baseline(100.0, 0.1, 96, 64)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        st.estimate_stereo_depth(u16[:, :96], u16[:, 8:104], calib, fusion="none",
+                                 max_disparity=16, check_rectification=False)
+    msgs = [str(w.message) for w in caught if "no value exceeds 255" in str(w.message)]
+    assert len(msgs) == 2 and msgs[0].startswith("left") and msgs[1].startswith("right")
+
+
+def test_a_1px_misalignment_is_measured_on_a_large_pair():
+    # features are found on a copy shrunk to 480 px; the full-size tracking must still see
+    # the pixel (at 2 px of ORB's position it was discarded: this pair read 0.08 px)
+    import skimage.data
+
+    left, right, _ = skimage.data.stereo_motorcycle()
+    left, right = (cv2.resize(v, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
+                   for v in (left, right))
+    moved = cv2.warpAffine(right, np.float32([[1, 0, 0], [0, 1, 1]]),
+                           (right.shape[1], right.shape[0]), borderMode=cv2.BORDER_REFLECT)
+    info = st.check_rectified(*st.check_pair(left, moved))
+    assert left.shape[1] == 1482 and info["matches"] >= st.MIN_FEATURE_MATCHES
+    assert 0.75 <= info["row_offset_px"] < 1.25
+    assert st.check_rectified(*st.check_pair(left, right))["row_offset_px"] < 0.5

@@ -186,7 +186,7 @@ def analyse_image(image, intrinsics, settings=None, *, callback=None, threads=No
     Parameters
     ----------
     image : ndarray of shape (H, W, 3)
-        RGB, float in [0, 1] (integer images are scaled by their dtype's max).
+        RGB: uint8, uint16 (scaled by their maximum) or float in [0, 1].
     intrinsics : CameraIntrinsics
         Of ``image``.
     settings : dict, optional
@@ -477,7 +477,7 @@ def estimate_depth(image, intrinsics, model, *, method="plane", solver="fast", t
     Parameters
     ----------
     image : ndarray of shape (H, W, 3)
-        RGB photo, float in [0, 1] (integer images are scaled by their dtype's max).
+        RGB photo: uint8, uint16 (scaled by their maximum) or float in [0, 1].
     intrinsics : CameraIntrinsics
         Of ``image`` (see :func:`make3d.io.images.read_image` for EXIF focal lengths).
     model : DepthModel

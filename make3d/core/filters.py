@@ -110,12 +110,7 @@ def _as_rgb_float(image, name="image"):
     check_shape(image, ("H", "W", 3), name)
     if image.shape[0] < 1 or image.shape[1] < 1:
         raise InvalidInputError(f"{name} must be non-empty, got shape {image.shape}")
-    if image.dtype == bool or not (np.issubdtype(image.dtype, np.integer)
-                                   or np.issubdtype(image.dtype, np.floating)):
-        raise InvalidInputError(
-            f"{name} must be an integer or float RGB image, got dtype {image.dtype}; "
-            f"convert it with skimage.util.img_as_float32")
-    check_image_values(image, name)
+    check_image_values(image, name)        # uint8, uint16 or float in [0, 1]
     return img_as_float32(image)
 
 
@@ -158,7 +153,7 @@ def filter_bank(image):
     Parameters
     ----------
     image : ndarray of shape (H, W, 3)
-        RGB image, float in [0, 1] (integer images are scaled by their dtype's maximum).
+        RGB image: uint8, uint16 (scaled by their maximum) or float in [0, 1].
 
     Returns
     -------

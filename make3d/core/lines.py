@@ -70,10 +70,7 @@ def _luma_u8(image):
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
         raise InvalidInputError(
             f"image must be (H, W) grey or (H, W, 3) RGB, got shape {image.shape}")
-    if image.dtype == bool or not (np.issubdtype(image.dtype, np.integer)
-                                   or np.issubdtype(image.dtype, np.floating)):
-        raise InvalidInputError(
-            f"image must be an integer or float image, got dtype {image.dtype}")
+    check_image_values(image, "image")      # uint8, uint16 or float in [0, 1]
     if image.dtype == np.uint8:
         img = np.ascontiguousarray(image)
         return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
@@ -168,7 +165,7 @@ def straight_lines(image, *, min_length_px=None):
     Parameters
     ----------
     image : ndarray of shape (H, W, 3) or (H, W)
-        RGB or grey image; floats in [0, 1], or integers scaled by their dtype's maximum.
+        RGB or grey image: uint8, uint16 (scaled by their maximum) or float in [0, 1].
     min_length_px : float, optional
         Shortest line kept, in pixels (after merging).  Default: 5% of the image diagonal.
 

@@ -99,7 +99,7 @@ SKY_MODES = ("drop", "backdrop")
 #: against 21).
 OCCLUSION_GAP = 0.09
 #: ``y_ij`` (the MRF's probability of "no occlusion") below which a boundary
-#: counts as an occlusion for the MRF: the probability's decision boundary.
+#: counts as an occlusion for the MRF (the probability's decision boundary is 0.5).
 #: The shipped model's ``y_ij`` lie in about [0.4, 0.6]; below 0.5 it flags
 #: ~10% of the boundaries, with ~3 times the base rate of true occlusions on
 #: synthetic scenes (bench/mesh_accuracy.py; docs/conventions.md).  The

@@ -583,11 +583,6 @@ def check_pair(left, right):
             f"left is {L.shape[1] if L.ndim > 1 else '?'}x{L.shape[0]} but right is "
             f"{R.shape[1] if R.ndim > 1 else '?'}x{R.shape[0]} px; a rectified pair has one "
             f"size: give the two views of one rectified pair")
-    if L.dtype != R.dtype:     # e.g. uint8 and uint16: scaled differently, nothing matches
-        raise InvalidInputError(f"left is {L.dtype} but right is {R.dtype}; give both views "
-                                f"in one pixel format")
-    warn_if_8bit_in_16(L, "left")
-    warn_if_8bit_in_16(R, "right")
     return to_gray(L, "left"), to_gray(R, "right")
 
 
@@ -601,7 +596,8 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
     matched position (Lucas-Kanade, ``cv2.calcOpticalFlowPyrLK``), since ORB's
     positions are whole pixels of the shrunk copy or of a coarser pyramid level
     (steps of 1.5 px and more at full size, too coarse to see a 1 px
-    misalignment).  A match whose tracking fails or moves over 2 px keeps
+    misalignment).  A match whose tracking fails or moves further than ORB's
+    position can be off (2 px, or 2.5 px divided by the shrink factor) keeps
     ORB's position.
 
     Parameters
@@ -654,7 +650,9 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
         criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
     q = q.reshape(-1, 2).astype(np.float64)
-    good = (ok.ravel() == 1) & np.isfinite(q).all(axis=1) & (np.abs(q - p2).max(axis=1) < 2.0)
+    # ORB's positions on the copy shrunk by f are off by up to ~1.5 / f px at full size
+    limit = max(2.0, 2.5 / f)
+    good = (ok.ravel() == 1) & np.isfinite(q).all(axis=1) & (np.abs(q - p2).max(axis=1) < limit)
     p2 = np.where(good[:, None], q, p2)
     return p1[:, 0] - p2[:, 0], p2[:, 1] - p1[:, 1]
 
@@ -679,7 +677,7 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
     Returns
     -------
     dict
-        ``matches`` (int), ``row_offset_px`` (``|median dy|`` of the window's
+        ``matches`` (int), ``row_offset_px`` (median ``|dy|`` of the window's
         matches, or None with too few matches), ``dx`` (the disparities of
         the matches on one row, for :func:`disparity_range`).
 
@@ -708,7 +706,7 @@ def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
             f"the pair is not rectified: matched features do not lie on common rows (at most "
             f"{100 * frac:.0f}% of {n} share a vertical offset); rectify it first "
             f"(cv2.stereoRectify) or check that the images are one pair")
-    off = abs(float(np.median(dy[inl])))
+    off = float(np.median(np.abs(dy[inl])))
     info["row_offset_px"] = round(off, 3)
     if off > max_row_offset:
         raise InvalidInputError(
@@ -1589,8 +1587,8 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
     ------
     InvalidInputError
         If ``model`` is not a :class:`~make3d.core.model.DepthModel`, or
-        (without ``scene``) the image is not (H, W, 3), integer or float in
-        [0, 1].
+        (without ``scene``) the image is not (H, W, 3) uint8, uint16 or float
+        in [0, 1].
     SolverError
         If the MAP solve fails.
     """
@@ -2079,7 +2077,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
     Parameters
     ----------
     left, right : ndarray of shape (H, W, 3)
-        The rectified pair, RGB (float in [0, 1] or integer); ``left`` is the
+        The rectified pair, RGB (uint8, uint16 or float in [0, 1]); ``left`` is the
         reference view.
     calib : StereoCalib
         Of the pair (:meth:`StereoCalib.from_middlebury`,
@@ -2122,7 +2120,9 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         the search range, the rectification check) runs: both release the
         GIL; the result is the same.
     callback : callable, optional
-        ``callback(stage_name)`` after each stage.
+        ``callback(stage_name)`` after each stage, as it ends; with the plane
+        fusion and both ends of the search range known, ``"checks"`` may come
+        last (the check runs beside the fusion).
 
     Returns
     -------
@@ -2186,6 +2186,8 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         fuse = fuse_plane if fusion == "plane" else fuse_pointwise
         fusion_options = check_options(fuse, fusion_options, "fusion_options",
                                        exclude=_FUSE_ARGS)
+    warn_if_8bit_in_16(left, "left")      # once here; check_pair runs more than once
+    warn_if_8bit_in_16(right, "right")
     from make3d.core._blas import one_blas_thread
 
     # One BLAS thread (as make3d.core.learning's fits): the matching thread has the other
@@ -2259,7 +2261,11 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                 # whichever thread is free first runs the check (here, if the other is
                 # still matching); else the fusion runs while the other thread checks
                 checks.run()
-                m = _first_result(matched, job)
+                if checks.done():
+                    checks.result()   # a refused pair stops here, before the fusion
+                m = _first_result(matched, job, checks)
+                if callback is not None:
+                    callback("matching")
                 t1 = time.perf_counter()
                 try:
                     fused = fuse_plane(image, calib, m, model, sigma_g=sigma_g,
@@ -2286,7 +2292,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     else:
         m = match(left, right, backend, lo, num, **matcher_options)
         timings["matching"] = time.perf_counter() - t0
-    if callback is not None:
+    if callback is not None and checks is None:   # (else reported once it was there)
         callback("matching")
     if fusion == "none":
         sigma = _stereo_sigma(m, calib, sigma_g)
@@ -2314,13 +2320,19 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     return res
 
 
-def _first_result(box, job):
-    """The value ``box`` (a queue) receives, or ``job``'s error if it fails first."""
+def _first_result(box, job, checks):
+    """The value ``box`` (a queue) receives, or ``job``'s error if it fails first.
+
+    A finished rectification check (``checks``, an :class:`_OnceJob`) that failed
+    raises its own error first: the matcher may fail on the very pair it refuses.
+    """
     while True:
         try:
             return box.get(timeout=0.05)
         except queue.Empty:
             if job.done():
+                if checks.done():
+                    checks.result()   # its error, if any, comes first
                 job.result()          # raises the thread's error
                 return box.get_nowait()
 
@@ -2351,6 +2363,10 @@ class _OnceJob:
         finally:
             self.seconds = time.perf_counter() - t0
             self._done.set()
+
+    def done(self):
+        """Whether the job has finished (either way)."""
+        return self._done.is_set()
 
     def result(self):
         self._done.wait()

@@ -28,7 +28,6 @@ import numpy as np
 from PIL import Image, ImageFile, ImageOps, UnidentifiedImageError
 from PIL.ExifTags import IFD
 
-from make3d.core._checks import check_image_values
 from make3d.core.camera import DEFAULT_FOV_DEG, CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
@@ -687,8 +686,9 @@ def write_image(path, image, *, quality=95):
     path : str or os.PathLike
         ``.png``, ``.jpg`` or ``.jpeg`` (any case).
     image : ndarray of shape (H, W) or (H, W, 3)
-        float in [0, 1] (rounded to 8 bits), bool (0 or 255), uint8, or
-        uint16 (PNG only, written at 16 bits).  RGB order.
+        float in [0, 1] (rounded to 8 bits; up to :data:`WRITE_SLACK` beyond
+        it is clipped), bool (0 or 255), uint8, or uint16 (PNG only, written
+        at 16 bits).  RGB order.
     quality : int, optional
         JPEG quality, 1..100.
 
@@ -696,7 +696,7 @@ def write_image(path, image, *, quality=95):
     ------
     InvalidInputError
         If the extension, shape or dtype is not one of the above, or a float
-        image has NaN or values outside [0, 1].
+        image has NaN or values further outside [0, 1].
     FormatError
         If the file cannot be written.
 
@@ -722,6 +722,11 @@ def write_image(path, image, *, quality=95):
         fh.write(buf.tobytes())
 
 
+#: How far outside [0, 1] a float image :func:`write_image` writes may go (then clipped):
+#: a cubic resize of a photo overshoots by up to ~0.1.
+WRITE_SLACK = 0.15
+
+
 def _image_for_writing(image, allow16):
     arr = np.asarray(image)
     if not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)):
@@ -736,8 +741,18 @@ def _image_for_writing(image, allow16):
     if arr.dtype == np.bool_:
         return arr.astype(np.uint8) * np.uint8(255)
     if np.issubdtype(arr.dtype, np.floating):
-        # NaN, or 0..255 floats, would be written as black or white without a word
-        a = check_image_values(arr, "image").astype(np.float32)
+        # NaN, or 0..255 floats, would be written as black or white without a word; the
+        # small overshoot of a cubic resize is clipped
+        a = arr.astype(np.float32)
+        lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise InvalidInputError("image contains NaN or infinite values; replace them "
+                                    "(e.g. np.nan_to_num) first")
+        if lo < -WRITE_SLACK or hi > 1.0 + WRITE_SLACK:
+            raise InvalidInputError(
+                f"image is a float image with values in [{lo:.4g}, {hi:.4g}], but float "
+                f"images must be in [0, 1]; divide 8-bit data by 255 (or pass it as uint8) "
+                f"and rescale other data to [0, 1]")
         return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     raise InvalidInputError(f"image must be float in [0, 1], uint8 or uint16, got "
                             f"{arr.dtype=}")

@@ -592,7 +592,11 @@ def _check_texture_aspect(texture, intr):
     if t.ndim < 2 or min(t.shape[:2]) < 1:
         return              # the texture checks that follow say what is wrong
     H, W = t.shape[:2]
-    if abs(W / H - intr.width / intr.height) > 0.02 * (intr.width / intr.height) + 1.0 / H:
+    # the mesh's camera is a copy of the photo, each side rounded to whole pixels (a 1000x29
+    # photo's copy is 640x19): some scale must take the texture's sides to the copy's within
+    # a pixel each (and 2 %)
+    w, h = intr.width, intr.height
+    if max((w - 1) / W, (h - 1) / H) > 1.02 * min((w + 1) / W, (h + 1) / H):
         raise InvalidInputError(f"the texture is {W}x{H} but the mesh is of a "
                                 f"{intr.width}x{intr.height} photo (another aspect ratio: it "
                                 f"would be stretched); texture it with that photo")
