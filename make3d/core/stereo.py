@@ -136,8 +136,8 @@ MAX_ROW_OFFSET_PX = 2.0
 #: scikit-image's Motorcycle pair at half size, the right view moved down by 0.5, 1 and
 #: 1.5 px raised make3d's SGBM bad-2 from 6.4 % to 6.7, 8.1 and 11.9 % and its unmatched
 #: pixels from 7.9 % to 8.1, 10.1 and 15.1 %.  The 25 pairs of bench/stereo.py measure
-#: 0.0-0.3 px as they are (Middlebury 2014's Motorcycle is 0.3 px off), 0.66-1.16 px with
-#: the right view 1 px down and 1.14-1.63 px with it 1.5 px down (2026-12-20).
+#: 0.02-0.46 px as they are (median |dy|; Middlebury 2014's Motorcycle is 0.3 px off), 0.68-1.23
+#: px with the right view 1 px down and 1.17-1.68 px with it 1.5 px down (2026-12-20).
 WARN_ROW_OFFSET_PX = 0.75
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20
