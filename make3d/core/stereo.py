@@ -67,7 +67,6 @@ from dataclasses import dataclass, field, replace
 import logging
 import math
 import numbers
-import queue
 import time
 
 import cv2
@@ -2240,17 +2239,10 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         s = dict(model.settings)
         s.update(fusion_settings(W, H) if settings is None else settings)
         checks = _OnceJob(check_rectified, L, R) if defer else None
-
-        def match_then_check():
-            out = match(left, right, backend, lo, num, **matcher_options)
-            if checks is not None:
-                matched.put(out)   # the fusion can start while this thread checks
-                checks.run()       # if the main thread has not started it yet
-            return out
-
-        matched = queue.SimpleQueue()
         with ThreadPoolExecutor(1) as pool:
-            job = pool.submit(match_then_check)
+            job = pool.submit(match, left, right, backend, lo, num, **matcher_options)
+            if checks is not None:
+                pool.submit(checks.run)   # after the matching, if the main thread has not
             # one thread: the matcher already runs in the other
             scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1,
                                   lines=False)
@@ -2263,7 +2255,12 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                 checks.run()
                 if checks.done():
                     checks.result()   # a refused pair stops here, before the fusion
-                m = _first_result(matched, job, checks)
+                try:
+                    m = job.result()
+                except Exception:
+                    if checks.done():  # the matcher may fail on the very pair it refuses
+                        checks.result()
+                    raise
                 if callback is not None:
                     callback("matching")
                 t1 = time.perf_counter()
@@ -2285,7 +2282,6 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                 timings["checks"] += checks.seconds
                 if callback is not None:
                     callback("checks")
-                job.result()
         timings["matching"] = m.seconds
         # (without the fusion, when it ran alongside the check)
         timings["matching+analysis"] = (time.perf_counter() if checks is None else t1) - t0
@@ -2318,23 +2314,6 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     res.rectification = info
     res.timings = {**timings, **res.timings}
     return res
-
-
-def _first_result(box, job, checks):
-    """The value ``box`` (a queue) receives, or ``job``'s error if it fails first.
-
-    A finished rectification check (``checks``, an :class:`_OnceJob`) that failed
-    raises its own error first: the matcher may fail on the very pair it refuses.
-    """
-    while True:
-        try:
-            return box.get(timeout=0.05)
-        except queue.Empty:
-            if job.done():
-                if checks.done():
-                    checks.result()   # its error, if any, comes first
-                job.result()          # raises the thread's error
-                return box.get_nowait()
 
 
 class _OnceJob:
