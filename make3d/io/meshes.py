@@ -586,17 +586,23 @@ def _photo_in(folder, stem):
     return None
 
 
+def _same_aspect(W, H, w, h):
+    """Whether a W x H image and a w x h one can be the same photo at two sizes.
+
+    Each side of a resized copy is rounded to whole pixels (a 1000x29 photo's
+    working copy is 640x19): some scale must take W, H to w, h within a pixel
+    each (and 2 %).
+    """
+    return max((w - 1) / W, (h - 1) / H) <= 1.02 * min((w + 1) / W, (h + 1) / H)
+
+
 def _check_texture_aspect(texture, intr):
     """The UVs span the photo: a texture of another aspect ratio would be stretched."""
     t = np.asarray(texture)
     if t.ndim < 2 or min(t.shape[:2]) < 1:
         return              # the texture checks that follow say what is wrong
     H, W = t.shape[:2]
-    # the mesh's camera is a copy of the photo, each side rounded to whole pixels (a 1000x29
-    # photo's copy is 640x19): some scale must take the texture's sides to the copy's within
-    # a pixel each (and 2 %)
-    w, h = intr.width, intr.height
-    if max((w - 1) / W, (h - 1) / H) > 1.02 * min((w + 1) / W, (h + 1) / H):
+    if not _same_aspect(W, H, intr.width, intr.height):
         raise InvalidInputError(f"the texture is {W}x{H} but the mesh is of a "
                                 f"{intr.width}x{intr.height} photo (another aspect ratio: it "
                                 f"would be stretched); texture it with that photo")
@@ -605,7 +611,7 @@ def _check_texture_aspect(texture, intr):
 def _check_aspect(image, image_shape, source):
     H, W = image.shape[:2]
     h, w = int(image_shape[0]), int(image_shape[1])
-    if abs(W / H - w / h) > 0.02 * (w / h) + 1.0 / min(H, h):
+    if not _same_aspect(W, H, w, h):
         raise InvalidInputError(f"the texture {source} is {W}x{H} but the planes are of a "
                                 f"{w}x{h} photo; pass the photo they were made from with "
                                 f"--photo")
