@@ -106,6 +106,18 @@ def check_image_values(image, name="image"):
     return arr
 
 
+def unit_float(image, name="image"):
+    """An image as C-contiguous float32 in [0, 1]: uint8 / uint16 scaled by their maximum.
+
+    Checked first with :func:`check_image_values` (so other dtypes, NaN and
+    floats outside [0, 1] are refused).
+    """
+    arr = check_image_values(image, name)
+    if arr.dtype.kind == "u":
+        return arr.astype(np.float32) / np.float32(np.iinfo(arr.dtype).max)
+    return np.ascontiguousarray(arr, dtype=np.float32)
+
+
 def warn_if_8bit_in_16(image, name="image"):
     """Warn when a uint16 image holds only values up to 255: likely 8-bit data.
 

@@ -26,7 +26,7 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core._checks import check_image_values, warn_if_8bit_in_16
+from make3d.core._checks import unit_float, warn_if_8bit_in_16
 from make3d.core.camera import CameraIntrinsics, depth_from_planes, pixel_rays
 from make3d.core.imageops import working_copy
 from make3d.core.learning import interpolate_bands, sigmoid, standardise
@@ -158,11 +158,8 @@ def _check_image(image):
     if min(image.shape[:2]) < 16:
         raise InvalidInputError(
             f"image is {image.shape[1]}x{image.shape[0]} pixels; make3d needs at least 16 on a side")
-    check_image_values(image, "image")
-    if image.dtype.kind == "u":
-        warn_if_8bit_in_16(image)
-        image = image.astype(np.float32) / np.iinfo(image.dtype).max
-    return np.ascontiguousarray(image, dtype=np.float32)
+    warn_if_8bit_in_16(image)
+    return unit_float(image, "image")
 
 def analysis_threads():
     """Threads one photo's analysis may use: ``MAKE3D_THREADS`` if set, else 2 on a machine

@@ -73,7 +73,7 @@ import math
 
 import numpy as np
 
-from make3d.core._checks import check_image_values, check_options
+from make3d.core._checks import check_options, unit_float
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
@@ -305,14 +305,6 @@ def _check_sky(sky, sky_mask, shape, min_depth, max_depth, backdrop_depth):
     return sky_mask, float(backdrop_depth)
 
 
-def _unit_float(img, name="image"):
-    """A uint16 or float image as float32 in [0, 1] (uint16 scaled by 1/65535)."""
-    img = check_image_values(img, name)
-    if img.dtype.kind == "u":
-        return img.astype(np.float32) / np.float32(np.iinfo(img.dtype).max)
-    return img.astype(np.float32, copy=False)
-
-
 def edge_contrast(image, shape):
     """Image edge strength around each pixel corner: the largest grey-level step nearby.
 
@@ -358,7 +350,7 @@ def edge_contrast(image, shape):
     if img.ndim != 3 or img.shape[2] != 3:
         raise InvalidInputError(f"image must be (H, W, 3) RGB, got {img.shape=}")
     if img.dtype != np.uint8:
-        img = _unit_float(img)
+        img = unit_float(img)
     h, w = int(shape[0]), int(shape[1])
     if img.shape[:2] != (h, w):     # resized first: a 12 MP photo costs no more than its copy
         img = cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
@@ -820,7 +812,7 @@ def sample_colors(image, uv):
     if img.ndim != 3 or img.shape[2] != 3:
         raise InvalidInputError(f"image must be (H, W, 3) RGB, got {img.shape=}")
     if img.dtype != np.uint8:
-        img = (np.clip(_unit_float(img), 0, 1) * 255 + 0.5).astype(np.uint8)
+        img = (np.clip(unit_float(img), 0, 1) * 255 + 0.5).astype(np.uint8)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     H, W = img.shape[:2]
     if len(uv) == 0:

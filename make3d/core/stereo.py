@@ -72,7 +72,8 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core._checks import check_image_values, check_options, warn_if_8bit_in_16
+from make3d.core._checks import (check_image_values, check_options, unit_float,
+                                 warn_if_8bit_in_16)
 from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
 from make3d.core.model import check_model
 from make3d.errors import InvalidInputError, import_kernels
@@ -2359,7 +2360,4 @@ def _as_rgb(image):
     a = np.asarray(image)
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
-    a = check_image_values(a[:, :, :3])
-    if a.dtype.kind == "u":
-        return a.astype(np.float32) / np.float32(np.iinfo(a.dtype).max)
-    return np.ascontiguousarray(a, dtype=np.float32)
+    return unit_float(a[:, :, :3])
