@@ -225,7 +225,7 @@ def test_cli_synth(runner, tmp_path):
     (["synth", "outdoor", "--count", "1", "--stereo", "1e6"], 2, "--stereo"),
     (["synth", "outdoor", "--count", "1", "--size", "12x12"], 2, "at least 16"),
     (["synth", "outdoor", "--count", "1", "--size", "big"], 2, "WIDTHxHEIGHT"),
-    (["synth", "outdoor", "--count", "1", "--size", "90000x90000"], 1, "too large"),
+    (["synth", "outdoor", "--count", "1", "--size", "90000x90000"], 2, "too large"),
     (["synth", "outdoor", "--count", "1", "--detail", "9"], 2, "detail"),
 ])
 def test_cli_bad_input(runner, tmp_path, args, code, match):

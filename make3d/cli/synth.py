@@ -70,6 +70,9 @@ def synth(ctx, world, count, out_dir, size, detail, stereo_m, views, jobs, resum
     try:
         options = SynthOptions(world=world, width=size[0], height=size[1], detail=detail,
                                stereo_baseline_m=stereo_m, views=views)
+    except Make3DError as exc:   # an option out of range: a usage error (exit 2), as train's
+        raise click.UsageError(str(exc)) from None
+    try:
         bar = Progress(count, f"synth {world}", enabled=verbosity >= 0)
 
         def report(done, total, res):
