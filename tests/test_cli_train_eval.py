@@ -427,21 +427,15 @@ def test_train_auto_pointwise_ridge_and_smoothness_by_scene_cv_and_records_them(
     sel = model.meta["pointwise_selection"]
     chosen_r, chosen_s = model.meta["pointwise_ridge"], model.meta["pointwise_smoothness"]
     assert all("2-fold leave-scene-out" in m for m in sel["method"].values())
-    # the Laplacian's ridge by its data term, then its smoothness at that ridge
-    scores = sel["ridge_scores"]["laplacian"]
-    assert sorted(scores, key=float) == ["10", "100000"]
-    assert scores[f"{chosen_r['laplacian']:g}"] == min(scores.values())
-    assert list(sel["map_scores"]["laplacian"]) == [f"{chosen_r['laplacian']:g}"]
-    # the Gaussian's ridge and smoothness together, by the MAP's held-out error
-    assert "gaussian" not in sel["ridge_scores"]
-    grid = sel["map_scores"]["gaussian"]
-    assert sorted(grid, key=float) == ["10", "100000"]
-    best = min(v for row in grid.values() for v in row.values())
+    # each kind's ridge and smoothness together, by the MAP's held-out error
+    assert not sel["ridge_scores"]
     for kind in ("gaussian", "laplacian"):
-        row = sel["map_scores"][kind][f"{chosen_r[kind]:g}"]
+        grid = sel["map_scores"][kind]
+        assert sorted(grid, key=float) == ["10", "100000"]
+        best = min(v for row in grid.values() for v in row.values())
+        row = grid[f"{chosen_r[kind]:g}"]
         assert sorted(row, key=float) == ["1", "8"]
-        assert row[f"{chosen_s[kind]:g}"] == min(row.values())
-    assert grid[f"{chosen_r['gaussian']:g}"][f"{chosen_s['gaussian']:g}"] == best
+        assert row[f"{chosen_s[kind]:g}"] == best
     pm = PointwiseModel.from_arrays(model.pointwise)
     assert (pm.smoothness_gaussian, pm.smoothness_laplacian) == (chosen_s["gaussian"],
                                                                   chosen_s["laplacian"])

@@ -164,3 +164,30 @@ def test_train_nu_from_held_out_is_less_confident():
         train_depth_model(rows, nu_from="held-out")
     with pytest.raises(InvalidInputError, match="'train' or 'held-out'"):
         train_depth_model(rows, nu_from="cv", groups=groups)
+
+
+def test_l1_regression_with_a_quadratic_pull():
+    from make3d.core.learning import l1_regression
+    from make3d.errors import InvalidInputError
+
+    rng = np.random.default_rng(5)
+    A = np.hstack([rng.normal(size=(300, 3)), np.ones((300, 1))])
+    x_true = np.array([1.0, -2.0, 0.5, 3.0])
+    b = A @ x_true + rng.laplace(scale=0.05, size=300)
+    b[:20] += 10.0                                            # gross outliers
+    free = l1_regression(A, b, np.ones(300))
+    np.testing.assert_allclose(free, x_true, atol=0.05)
+    np.testing.assert_allclose(l1_regression(A, b, np.ones(300), ridge=0.0), free)
+    # 4 equal targets 0 and a pull of 1 towards 5: min 4|x| + (x - 5)^2 is at x = 3
+    x = l1_regression(np.ones((4, 1)), np.zeros(4), np.ones(4), ridge=1.0, prior=[5.0])
+    assert x[0] == pytest.approx(3.0, abs=0.02)
+    # a strong pull on the slopes only keeps them at the prior and fits the bias freely
+    prior = np.array([0.0, 0.0, 0.0, 0.0])
+    held = l1_regression(A, b, np.ones(300), ridge=[1e9, 1e9, 1e9, 0.0], prior=prior)
+    np.testing.assert_allclose(held[:3], 0.0, atol=1e-5)
+    assert held[3] == pytest.approx(np.median(b - A[:, :3] @ held[:3]), abs=0.2)
+    for bad in (-1.0, [1.0, 2.0], np.nan):
+        with pytest.raises(InvalidInputError, match="ridge"):
+            l1_regression(A, b, np.ones(300), ridge=bad)
+    with pytest.raises(InvalidInputError, match="prior"):
+        l1_regression(A, b, np.ones(300), ridge=1.0, prior=[1.0, 2.0])

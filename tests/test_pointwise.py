@@ -391,6 +391,7 @@ def test_fit_laplacian_recovers_linear_model_despite_outliers():
     grid = (18, 18)
     feats, depths, clean = synthetic_training(5, grid, rng, noise="laplace", scale=0.03,
                                               n_active=5)
+    plain = [d.copy() for d in depths]
     for d in depths[:-1]:                                     # gross laser errors
         bad = rng.random(d.shape) < 0.03
         d[bad] += 4.0
@@ -403,9 +404,15 @@ def test_fit_laplacian_recovers_linear_model_despite_outliers():
     assert err_l < 0.02
     assert err_l < 0.5 * err_g
     assert (model.v_laplacian >= 0).all() and (model.u_laplacian >= 0).all()
-    # median |residual| of a Laplace(0.03) is 0.03 ln 2
-    l1 = f.absolute.astype(np.float64) @ model.v_laplacian[0, :-1] + model.v_laplacian[0, -1]
-    assert np.median(l1) == pytest.approx(0.03 * np.log(2), rel=0.35)
+    # the scale is the expected |residual| (the ML scale of a Laplacian): 0.03 for
+    # Laplace(0.03) noise without the gross errors, and more with them (3 % of 4.0)
+    def scale(m):
+        v = m.v_laplacian[0]
+        return np.median(f.absolute.astype(np.float64) @ v[:-1] + v[-1])
+
+    clean_fit = fit_pointwise(feats[:-1], plain[:-1], kind="laplacian", n_rows=2, rng=0)
+    assert scale(clean_fit) == pytest.approx(0.03, rel=0.35)
+    assert scale(model) > 2 * scale(clean_fit)
 
 
 def test_fit_handles_a_single_tiny_image():
@@ -652,12 +659,22 @@ def test_select_pointwise_regularisation():
     opts = dict(n_folds=2, n_rows=2, n_iter=1, ridge_grid=(1.0, 1e6),
                 smoothness_grid=(0.5, 8.0, 64.0))
     calls = []
-    sel = select_pointwise_regularisation(feats, depths, scenes,
+    # by default both kinds choose ridge and smoothness together by the MAP (2 folds each)
+    both = select_pointwise_regularisation(feats, depths, scenes,
+                                           callback=lambda *a: calls.append(a), **opts)
+    assert calls == [(i, 4) for i in range(1, 5)]
+    assert not both.ridge_scores and both.n_folds == 2
+    for kind, grid_scores in both.map_scores.items():
+        assert set(grid_scores) == {1.0, 1e6} and "jointly" in both.methods[kind]
+        best = min((v, r, s) for r, row in grid_scores.items() for s, v in row.items())
+        assert (both.ridge[kind], both.smoothness[kind]) == best[1:], kind
+    calls.clear()
+    sel = select_pointwise_regularisation(feats, depths, scenes, joint=("gaussian",),
                                           callback=lambda *a: calls.append(a), **opts)
     # data term for the Laplacian's ridge (2 folds), the MAP for both kinds (2 folds each)
     assert calls == [(i, 6) for i in range(1, 7)]
     assert list(sel.ridge_scores) == ["laplacian"] and sel.n_folds == 2
-    assert set(sel.map_scores["gaussian"]) == {1.0, 1e6}              # joint
+    assert sel.map_scores["gaussian"] == both.map_scores["gaussian"]    # joint
     assert list(sel.map_scores["laplacian"]) == [sel.ridge["laplacian"]]
     lap = sel.ridge_scores["laplacian"]
     assert sel.ridge["laplacian"] == min(lap, key=lap.get)

@@ -156,7 +156,7 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @click.option("--pointwise-smoothness", default="1", metavar="NUMBER|auto", show_default=True,
               callback=_penalty,
               help="Factor on the point-wise MRFs' pairwise weights, or 'auto': chosen by the "
-                   "held-out error of the MAP, for the Gaussian together with an 'auto' ridge "
+                   "held-out error of the MAP, for each kind together with an 'auto' ridge "
                    "(make3d.core.training.select_pointwise_regularisation; the shipped "
                    "model's recipe).")
 @click.option("--penalty-folds", type=click.IntRange(min=2), default=4, show_default=True,

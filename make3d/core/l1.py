@@ -1,8 +1,10 @@
 """Weighted L1 minimisation: ``min_x sum_k w_k |(A x - b)_k|`` with sparse ``A``.
 
 This is the workhorse of Make3D's MAP inference (the plane-parameter MRF,
-thesis §2.10.2) and of its L1 parameter fits (§2.10.1).  Two methods solve the
-same problem:
+thesis §2.10.2, and the point-wise Laplacian MRF, §2.6.2); the dense L1
+parameter fits of §2.10.1 use IRLS instead
+(:func:`make3d.core.learning.l1_regression`).  Two methods solve the same
+problem:
 
 ``"highs"``
     The exact linear program in HiGHS.  The LP is passed in its dual form
@@ -175,8 +177,8 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
         (interior point with crossover, for large sparse problems such as the
         MRFs); ``"highs-simplex"``: the same LP with HiGHS's dual simplex,
         several times faster on small dense regressions (a few thousand rows
-        of a few hundred dense columns: measured 2.3 s against 14.5 s for the
-        point-wise model's 5000 x 647 scale fits) and much slower on the MRFs.
+        of a few hundred dense columns: measured 2.3 s against 14.5 s on
+        5000 x 647 nonnegative fits) and much slower on the MRFs.
     x0 : ndarray of shape (n,), optional
         Initial guess (``"fast"`` starts its dual from it).  Unknowns that no
         weighted row involves keep ``x0`` (0 without it) with both methods.

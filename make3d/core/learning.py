@@ -7,7 +7,7 @@ Multi-conditional learning splits the problem into three independent fits:
   objective is the fractional error ``|x'theta / d - 1|``; we fit log range
   instead, ``|x'theta - log d|``, which equals the fractional error to first
   order, keeps every prediction positive, and is exactly an L1 problem too
-  (solved by :func:`make3d.core.l1.solve_weighted_l1`). Rows share a common
+  (solved by IRLS, :func:`l1_regression`). Rows share a common
   regressor and each band learns an L1-penalised offset from it, which keeps
   eleven 525-parameter fits stable on small training sets.
 * ``phi`` — the confidence ``nu`` of each prediction, a logistic model of the
@@ -165,8 +165,13 @@ def standardise(X, mean=None, scale=None):
     return Z, mean, scale
 
 
-def l1_regression(A, b, w, *, tol=1e-5, max_iter=30):
+def l1_regression(A, b, w, *, ridge=None, prior=None, tol=1e-5, max_iter=30):
     """Weighted L1 regression ``min_x sum_k w_k |A_k x - b_k|`` for dense, tall ``A``.
+
+    With ``ridge``, a quadratic pull towards ``prior`` is added:
+    ``+ sum_j ridge_j (x_j - prior_j)^2`` (the MAP of ``x`` under Laplacian
+    residuals and a Gaussian prior; unlike an L1 penalty it shrinks without
+    setting coefficients exactly to the prior).
 
     Iteratively reweighted least squares on the dense normal equations
     (``n`` is a few hundred, so one ``n x n`` Cholesky per iteration is cheap),
@@ -180,8 +185,12 @@ def l1_regression(A, b, w, *, tol=1e-5, max_iter=30):
     b : ndarray of shape (m,)
     w : ndarray of shape (m,)
         Non-negative weights.
+    ridge : float or ndarray of shape (n,), optional
+        Non-negative weights of the quadratic pull (default none).
+    prior : ndarray of shape (n,), optional
+        Where it pulls to (default 0).
     tol : float, optional
-        Stop once an iteration lowers the weighted L1 objective by less than
+        Stop once an iteration lowers the objective by less than
         this fraction of it (and the smoothing is below 1e-4).
     max_iter : int, optional
         Most reweighting iterations.
@@ -197,22 +206,31 @@ def l1_regression(A, b, w, *, tol=1e-5, max_iter=30):
     # Cholesky took 0.6 s with 2 threads against 2.4 ms with 1), and these
     # matrices are too small for threads to pay off.
     with one_blas_thread():
-        return _l1_regression(A, b, w, tol, max_iter, cho_factor, cho_solve, LinAlgError)
+        return _l1_regression(A, b, w, ridge, prior, tol, max_iter, cho_factor, cho_solve,
+                              LinAlgError)
 
 
-def _l1_regression(A, b, w, tol, max_iter, cho_factor, cho_solve, LinAlgError):
+def _l1_regression(A, b, w, ridge, prior, tol, max_iter, cho_factor, cho_solve, LinAlgError):
     A = np.asarray(A, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     n = A.shape[1]
+    lam = np.zeros(n) if ridge is None else np.asarray(ridge, dtype=np.float64)
+    x_prior = np.zeros(n) if prior is None else np.asarray(prior, dtype=np.float64)
+    if lam.ndim == 0:
+        lam = np.full(n, float(lam))
+    if lam.shape != (n,) or not (np.all(np.isfinite(lam)) and np.all(lam >= 0)) \
+            or x_prior.shape != (n,) or not np.all(np.isfinite(x_prior)):
+        raise InvalidInputError(f"ridge must be >= 0 and prior finite, each a number or "
+                                f"{n} values (one per column)")
     A32 = A.astype(np.float32)
     jitter = 1e-10 * max(1.0, float(np.mean(w)))
-    x = np.zeros(n)
+    x = x_prior.copy()
     eps = max(1e-3, float(np.median(np.abs(b))) if len(b) else 1.0)
     prev = np.inf
     for _ in range(max_iter):
         r = A @ x - b
-        obj = float(np.sum(w * np.abs(r)))
+        obj = float(np.sum(w * np.abs(r))) + float(lam @ (x - x_prior) ** 2)
         if prev - obj < tol * max(obj, 1e-12) and eps < 1e-4:
             break
         prev = min(prev, obj)
@@ -221,8 +239,8 @@ def _l1_regression(A, b, w, tol, max_iter, cho_factor, cho_solve, LinAlgError):
         # the whole cost, and IRLS only needs its direction, not full precision
         B = A32 * np.sqrt(q, dtype=np.float32)[:, None]
         M = (B.T @ B).astype(np.float64)
-        M.flat[::n + 1] += jitter
-        rhs = A.T @ (q * b)
+        M.flat[::n + 1] += jitter + 2.0 * lam
+        rhs = A.T @ (q * b) + 2.0 * lam * x_prior
         try:
             x = cho_solve(cho_factor(M, check_finite=False), rhs, check_finite=False)
         except LinAlgError:

@@ -61,23 +61,29 @@ Energies
 Learning
     Depths are log depths of patches (:func:`patch_log_depth`); unknown patches
     (NaN) are left out.  ``theta_r`` is fitted on standardised features with a
-    penalty ``ridge * ||theta_r - theta_0||`` pulling every band towards a
+    penalty ``ridge * ||theta_r - theta_0||^2`` pulling every band towards a
     shared regressor ``theta_0`` (itself penalised towards 0; biases are free),
-    squared for the Gaussian (least squares), absolute for the Laplacian (L1
-    regression).  The ridge is in units of training patches, so it matters on
-    a few images and fades on many.  ``theta`` is fitted as a regressor of the
-    data term alone (the pairwise term does not depend on it), not through the
-    MRF's partition function.  Variance models: Gaussian ``s1^2 = v_r . [x, 1]``
+    with a squared loss for the Gaussian (ridge regression) and an absolute one
+    for the Laplacian (L1 regression with the same quadratic pull, by IRLS).
+    The ridge is in units of training patches, so it matters on a few images
+    and fades on many.  ``theta`` is fitted as a regressor of the data term
+    alone (the pairwise term does not depend on it), not through the MRF's
+    partition function.  Variance models: Gaussian ``s1^2 = v_r . [x, 1]``
     fitted by NNLS to the squared residuals, ``s2^2 = u_rs . [y_ij, 1]`` to the
     squared true depth differences; Laplacian ``l1 = v_r . [x, 1]`` and
-    ``l2 = u_rs . [y_ij, 1]`` fitted by nonnegative L1 regression to the absolute
-    residuals and differences (the seed's LPs; they estimate the median, not
-    the mean, of ``|r|``, which for a Laplacian is ``ln 2`` times its scale, the
-    same factor on both terms).  A constant ``1`` is appended to ``x`` and
-    ``y_ij`` so that a constant variance is possible; every variance is floored
-    at 1 % of its training mean.  For the Gaussian, ``theta`` and ``v`` are
-    refitted ``n_iter`` times, weighting the patches by ``1 / s1^2``; the
-    Laplacian is one pass (L1 regression, then the scale fits), as in the seed.
+    ``l2 = u_rs . [y_ij, 1]`` fitted by NNLS to the absolute residuals and
+    differences: the seed fits them to the *expected* ``|r|``, the ML scale of
+    a Laplacian.  (Its text says by LP; an L1 fit estimates the median of
+    ``|r|`` instead, and for the heavy-tailed depth differences, most
+    neighbours lying on one surface, that is far below the mean: on the 24
+    real photos 0.006 against 0.025 at the finest scale, a ratio of 4.1,
+    where the data residuals' is about 1.4; the pairwise weights came out
+    about 3 times too strong against the data term.)  A constant ``1`` is
+    appended to ``x`` and ``y_ij`` so that a constant variance is possible;
+    every variance is floored at 1 % of its training mean.  For the Gaussian,
+    ``theta`` and ``v`` are refitted ``n_iter`` times, weighting the patches by
+    ``1 / s1^2``; the Laplacian is one pass (L1 regression, then the scale
+    fits), as in the seed.
 Smoothness
     The scale fits treat every patch's data error as independent, but the
     errors of neighbouring patches are strongly correlated, so the MRF as
@@ -729,10 +735,14 @@ def _ridge_solve(Z, y, w, lam, prior):
     return np.concatenate([prior + Z.T @ alpha / lam, [b]])
 
 
-def _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx):
+def _fit_theta(Z, y, w, band, n_rows, ridge, loss, global_idx):
     """theta_0 on the samples ``global_idx``, then theta_r pulled towards theta_0 per band.
 
-    Z standardised (N, D); returns (n_rows, D + 1) with bias last.
+    Z standardised (N, D); returns (n_rows, D + 1) with bias last.  Both losses
+    take the same quadratic pull ``ridge ||t - prior||^2`` (the Laplacian's is
+    the MAP of theta under Laplacian residuals and a Gaussian prior: an L1
+    pull set most coefficients exactly to the prior at the strengths that
+    suit the Gaussian, and held out its MAP was worse).
     """
     N, D = Z.shape
     w = w / w.mean()
@@ -745,11 +755,9 @@ def _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx):
         # much faster here than the sparse LP solvers built for the MRF
         from make3d.core.learning import l1_regression
 
-        A = np.vstack([np.hstack([Zi, np.ones((len(idx), 1))]),
-                       np.hstack([np.eye(D), np.zeros((D, 1))])])
-        rhs = np.concatenate([yi, prior])
-        ww = np.concatenate([wi, np.full(D, lam)])
-        return l1_regression(A, rhs, ww)
+        A = np.hstack([Zi, np.ones((len(idx), 1))])
+        return l1_regression(A, yi, wi, ridge=np.append(np.full(D, lam), 0.0),
+                             prior=np.append(prior, 0.0))
 
     theta0 = solve(global_idx, np.zeros(D), ridge)
     theta = np.tile(theta0, (n_rows, 1))
@@ -761,15 +769,13 @@ def _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx):
 
 
 class _ScaleFitter:
-    """Nonnegative fits ``target ~ [F, 1] . v`` per group, pooled where a group is thin.
-
-    ``loss="l2"`` is NNLS (Gaussian variances), ``"l1"`` a nonnegative L1
-    regression (Laplacian scales). Factorisations are kept between calls.
+    """Nonnegative least-squares fits ``target ~ [F, 1] . v`` per group, pooled where a
+    group is thin: the expected squared residual (Gaussian variances) or the expected
+    absolute residual (Laplacian scales).  Factorisations are kept between calls.
     """
 
-    def __init__(self, F, group, n_groups, loss, solver):
+    def __init__(self, F, group, n_groups):
         self.F = F
-        self.loss, self.solver = loss, solver
         self.idx = [np.flatnonzero(group == g) for g in range(n_groups)]
         self.cache = {}
 
@@ -777,8 +783,6 @@ class _ScaleFitter:
         return np.hstack([self.F[idx].astype(np.float64), np.ones((idx.size, 1))])
 
     def _fit(self, key, idx, target):
-        if self.loss == "l1":
-            return _l1(self._design(idx), target[idx], method=self.solver, nonneg=True).x
         if key not in self.cache:
             self.cache[key] = _NNLS(self._design(idx))
         return self.cache[key](target[idx])
@@ -908,10 +912,16 @@ def _pairwise_samples(features_list, depths, st, n_rows, max_samples, rng):
     return diffs[sel], np.concatenate(feats)[sel].astype(np.float64), groups[sel]
 
 
-def _fit_pairwise_scales(pairs, n_rows, kind, solver):
-    """u (n_rows, N_SCALES, N_RELATIVE + 1) and the pairwise floors of one kind."""
+def _fit_pairwise_scales(pairs, n_rows, kind):
+    """u (n_rows, N_SCALES, N_RELATIVE + 1) and the pairwise floors of one kind.
+
+    The expected squared (Gaussian) or absolute (Laplacian) difference: the
+    Laplacian's scale is the mean of ``|d_i - d_j|``, as the seed states, so it
+    is a least-squares fit too; an L1 (LP) fit would give their median, which
+    for these heavy-tailed differences (most neighbours lie on one surface) is
+    up to 4 times smaller (module notes).
+    """
     diffs, feats, groups = pairs
-    loss = "l2" if kind == "gaussian" else "l1"
     power = 2 if kind == "gaussian" else 1
     edge_scale = groups % N_SCALES
     u = np.zeros((n_rows, N_SCALES, N_RELATIVE + 1))
@@ -919,7 +929,7 @@ def _fit_pairwise_scales(pairs, n_rows, kind, solver):
     for s in range(N_SCALES):
         ms = edge_scale == s
         t = diffs[ms] ** power
-        u[:, s] = _ScaleFitter(feats[ms], groups[ms] // N_SCALES, n_rows, loss, solver)(t)
+        u[:, s] = _ScaleFitter(feats[ms], groups[ms] // N_SCALES, n_rows)(t)
         floors.append(_VAR_FLOOR_FRACTION * max(t.mean(), 1e-12) if t.size else 1e-12)
         if not t.size:
             u[:, s, -1] = 1.0
@@ -932,7 +942,7 @@ def _raw_theta(theta, mean, scale):
     return np.hstack([w, (theta[:, -1] - w @ mean)[:, None]])
 
 
-def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solver, rng,
+def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, rng,
                    scales=True):
     """theta (on standardised features) and the data-term scales v of one kind.
 
@@ -944,14 +954,14 @@ def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solv
     loss = "l2" if kind == "gaussian" else "l1"
     power = 2 if kind == "gaussian" else 1
     w = np.ones(y.size)
-    v_fitter = _ScaleFitter(X, band, n_rows, loss, solver)
+    v_fitter = _ScaleFitter(X, band, n_rows)   # E r^2 or E |r|: least squares both
     # least squares is cheap on every sample; an L1 fit of 647 dense columns is not
     global_idx = (np.arange(y.size) if loss == "l2" or y.size <= max_samples
                   else np.sort(rng.choice(y.size, max_samples, replace=False)))
     rounds = n_iter if kind == "gaussian" else 1
     v = floor1 = None
     for it in range(rounds):
-        theta = _fit_theta(Z, y, w, band, n_rows, ridge, loss, solver, global_idx)
+        theta = _fit_theta(Z, y, w, band, n_rows, ridge, loss, global_idx)
         if not scales and it == rounds - 1:
             break
         res = y - _band_dot(Z, theta, band)
@@ -965,7 +975,7 @@ def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, solv
 
 
 def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, ridge=10.0,
-                  n_iter=2, max_samples=5000, solver="highs-simplex", smoothness=1.0, rng=None):
+                  n_iter=2, max_samples=5000, smoothness=1.0, rng=None):
     """Learn the point-wise MRF from images with known log depth (seed §2.5).
 
     Parameters
@@ -981,12 +991,12 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
     n_rows : int, optional
         Row bands with their own parameters, 1 <= n_rows <= R.
     ridge : float or dict, optional
-        Strength of the penalty pulling each band's regressor towards the shared
-        one (and the shared one towards 0), in units of training patches, on
-        standardised features; a dict gives one per kind (``{"gaussian": 1000,
-        "laplacian": 100}``). Raise it for few training scenes:
-        :func:`make3d.core.training.select_pointwise_ridge` chooses it by
-        cross-validation.
+        Strength of the quadratic penalty pulling each band's regressor towards
+        the shared one (and the shared one towards 0), in units of training
+        patches, on standardised features, for both kinds; a dict gives one per
+        kind (``{"gaussian": 1000, "laplacian": 100}``). Raise it for few
+        training scenes: :func:`make3d.core.training.select_pointwise_regularisation`
+        chooses it with the smoothness by cross-validation.
     n_iter : int, optional
         Rounds of (theta, data-term variance) fits of the Gaussian, each
         weighting the patches by ``1 / s1^2`` of the previous round (the seed
@@ -995,11 +1005,6 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         At most this many random patches per band (and edges per band and
         scale, and patches in the shared L1 regressor's fit) enter each fit,
         to bound time and memory on big training sets.
-    solver : {"highs-simplex", "highs", "fast"}
-        L1 solver for the Laplacian's nonnegative scale fits
-        (:func:`make3d.core.l1.solve_weighted_l1`); HiGHS's dual simplex is the
-        fastest on these tall problems with 647 dense columns (a whole fit on
-        24 photos: 45 s against 134 s with its interior point, measured side by side).
     smoothness : float or dict, optional
         The model's factor on its pairwise weights (``smoothness_<kind>`` of
         the result), one number or one per kind as for ``ridge``; it does
@@ -1018,8 +1023,6 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
         If the lists are empty or of different lengths, grids differ, a depth
         array has the wrong size, no patch has a known depth, or an option is
         out of range.
-    SolverError
-        If an L1 fit fails.
     """
     if kind not in ("both",) + _KINDS:
         raise InvalidInputError(f"kind must be 'both', 'gaussian' or 'laplacian', got {kind!r}")
@@ -1057,8 +1060,8 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
     out = {}
     for k in kinds:
         theta, v, floor1 = _fit_data_term(X, Z, y, band, n_rows, ridges[k], k, n_iter,
-                                          max_samples, solver, rng)
-        u, floors = _fit_pairwise_scales(pairs, n_rows, k, solver)
+                                          max_samples, rng)
+        u, floors = _fit_pairwise_scales(pairs, n_rows, k)
         out[f"theta_{k}"] = _raw_theta(theta, mean, scale)
         out[f"v_{k}"] = v
         out[f"u_{k}"] = u
@@ -1069,7 +1072,7 @@ def fit_pointwise(features_list, log_depth_list, *, kind="both", n_rows=N_ROWS, 
 
 def held_out_data_term_errors(train_features, train_log_depth, test_features, test_log_depth,
                               ridges, *, kind="laplacian", n_rows=N_ROWS, n_iter=2,
-                              max_samples=5000, solver="highs-simplex", rng=None):
+                              max_samples=5000, rng=None):
     """Held-out error of the point-wise data term for several ridge strengths.
 
     Fits theta as :func:`fit_pointwise` does (same samples, standardisation
@@ -1085,7 +1088,7 @@ def held_out_data_term_errors(train_features, train_log_depth, test_features, te
         Held-out images, same grid.
     ridges : sequence of float
     kind : {"gaussian", "laplacian"}
-    n_rows, n_iter, max_samples, solver, rng
+    n_rows, n_iter, max_samples, rng
         As for :func:`fit_pointwise`.
 
     Returns
@@ -1099,7 +1102,7 @@ def held_out_data_term_errors(train_features, train_log_depth, test_features, te
     ridge_list = [_ridges(r, (kind,))[kind] for r in ridges]
     out = np.full((len(ridge_list), len(h.tests)), np.nan)
     for k, ridge in enumerate(ridge_list):
-        theta, _, _ = h.fit(ridge, n_iter, solver, scales=False)
+        theta, _, _ = h.fit(ridge, n_iter, scales=False)
         for j, (f, d) in enumerate(zip(test_features, h.tests)):
             known = np.isfinite(d)
             if known.any():
@@ -1132,16 +1135,16 @@ class _HeldOut:
         self.Z = (self.X - self.mean) / self.scale
         self.tests = _training_depths(test_features, test_log_depth, self.grid)
 
-    def fit(self, ridge, n_iter, solver, scales=True):
+    def fit(self, ridge, n_iter, scales=True):
         """theta, v and floor1 of the data term at ``ridge`` (the same draws for every ridge)."""
         return _fit_data_term(self.X, self.Z, self.y, self.band, self.n_rows, ridge, self.kind,
-                              n_iter, self.max_samples, solver,
+                              n_iter, self.max_samples,
                               np.random.default_rng(self.seed + 1), scales=scales)
 
 
 def held_out_map_errors(train_features, train_log_depth, test_features, test_log_depth,
                         ridges, smoothness, *, kind="gaussian", n_rows=N_ROWS, n_iter=2,
-                        max_samples=5000, solver="highs-simplex", map_solver="fast",
+                        max_samples=5000, map_solver="fast",
                         rng=None):
     """Held-out error of the point-wise MAP for several ridges and smoothness factors.
 
@@ -1161,7 +1164,7 @@ def held_out_map_errors(train_features, train_log_depth, test_features, test_log
     smoothness : sequence of float
         Factors on the pairwise weights (0: the data term alone).
     kind : {"gaussian", "laplacian"}
-    n_rows, n_iter, max_samples, solver, rng
+    n_rows, n_iter, max_samples, rng
         As for :func:`fit_pointwise`.
     map_solver : {"fast", "highs"}
         The Laplacian MAP's solver.
@@ -1185,10 +1188,10 @@ def held_out_map_errors(train_features, train_log_depth, test_features, test_log
     smooth_list = [_ridges(v, (kind,), "smoothness")[kind] for v in smoothness]
     u, floors = _fit_pairwise_scales(
         _pairwise_samples(train_features, h.depths, h.st, h.n_rows, max_samples, h.sample_rng),
-        h.n_rows, kind, solver)
+        h.n_rows, kind)
     out = np.full((len(ridge_list), len(smooth_list), len(h.tests)), np.nan)
     for k, ridge in enumerate(ridge_list):
-        theta, v, floor1 = h.fit(ridge, n_iter, solver)
+        theta, v, floor1 = h.fit(ridge, n_iter)
         model = PointwiseModel(grid_shape=h.grid, n_rows=h.n_rows, **{
             f"theta_{kind}": _raw_theta(theta, h.mean, h.scale), f"v_{kind}": v,
             f"u_{kind}": u, f"floor_{kind}": np.array([floor1, *floors])})

@@ -657,7 +657,7 @@ def select_pointwise_ridge(features_list, log_depth_list, groups, *,
         Called as ``callback(done, total)`` after each (kind, fold) fit, for
         a progress bar.
     **fit_options
-        ``n_rows``, ``n_iter``, ``max_samples``, ``solver`` of ``fit_pointwise``.
+        ``n_rows``, ``n_iter``, ``max_samples`` of ``fit_pointwise``.
 
     Returns
     -------
@@ -744,7 +744,8 @@ class PointwiseRegularisation:
 
 def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ridge="auto",
                                     smoothness="auto", ridge_grid=None, smoothness_grid=None,
-                                    joint=("gaussian",), kinds=("gaussian", "laplacian"),
+                                    joint=("gaussian", "laplacian"),
+                                    kinds=("gaussian", "laplacian"),
                                     n_folds=4, rng=0, callback=None, **fit_options):
     """Choose the point-wise MRFs' ridge and smoothness by leave-scene-out CV.
 
@@ -760,9 +761,10 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
       both together over ``ridge_grid`` x ``smoothness_grid`` (a strong ridge
       and a strong smoothness do partly the same work); the others choose the
       ridge by the data term's held-out error (:func:`select_pointwise_ridge`)
-      and then the smoothness at that ridge.  The Laplacian is not joint by
-      default: its scale fits are L1 regressions, about 40 s per candidate
-      ridge and fold on the 24 photos, against 1 s for the Gaussian's NNLS.
+      and then the smoothness at that ridge.  Both kinds are joint by
+      default: what is used is the MAP, and the Laplacian's scale fits are
+      least squares as the Gaussian's are, so its joint grid costs about a
+      minute per fold on the 24 real photos (mostly its L1 MAP solves).
     * ``ridge="auto"``, fixed smoothness: the ridge by the data term.
     * fixed ridge, ``smoothness="auto"``: the smoothness at that ridge.
     * both fixed: returned as given (no fits).
@@ -793,7 +795,7 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
     callback : callable, optional
         ``callback(done, total)`` after each (kind, fold) fit, for a progress bar.
     **fit_options
-        ``n_rows``, ``n_iter``, ``max_samples``, ``solver`` of ``fit_pointwise``.
+        ``n_rows``, ``n_iter``, ``max_samples`` of ``fit_pointwise``.
 
     Returns
     -------
