@@ -157,10 +157,13 @@ def main(specs, n_folds=4, max_images=None, as_json=False, pointwise=True, seed=
                     [samples[i].scene for i in train] + extra_groups, ridge=ridge,
                     smoothness=smooth, n_folds=penalty_folds, rng=seed)
                 ridge, smooth = sel.ridge, sel.smoothness
-                chosen[-1]["pointwise_ridge"] = {"ridge": sel.ridge, "smoothness": sel.smoothness,
-                                                 "scores": {
-                    k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
-                    for k, sc in sel.ridge_scores.items()}}
+                chosen[-1]["pointwise_ridge"] = {
+                    "ridge": sel.ridge, "smoothness": sel.smoothness,
+                    "scores": {k: {f"{r:g}": round(v, 5) for r, v in sc.items()}
+                               for k, sc in sel.ridge_scores.items()},
+                    "map_scores": {k: {f"{r:g}": {f"{s:g}": round(v, 5) for s, v in row.items()}
+                                       for r, row in grid.items()}
+                                   for k, grid in sel.map_scores.items()}}
             pm = fit_pointwise([a for a, _ in pw_train], [b for _, b in pw_train], rng=seed,
                                ridge=ridge, smoothness=smooth)
         for i in test:

@@ -25,9 +25,8 @@ model's recipe chose them, from its metadata; the point-wise ridge and smoothnes
 with --pointwise-cv, chosen by each fold on its own training photos as `make3d train
 --pointwise-ridge auto --pointwise-smoothness auto` does: the values chosen on the real photos
 do not suit another training set) and tested on fold k's pairs. Models are
-cached in --cache (default ~/.cache/make3d/bench_stereo): the first run trains them (13 minutes
-for the 4 folds on the shared 2-core machine, 2026-12-14, the point-wise L1 fits dominating),
-later runs load them; the evaluation itself takes about 6 minutes.
+cached in --cache (default ~/.cache/make3d/bench_stereo): the first run trains them, later
+runs load them; the evaluation itself takes about 6 minutes.
 
 Rows per scene (disparity errors on the non-occluded pixels with true disparity where the data
 set marks occlusion (2014Q, Tsukuba), on every pixel with true disparity elsewhere; bad-x = % of
@@ -133,7 +132,10 @@ def fold_models(train_specs, n_folds, cache, seed=0, pointwise_cv=False):
     fold_of = scene_folds([e[3] for e in entries], n_folds)
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
-    key_parts = [sorted(e[2] for e in entries), n_folds, seed, settings, MAX_POINTS]
+    key_parts = [sorted(e[2] for e in entries), n_folds, seed, settings, MAX_POINTS,
+                 # the point-wise Laplacian's fit changed on 2026-12-22 (least-squares
+                 # scales, a quadratic ridge): older caches hold the former fit
+                 "pointwise-fit-2"]
     if penalties != {"shared_penalty": 1e-3, "band_penalty": 1e-2}:  # older caches stay valid
         key_parts.append(penalties)
     if ridge != 10.0:
@@ -545,10 +547,10 @@ def print_report(results, folds, speed=None, weights=None):
     cal = [r for r in results if "table31" in r]
     print(f"\n[seed Table 3.1 on {len(cal)} calibrated pairs: log10 of patch depth, "
           f"100% density]")
-    print(f"{'algorithm':<18} {'ours':>6}   seed (All)")
+    print(f"{'algorithm':<18} {'ours':>7}   seed (All)")
     for k in T31:
         v = np.mean([r["table31"][k] for r in cal]) if cal else float("nan")
-        print(f"{k:<18} {f(v, 6, 3)}   {SEED_T31[k]}")
+        print(f"{k:<18} {f(v, 7, 5)}   {SEED_T31[k]}")
     if weights:
         print("Stereo+Mono's stereo weight, learned per fold on its training pairs "
               "(fit_stereo_weight): " + ", ".join(f"{w['factor']:g} ({w['pairs']} pairs)"
