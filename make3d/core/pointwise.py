@@ -948,7 +948,9 @@ def _fit_data_term(X, Z, y, band, n_rows, ridge, kind, n_iter, max_samples, rng,
 
     The Gaussian alternates ``n_iter`` rounds of (theta, variance) fits, each
     weighting the samples by ``1 / s1^2`` of the previous round; the Laplacian
-    is fitted in one pass (seed §2.5).  ``scales=False`` skips the last
+    is fitted in one pass (seed §2.5: two rounds weighted by ``1 / s1`` were
+    worse on the 24 real photos, leave-scene-out MAP log10 0.1063 against
+    0.1039 at each one's best ridge and smoothness).  ``scales=False`` skips the last
     round's scale fit (returns ``None, None`` for v and its floor).
     """
     loss = "l2" if kind == "gaussian" else "l1"
