@@ -763,8 +763,10 @@ def select_pointwise_regularisation(features_list, log_depth_list, groups, *, ri
       ridge by the data term's held-out error (:func:`select_pointwise_ridge`)
       and then the smoothness at that ridge.  Both kinds are joint by
       default: what is used is the MAP, and the Laplacian's scale fits are
-      least squares as the Gaussian's are, so its joint grid costs about a
-      minute per fold on the 24 real photos (mostly its L1 MAP solves).
+      least squares as the Gaussian's are, so its joint grid of 5 ridges x 10
+      factors costs about 100 s per fold on the 24 real photos (18 training and
+      6 test photos; the Gaussian's 44 s), its IRLS theta fits and L1 MAP
+      solves.
     * ``ridge="auto"``, fixed smoothness: the ridge by the data term.
     * fixed ridge, ``smoothness="auto"``: the smoothness at that ridge.
     * both fixed: returned as given (no fits).
