@@ -2116,9 +2116,10 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         ``aggregate``, ``mono_weight``, ``occlusion_fill``, ``tol``).
     parallel : bool
         With the plane fusion, match in a second thread while the monocular
-        analysis (and, when the calibration or the caller gives both ends of
-        the search range, the rectification check) runs: both release the
-        GIL; the result is the same.
+        analysis runs (both release the GIL), and, when the calibration or
+        the caller gives both ends of the search range, check the
+        rectification in that thread after the matching, while the fusion
+        runs; the result is the same.
     callback : callable, optional
         ``callback(stage_name)`` after each stage, as it ends; with the plane
         fusion and both ends of the search range known, ``"checks"`` may come
@@ -2243,7 +2244,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match, left, right, backend, lo, num, **matcher_options)
             if checks is not None:
-                pool.submit(checks.run)   # after the matching, if the main thread has not
+                pool.submit(checks.run)   # after the matching, beside the fusion
             # one thread: the matcher already runs in the other
             scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1,
                                   lines=False)
@@ -2251,16 +2252,15 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
             if checks is None:
                 m = job.result()
             else:
-                # whichever thread is free first runs the check (here, if the other is
-                # still matching); else the fusion runs while the other thread checks
-                checks.run()
-                if checks.done():
-                    checks.result()   # a refused pair stops here, before the fusion
+                # the other thread checks once it has matched, while the fusion runs
+                # here; this thread waits for the match rather than taking the check:
+                # the fusion takes about as long as the check or longer, so the fusion
+                # would only start later (measured on Map, 284x216: 39 -> 30 ms)
                 try:
                     m = job.result()
                 except Exception:
-                    if checks.done():  # the matcher may fail on the very pair it refuses
-                        checks.result()
+                    checks.run()      # the matcher may fail on the very pair it refuses:
+                    checks.result()   # the check's error comes first
                     raise
                 if callback is not None:
                     callback("matching")
