@@ -8,7 +8,8 @@ Three times per size:
   pipeline   estimate_depth on the decoded photo (per stage too)
   with files what `make3d depth` does per photo in a running process: read the JPEG, the
              pipeline, write depth .npy/.png, preview and planes file (make3d.cli.depth.run_one)
-  command    a whole `make3d -q depth PHOTO` process, start-up and imports included
+  command    a whole `make3d -q depth PHOTO` process, start-up and imports included (with
+             compiled bytecode, as an installed copy has; one untimed run writes it first)
 The seed's figures: the original MATLAB code took 1-2 minutes per photo (22 s in its LP); the
 seed's own solver 4-5 s for ~2000 superpixels. Goals here: <= 1.5 s end to end at 640x480,
 <= 0.5 s MAP solve, <= 1.5 GB peak at 2272x1704.
@@ -83,13 +84,19 @@ def _with_files(img, width, height, model, runs, solver):
                 t0 = time.perf_counter()
                 run_one(photo, model, **kw)
                 files.append(time.perf_counter() - t0)
+        # as an installed copy runs (pip writes bytecode at install): compiled modules in a
+        # cache of this run's own, written by a first run that is not timed, even where
+        # PYTHONDONTWRITEBYTECODE is set (it is on the project's test machine)
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env.update(OMP_NUM_THREADS="1", PYTHONPYCACHEPREFIX=str(Path(tmp) / "pycache"))
         command = []
-        for _ in range(max(1, runs // 2)):
+        for k in range(runs + 1):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "make3d", "-q", "depth", str(photo), "--out",
                             tmp, "--overwrite", "--solver", solver], check=True,
-                           capture_output=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
-            command.append(time.perf_counter() - t0)
+                           capture_output=True, env=env)
+            if k:
+                command.append(time.perf_counter() - t0)
     return float(np.median(files)), float(np.median(command))
 
 
