@@ -8,8 +8,9 @@ import sys
 from make3d.cli.main import cli
 cli.get_command(None, "depth")      # what the group does before running a command
 import scipy.sparse, scipy.sparse.linalg
-loaded = [m for m in ("numpy.f2py.crackfortran", "numpy.testing._private.utils")
-          if m in sys.modules]
+from make3d.cli._startup import DEFERRED
+inner = {"numpy.f2py": "numpy.f2py.crackfortran", "numpy.testing": "numpy.testing._private.utils"}
+loaded = [inner[m] for m in DEFERRED if inner[m] in sys.modules]
 import numpy, numpy.testing
 numpy.testing.assert_allclose([1.0], [1.0])          # still there, loaded on use
 from numpy.testing import assert_array_equal

@@ -440,7 +440,7 @@ def test_parallel_and_serial_fusion_agree():
     np.testing.assert_array_equal(a.depth, b.depth)
     np.testing.assert_array_equal(a.confidence, b.confidence)
     assert np.median(np.abs(a.disparity[:, 40:] - 9)) < 0.25
-    # both ends of the range given: the rectification check runs alongside the matching
+    # both ends of the range given: the rectification check runs in the matching thread
     c = st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=32,
                                  parallel=True)
     d = st.estimate_stereo_depth(left, right, calib, model, min_disparity=0, max_disparity=32,
@@ -474,7 +474,7 @@ def test_fusion_working_copy_follows_the_pair_size():
 
 
 def test_fused_path_still_refuses_bad_pairs(motorcycle):
-    """The rectification and range checks that run alongside the matching still refuse."""
+    """The rectification and range checks that run in the matching thread still refuse."""
     from make3d.io.models import load_model
 
     left, right, _, calib = motorcycle
@@ -488,7 +488,7 @@ def test_fused_path_still_refuses_bad_pairs(motorcycle):
 
 
 def test_the_check_error_comes_before_a_fusion_error(motorcycle, monkeypatch):
-    """The fusion may run while the other thread checks: the check's verdict still wins."""
+    """The fusion runs while the other thread checks: the check's verdict still wins."""
     from make3d.errors import SolverError
     from make3d.io.models import load_model
 

@@ -5,23 +5,29 @@ in ``dir(numpy)`` when ``scipy.sparse`` is first imported, and numpy 2 lists
 its lazily loaded submodules there, so every command imported
 ``numpy.f2py`` (its Fortran parser compiles many regular expressions and
 imports charset_normalizer) and ``numpy.testing``, which nothing in a
-command uses: about 80 ms of the ~0.25 s that numpy, scipy.sparse, OpenCV
-and scikit-image take to import (median of 7 fresh processes each, on this
-project's 2-core test machine), out of ~1.3 s for ``make3d depth`` of a
-640x480 photo.
+command uses: about 55 and 25 ms of the ~0.25 s that numpy, scipy.sparse,
+OpenCV and scikit-image take to import (median of 7 fresh processes each, on
+this project's 2-core test machine), out of ~1.3 s for ``make3d depth`` of
+a 640x480 photo.
 
-:func:`defer_numpy_tools` registers those two submodules as lazy modules
+:func:`defer_numpy_tools` registers those submodules as lazy modules
 (:class:`importlib.util.LazyLoader`): a later ``import numpy.f2py`` or
 ``numpy.testing.assert_allclose`` still works, and the module runs in full
-on its first attribute access.  Only the command's own process does this
-(the library, imported by other programs, never changes numpy's modules).
+on its first attribute access.  The ``make3d`` command group does this
+before it imports a built-in subcommand (so a program that runs the group
+in-process, through click's ``CliRunner`` for instance, gets it too); the
+library's functions never change numpy's modules.  Before Python 3.13 a
+lazy module's first use is not thread-safe (threads touching it at once
+can see a half-loaded module), so there only ``numpy.f2py`` is deferred,
+which no library touches at run time; ``numpy.testing`` is deferred from
+3.13 on.
 """
 
 import importlib.util
 import sys
 
 #: numpy submodules that no command uses, loaded on first use.
-DEFERRED = ("numpy.f2py", "numpy.testing")
+DEFERRED = ("numpy.f2py",) + (("numpy.testing",) if sys.version_info >= (3, 13) else ())
 
 
 def defer_numpy_tools(names=DEFERRED):
@@ -35,8 +41,9 @@ def defer_numpy_tools(names=DEFERRED):
     Returns
     -------
     list of str
-        The names now registered as lazy modules (none once scipy is
-        imported: it would have loaded them already).
+        The names now registered as lazy modules: none once scipy is
+        imported (SciPy 1.17 and later have loaded them then) or once they
+        are imported.
     """
     if "scipy" in sys.modules:
         return []

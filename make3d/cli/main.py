@@ -43,15 +43,15 @@ class LazyGroup(click.Group):
         return sorted(set(COMMANDS) | set(extra))
 
     def get_command(self, ctx, name):
-        from make3d.cli._startup import defer_numpy_tools
-
-        defer_numpy_tools()
         target = COMMANDS.get(name)
         if target is None:
             for ep in entry_points(group="make3d.commands"):
                 if ep.name == name:
                     return ep.load()
             return None
+        from make3d.cli._startup import defer_numpy_tools
+
+        defer_numpy_tools()
         module, attr = target.split(":")
         try:
             return getattr(importlib.import_module(module), attr)

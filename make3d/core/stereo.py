@@ -2122,7 +2122,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         runs; the result is the same.
     callback : callable, optional
         ``callback(stage_name)`` after each stage, as it ends; with the plane
-        fusion and both ends of the search range known, ``"checks"`` may come
+        fusion and both ends of the search range known, ``"checks"`` comes
         last (the check runs beside the fusion).
 
     Returns
@@ -2217,7 +2217,8 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     min_disparity, max_disparity = calib_search_limits(calib, W, min_disparity, max_disparity)
     overlap = fusion == "plane" and parallel
     # with both limits known the search range does not depend on the features: the
-    # rectification check (ORB features) then runs alongside the matching
+    # rectification check (ORB features) then runs in the matching thread after the
+    # match, beside the fusion
     defer = check_rectification and overlap and min_disparity is not None \
         and max_disparity is not None
     if check_rectification and not defer:
@@ -2233,7 +2234,8 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     scene = mono_mrf = checks = None
     if overlap:
         # the matcher (OpenCV, or numpy) and the superpixels (compiled, nogil) release the
-        # GIL: match in a second thread while the checks and the monocular analysis run
+        # GIL: match in a second thread while the monocular analysis runs (then the check
+        # there, while the fusion runs here)
         from concurrent.futures import ThreadPoolExecutor
 
         from make3d.core.depth import analyse_image, build_plane_mrf
@@ -2255,12 +2257,13 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                 # the other thread checks once it has matched, while the fusion runs
                 # here; this thread waits for the match rather than taking the check:
                 # the fusion takes about as long as the check or longer, so the fusion
-                # would only start later (measured on Map, 284x216: 39 -> 30 ms)
+                # would only start later (measured on Map, 284x216: 39 -> 31 ms)
                 try:
                     m = job.result()
                 except Exception:
-                    checks.run()      # the matcher may fail on the very pair it refuses:
-                    checks.result()   # the check's error comes first
+                    # the matcher may fail on the very pair it refuses: the check's error
+                    # comes first (the other thread runs it after the failed match)
+                    checks.result()
                     raise
                 if callback is not None:
                     callback("matching")
@@ -2343,10 +2346,6 @@ class _OnceJob:
         finally:
             self.seconds = time.perf_counter() - t0
             self._done.set()
-
-    def done(self):
-        """Whether the job has finished (either way)."""
-        return self._done.is_set()
 
     def result(self):
         self._done.wait()
