@@ -679,3 +679,27 @@ def test_a_1px_misalignment_is_measured_on_a_large_pair():
     assert left.shape[1] == 1482 and info["matches"] >= st.MIN_FEATURE_MATCHES
     assert 0.75 <= info["row_offset_px"] < 1.25
     assert st.check_rectified(*st.check_pair(left, right))["row_offset_px"] < 0.5
+
+
+def test_planes_for_depth_keeps_the_mrfs_planes_that_follow_the_depth_map():
+    from types import SimpleNamespace
+
+    from make3d.core.camera import CameraIntrinsics
+
+    k = CameraIntrinsics.from_fov(60, 40, 60.0)
+    labels = np.zeros((40, 60), np.int32)
+    labels[:, 30:] = 1
+    x = (np.arange(60) - k.cx) / k.fx
+    inv = 0.25 + 0.05 * x[None, :].repeat(40, 0)          # a slanted plane, 1/z linear
+    depth = (1.0 / inv).astype(np.float32)
+    depth[:, 30:] = 4.0                                     # and a wall at 4 m
+    alpha = np.array([[0.05 * 1.02, 0.0, 0.25 * 1.02],      # 2 % off: follows the depth map
+                      [0.0, 0.0, 0.025]])                   # 40 m: far off, refitted
+    res = SimpleNamespace(labels=labels, alpha=alpha, depth=depth, work_intrinsics=k)
+    out = st.planes_for_depth(res)
+    assert np.array_equal(out[0], alpha[0])
+    np.testing.assert_allclose(out[1], [0.0, 0.0, 0.25], atol=1e-6)
+    # beyond KEEP_PLANE_TOL the plane is refitted too
+    res.alpha = np.array([[0.05 * 1.2, 0.0, 0.25 * 1.2], [0.0, 0.0, 0.25]])
+    out = st.planes_for_depth(res)
+    np.testing.assert_allclose(out[0], [0.05, 0.0, 0.25], atol=1e-6)

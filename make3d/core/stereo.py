@@ -1478,20 +1478,30 @@ def fusion_settings(width, height):
     return {"work_long": long_side, "work_short": int(round(short))}
 
 
+#: :func:`planes_for_depth` keeps the fused MRF's plane of a superpixel whose median relative
+#: departure from the depth map over its pixels is at most this (on synthetic pairs with
+#: truth those planes lie closer to the true surface than refitted ones, with fewer cracks).
+KEEP_PLANE_TOL = 0.05
+
+
 def planes_for_depth(res):
     """Plane parameters of a fused stereo result that agree with its depth map.
 
     The fused plane MRF's own planes (``res.alpha``) can be steep where a
     superpixel straddles a depth jump (the stereo points of both sides pull
     on one plane: tens of metres at one end), while ``res.depth`` keeps the
-    stereo per pixel there.  Each superpixel's plane is refitted to the depth
-    map by least relative absolute error
-    (:func:`make3d.core.mesh.planes_from_depth` with ``robust``), so it takes
-    the side most of its pixels are on; one whose refitted plane leaves its
+    stereo per pixel there.  A superpixel keeps the MRF's plane where that
+    plane follows the depth map (median ``|1 - z_plane / z|`` over its pixels
+    at most :data:`KEEP_PLANE_TOL`); the others' planes are refitted to the
+    depth map by least relative absolute error
+    (:func:`make3d.core.mesh.planes_from_depth` with ``robust``), so they take
+    the side most of their pixels are on; one whose refitted plane leaves its
     own pixels' depths by more than 3 times (a sliver's wild tilt) gets a
     fronto-parallel plane at its median depth, and one with fewer than 3
-    valid depths keeps the MRF's plane.  ``make3d stereo`` writes these to its planes file,
-    so ``make3d mesh`` of it follows the depth map.
+    valid depths keeps the MRF's plane.  ``make3d stereo`` writes these to its
+    planes file, so ``make3d mesh`` of it follows the depth map.  (Refitting
+    every plane instead put the mesh further from the true surface on
+    synthetic pairs with truth, with more cracks.)
 
     Parameters
     ----------
@@ -1508,6 +1518,7 @@ def planes_for_depth(res):
     InvalidInputError
         If ``res`` has no planes (``labels`` or ``alpha`` is None).
     """
+    from make3d.core._arrays import grouped_median
     from make3d.core.mesh import planes_from_depth
 
     if res.labels is None or res.alpha is None:
@@ -1515,7 +1526,25 @@ def planes_for_depth(res):
     lab, alpha = planes_from_depth(res.labels, res.depth, res.work_intrinsics, robust=True)
     fit = np.zeros(len(res.alpha), bool)
     fit[np.unique(lab[lab >= 0])] = True                  # unfit superpixels are -1
-    return np.where(fit[:, None], alpha, res.alpha)
+    refit = np.where(fit[:, None], alpha, res.alpha)
+    # the MRF's plane where it already follows the depth map: its median |1 - z_plane / z|
+    # over the superpixel's pixels within KEEP_PLANE_TOL
+    labels = np.asarray(res.labels)
+    h, w = labels.shape
+    k = res.work_intrinsics
+    d = np.asarray(res.depth, np.float32)
+    if d.shape != (h, w):
+        d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
+    x = ((np.arange(w) - k.cx) / k.fx)[None, :]
+    y = ((np.arange(h) - k.cy) / k.fy)[:, None]
+    a = np.asarray(res.alpha, np.float64)[np.clip(labels, 0, None)]
+    inv_plane = a[..., 0] * x + a[..., 1] * y + a[..., 2]        # 1 / z of the MRF's plane
+    ok = (labels >= 0) & np.isfinite(d) & (d > 0)
+    dev = np.abs(1.0 - 1.0 / (inv_plane[ok] * d[ok]))
+    dev[~np.isfinite(dev) | (inv_plane[ok] <= 0)] = np.inf         # edge-on or behind
+    med = grouped_median(dev, labels[ok].astype(np.int64), len(res.alpha))
+    keep = np.nan_to_num(med, nan=np.inf) <= KEEP_PLANE_TOL
+    return np.where(keep[:, None], res.alpha, refit)
 
 
 def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, stride=3,
