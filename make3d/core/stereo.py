@@ -1540,7 +1540,8 @@ def planes_for_depth(res):
     a = np.asarray(res.alpha, np.float64)[np.clip(labels, 0, None)]
     inv_plane = a[..., 0] * x + a[..., 1] * y + a[..., 2]        # 1 / z of the MRF's plane
     ok = (labels >= 0) & np.isfinite(d) & (d > 0)
-    dev = np.abs(1.0 - 1.0 / (inv_plane[ok] * d[ok]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dev = np.abs(1.0 - 1.0 / (inv_plane[ok] * d[ok]))
     dev[~np.isfinite(dev) | (inv_plane[ok] <= 0)] = np.inf         # edge-on or behind
     med = grouped_median(dev, labels[ok].astype(np.int64), len(res.alpha))
     keep = np.nan_to_num(med, nan=np.inf) <= KEEP_PLANE_TOL
