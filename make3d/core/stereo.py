@@ -74,7 +74,8 @@ import numpy as np
 
 from make3d.core._checks import (check_image_values, check_options, unit_float,
                                  warn_if_8bit_in_16)
-from make3d.core.camera import CameraIntrinsics, pixel_rays, range_to_z, z_to_range
+from make3d.core.camera import (CameraIntrinsics, depth_from_planes, pixel_rays, range_to_z,
+                               z_to_range)
 from make3d.core.model import check_model
 from make3d.errors import InvalidInputError, import_kernels
 
@@ -1531,18 +1532,13 @@ def planes_for_depth(res):
     # over the superpixel's pixels within KEEP_PLANE_TOL
     labels = np.asarray(res.labels)
     h, w = labels.shape
-    k = res.work_intrinsics
     d = np.asarray(res.depth, np.float32)
     if d.shape != (h, w):
         d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
-    x = ((np.arange(w) - k.cx) / k.fx)[None, :]
-    y = ((np.arange(h) - k.cy) / k.fy)[:, None]
-    a = np.asarray(res.alpha, np.float64)[np.clip(labels, 0, None)]
-    inv_plane = a[..., 0] * x + a[..., 1] * y + a[..., 2]        # 1 / z of the MRF's plane
+    z_plane = depth_from_planes(labels, res.alpha, res.work_intrinsics)   # NaN: edge-on, behind
     ok = (labels >= 0) & np.isfinite(d) & (d > 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dev = np.abs(1.0 - 1.0 / (inv_plane[ok] * d[ok]))
-    dev[~np.isfinite(dev) | (inv_plane[ok] <= 0)] = np.inf         # edge-on or behind
+    dev = np.abs(1.0 - z_plane[ok] / d[ok])
+    dev[~np.isfinite(dev)] = np.inf
     med = grouped_median(dev, labels[ok].astype(np.int64), len(res.alpha))
     keep = np.nan_to_num(med, nan=np.inf) <= KEEP_PLANE_TOL
     return np.where(keep[:, None], res.alpha, refit)
@@ -2272,11 +2268,11 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
 
         s = dict(model.settings)
         s.update(fusion_settings(W, H) if settings is None else settings)
-        checks = _OnceJob(check_rectified, L, R) if defer else None
+        checks = None
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match, left, right, backend, lo, num, **matcher_options)
-            if checks is not None:
-                pool.submit(checks.run)   # after the matching, beside the fusion
+            if defer:   # after the matching (one worker), beside the fusion
+                checks = pool.submit(_timed, check_rectified, L, R)
             # one thread: the matcher already runs in the other
             scene = analyse_image(image, calib.intrinsics, s, callback=callback, threads=1,
                                   lines=False)
@@ -2305,7 +2301,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                                        **fusion_options)
                 except Exception as exc:  # the check's error comes first
                     fused = exc
-                found = checks.result()
+                found, check_seconds = checks.result()
                 dx = found.pop("dx")
                 info = found
                 # the features must agree with the range (raises as before if not)
@@ -2313,7 +2309,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
                                 max_disparity=max_disparity)
                 if isinstance(fused, Exception):
                     raise fused
-                timings["checks"] += checks.seconds
+                timings["checks"] += check_seconds
                 if callback is not None:
                     callback("checks")
         timings["matching"] = m.seconds
@@ -2350,38 +2346,10 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
     return res
 
 
-class _OnceJob:
-    """``fn(*args)`` run once by whichever thread calls :meth:`run` first; the others wait."""
-
-    def __init__(self, fn, *args):
-        import threading
-
-        self._fn, self._args = fn, args
-        self._claim = threading.Lock()
-        self._done = threading.Event()
-        self._claimed = False
-        self._value = self._error = None
-        self.seconds = 0.0
-
-    def run(self):
-        with self._claim:
-            mine, self._claimed = not self._claimed, True
-        if not mine:
-            return
-        t0 = time.perf_counter()
-        try:
-            self._value = self._fn(*self._args)
-        except BaseException as e:  # re-raised by result(), in the caller's thread
-            self._error = e
-        finally:
-            self.seconds = time.perf_counter() - t0
-            self._done.set()
-
-    def result(self):
-        self._done.wait()
-        if self._error is not None:
-            raise self._error
-        return self._value
+def _timed(fn, *args):
+    """``(fn(*args), seconds it took)``."""
+    t0 = time.perf_counter()
+    return fn(*args), time.perf_counter() - t0
 
 
 def _as_rgb(image):
