@@ -364,7 +364,9 @@ def _fill_reducing_order(C):
 
     Columns with the same row pattern (the three unknowns of a plane) are
     merged into one node, the node graph is ordered by SuperLU's minimum
-    degree on ``B + B'`` and expanded back.
+    degree on ``B + B'`` and expanded back.  Patterns are told apart by a
+    64-bit hash; were two different ones to collide, their node would take the
+    first column's pattern: a worse order, never a wrong factorisation.
     """
     import scipy.sparse.linalg as spl
     n = C.shape[1]
@@ -376,15 +378,23 @@ def _fill_reducing_order(C):
     if C.indices.size:
         h[nonempty] = np.add.reduceat(key, C.indptr[:-1][nonempty])
     h ^= nnz.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
-    _, group = np.unique(h, return_inverse=True)
+    _, first, group = np.unique(h, return_index=True, return_inverse=True)
     group = group.ravel()
-    g = int(group.max()) + 1 if n else 0
-    S = sp.csr_matrix((np.ones(n), (np.arange(n), group)), shape=(n, g))
-    Ac = (C @ S).tocsc()
-    Ac.data[:] = 1.0
-    B = (Ac.T @ Ac).tocsc()
-    B.data[:] = -1.0
-    B = (B + sp.diags(np.diff(B.indptr) + 1.0)).tocsc()   # diagonally dominant
+    # The node graph: nodes meet where their columns share a row.  One column stands
+    # for its node (the first; the others have its pattern), as a 0/1 matrix; nodes
+    # are numbered as np.unique sorts the hashes.
+    Ac = C[:, first]
+    Ac = sp.csc_matrix((np.ones(Ac.nnz), Ac.indices, Ac.indptr), shape=Ac.shape)
+    B = Ac.T @ Ac                              # CSR of a symmetric matrix: also its CSC
+    B = sp.csc_matrix((B.data, B.indices, B.indptr), shape=B.shape)
+    B.sort_indices()
+    # diagonally dominant values (SuperLU's ordering uses only the pattern): -1 off
+    # the diagonal, the column's count on it; an empty node gets a diagonal of its own
+    count = np.diff(B.indptr)
+    col = np.repeat(np.arange(B.shape[1]), count)
+    B.data = np.where(B.indices == col, count[col].astype(np.float64), -1.0)
+    if (count == 0).any():
+        B = (B + sp.diags((count == 0).astype(np.float64))).tocsc()
     lu = spl.splu(B, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options=dict(SymmetricMode=True))
     rank = np.asarray(lu.perm_c)              # new position of each node
@@ -395,10 +405,11 @@ class _NormalCholesky:
     """Factorise and solve ``(A' diag(d) A + diag(e)) y = r`` for a fixed ``A`` (CSR).
 
     ``d`` is indexed by the rows of ``A[row_order]``: callers put their rows in
-    that order (it makes the assembly cache friendly).
+    that order (it makes the assembly cache friendly).  With ``keep_rows`` that
+    reordered matrix is kept as ``ordered_A``, for a caller that needs it too.
     """
 
-    def __init__(self, A):
+    def __init__(self, A, *, keep_rows=False):
         m, n = A.shape
         self.n = n
         C = sp.csc_matrix(A)
@@ -423,7 +434,10 @@ class _NormalCholesky:
         last = np.maximum.reduceat(cols, A.indptr[:-1])
         last[np.diff(A.indptr) == 0] = n
         self.row_order = np.argsort(last, kind="stable")
-        ap, at = self._permuted(A[self.row_order], perm)
+        rows = A[self.row_order]
+        #: ``A[row_order]`` (CSR) with ``keep_rows``, else None
+        self.ordered_A = rows if keep_rows else None
+        ap, at = self._permuted(rows, perm)
         lp, li = _k.col_structure(n, *ap[:2], *at, parent)
         (self.sn_start, self.rp, self.rows, self.relpos, self.loff, self.chp, self.ch,
          stack_max, front_max) = _k.supernodes(n, parent, lp, li, _RELAX)
@@ -507,8 +521,8 @@ def _solve_ipm(A, b, w, x0, *, nonneg, tol, max_iter):
         z dv + v dz = r1,   -zeta dv + su dzeta = r2,   zg dg + g dzg = r3.
     """
     m, n = A.shape
-    chol = _NormalCholesky(A)
-    A = A[chol.row_order]
+    chol = _NormalCholesky(A, keep_rows=True)
+    A = chol.ordered_A
     b = b[chol.row_order]
     w = w[chol.row_order]
     A.sort_indices()
