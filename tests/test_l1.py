@@ -218,6 +218,36 @@ def test_cholesky_solves_normal_equations():
     np.testing.assert_allclose((N0 @ y)[keep], r[keep], atol=1e-9)
 
 
+def test_fill_reducing_order_keeps_planes_together_and_cuts_fill(monkeypatch):
+    # a plane MRF (3 unknowns per superpixel, same rows) with two empty columns appended:
+    # the order is a permutation, each plane's columns stay adjacent, and the Cholesky
+    # fills in less than in the natural order (there, and on a grid)
+    from make3d.core.mrf_plane import build_system, synthetic_plane_problem
+
+    mrf, _ = synthetic_plane_problem(300, 5, rng=4)
+    M = build_system(mrf)[0]
+    A = sp.hstack([M, sp.csr_matrix((M.shape[0], 2))], format="csr")
+    n = A.shape[1]
+    C = sp.csc_matrix(A)
+    C.sort_indices()
+    perm = l1._fill_reducing_order(C)
+    assert np.array_equal(np.sort(perm), np.arange(n))
+    plane = perm[perm < n - 2] // 3
+    starts = np.flatnonzero(np.r_[True, plane[1:] != plane[:-1]])
+    assert len(starts) == 300 and np.all(np.diff(np.r_[starts, len(plane)]) == 3)
+    # and a grid's smoothness operator, every column its own pattern (the point-wise MRF)
+    idx = np.arange(30 * 40).reshape(30, 40)
+    a = np.r_[idx[:, :-1].ravel(), idx[:-1, :].ravel()]
+    b = np.r_[idx[:, 1:].ravel(), idx[1:, :].ravel()]
+    D = sp.csr_matrix((np.r_[np.ones(a.size), -np.ones(a.size)],
+                       (np.r_[np.arange(a.size), np.arange(a.size)], np.r_[a, b])))
+    G = sp.vstack([sp.identity(1200, format="csr"), D], format="csr")
+    ours = [l1._NormalCholesky(M).nnz_l for M in (A, G)]
+    monkeypatch.setattr(l1, "_fill_reducing_order", lambda C: np.arange(C.shape[1]))
+    natural = [l1._NormalCholesky(M).nnz_l for M in (A, G)]
+    assert ours[0] < 0.7 * natural[0] and ours[1] < 0.5 * natural[1]
+
+
 @pytest.mark.parametrize("nonneg", [False, True])
 def test_simplex_matches_interior_point_on_dense_regression(nonneg):
     # the point-wise model's scale fits: tall, dense, a few hundred columns
