@@ -667,8 +667,8 @@ if __name__ == "__main__":
                          "shipped model's values)")
     ap.add_argument("--fusion-size", default=None, metavar="WxH",
                     help="one fixed working copy for the plane fusion's monocular part "
-                         "(default: make3d.core.stereo.fusion_settings, 0.45 of the pair, "
-                         "160-320 px); the point-wise fusion keeps FUSION_SETTINGS")
+                         "(default: make3d.core.stereo.fusion_settings of the pair's size, "
+                         "at most 320x240); the point-wise fusion keeps FUSION_SETTINGS")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     if a.fusion_size:

@@ -453,10 +453,12 @@ def test_parallel_and_serial_fusion_agree():
 def test_fusion_working_copy_follows_the_pair_size():
     from make3d.io.models import load_model
 
-    # long side 120 up to 450 px pairs, 320 from 650 px on, linear between; 4:3 always
+    # long side 120 / 450 of the pair's up to 450 px pairs (at least 64), 320 from 650 px
+    # on, linear between; 4:3 always
     assert st.fusion_settings(2000, 1500) == st.FUSION_SETTINGS
     assert st.fusion_settings(650, 480) == st.FUSION_SETTINGS
-    assert st.fusion_settings(100, 80) == {"work_long": 120, "work_short": 90}
+    assert st.fusion_settings(100, 80) == {"work_long": 64, "work_short": 48}
+    assert st.fusion_settings(300, 225) == {"work_long": 80, "work_short": 60}
     assert st.fusion_settings(450, 375) == {"work_long": 120, "work_short": 90}
     assert st.fusion_settings(550, 400) == {"work_long": 220, "work_short": 165}
     assert st.fusion_settings(375, 450) == st.fusion_settings(450, 375)
@@ -464,9 +466,9 @@ def test_fusion_working_copy_follows_the_pair_size():
     calib = st.StereoCalib.from_focal_baseline(300.0, 0.1, 360, 270)
     res = st.estimate_stereo_depth(left, right, calib, load_model(), min_disparity=0,
                                    max_disparity=32)
-    # the plane fusion's superpixels live on a 120 x 90 copy (a small pair)
-    assert res.labels.shape == (90, 120)
-    assert res.work_intrinsics.width == 120
+    # the plane fusion's superpixels live on a 96 x 72 copy (a small pair)
+    assert res.labels.shape == (72, 96)
+    assert res.work_intrinsics.width == 96
     # an explicit setting still wins
     res = st.estimate_stereo_depth(left, right, calib, load_model(), min_disparity=0,
                                    max_disparity=32, settings=st.FUSION_SETTINGS)

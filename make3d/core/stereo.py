@@ -58,9 +58,9 @@ Choices where the seed is silent (digest, Chapter 3 open points 1-3)
   matched where its match lies inside the right image.
 * The monocular part runs on a small working copy: stereo carries the
   detail.  320 x 240 (:data:`FUSION_SETTINGS`) for the point-wise fusion;
-  for the plane fusion 0.45 times the pair's size, between 160 and 320
-  pixels on the long side (:func:`fusion_settings`), so that small pairs are
-  not slowed by a working copy nearly as large as themselves.
+  for the plane fusion at most that, and 120/450 of the pair's long side for
+  pairs up to 450 px (:func:`fusion_settings`), so that small pairs are not
+  slowed by the copy's fixed costs.
 """
 
 from dataclasses import dataclass, field, replace
@@ -112,8 +112,10 @@ FUSIONS = ("plane", "point-laplacian", "none")
 FUSION_SETTINGS = {"work_long": 320, "work_short": 240}
 #: The plane fusion's monocular working copy (:func:`fusion_settings`): its long side
 #: for pairs of these long sides, (pair px, copy px), linear in between and constant
-#: beyond.
-FUSION_LONG_SIDES = ((450, 120), (650, 320))
+#: beyond, and never below :data:`FUSION_MIN_LONG_SIDE`.
+FUSION_LONG_SIDES = ((0, 0), (450, 120), (650, 320))
+#: The smallest long side of the plane fusion's monocular working copy, pixels.
+FUSION_MIN_LONG_SIDE = 64
 #: The plane fusion's MRF terms: no co-linearity term (make3d.core.depth.TERMS has it), so
 #: no line detection either; the stereo points carry the straight edges.  Measured on the 25
 #: pairs of bench/stereo.py with the shipped model (2026-12-20): fused bad-2 10.41 % against
@@ -1441,19 +1443,31 @@ def _robust_planes(sp_, rays, z, w, K, iters=5, min_points=6):
 def fusion_settings(width, height):
     """Working copy of the plane fusion's monocular part for a ``width`` x ``height`` pair.
 
-    The monocular analysis runs on a copy whose long side is 120 pixels for
-    pairs up to 450 px on their long side, 320 (:data:`FUSION_SETTINGS`) from
-    650 px on, and linear in between (:data:`FUSION_LONG_SIDES`): stereo
-    carries the detail, and on small pairs the copy's fixed costs would
-    otherwise dwarf the matcher's.  Measured with ``bench/stereo.py``
-    (2026-12-18, leave-scene-out, against the copies of 0.45 times the pair's
-    size, 160-320 px, used before): on the 2001/2003 Middlebury pairs and the
-    small 2014 ones (284-450 px wide) the 120 x 90 copy is as accurate (fused
-    bad-2 over those 11 pairs 5.1 % against 5.2 %, each within 0.6 points;
-    log10 0.0162 both); on the 2014 quarter-size pairs (659-741 px) the full
-    320 x 240 copy for all is a little better than 0.45 times their size
-    (bad-2 14.55 % against 14.62 %, log10 0.0110 against 0.0113), and 120 x 90
-    worse (15.0 %).  Over all 25 pairs: bad-2 10.39 % against 10.48 %.
+    The monocular analysis runs on a copy whose long side is 120 / 450 of the
+    pair's for pairs up to 450 px on their long side (at least
+    :data:`FUSION_MIN_LONG_SIDE`), 320 (:data:`FUSION_SETTINGS`) from 650 px
+    on, and linear in between (:data:`FUSION_LONG_SIDES`): stereo carries the
+    detail, and on small pairs the copy's fixed costs would otherwise dwarf the
+    matcher's.  Measured with ``bench/stereo.py`` (2026-12-18, leave-scene-out,
+    against the copies of 0.45 times the pair's size, 160-320 px, used before):
+    on the 2001/2003 Middlebury pairs and the small 2014 ones (284-450 px
+    wide) a 120 x 90 copy is as accurate (fused bad-2 over those 11 pairs
+    5.1 % against 5.2 %, each within 0.6 points; log10 0.0162 both); on the
+    2014 quarter-size pairs (659-741 px) the full 320 x 240 copy for all is a
+    little better than 0.45 times their size (bad-2 14.55 % against 14.62 %,
+    log10 0.0110 against 0.0113), and 120 x 90 worse (15.0 %).  Over all 25
+    pairs: bad-2 10.39 % against 10.48 %.
+
+    Below 450 px the copy shrinks with the pair since 2026-12-22 (it was 120 px
+    for all of them): on the smallest pair, Map (284 x 216, 48 disparities,
+    OpenCV's SGBM 8 ms), the 120 x 90 copy made the fusion 3.8-4.2 times
+    SGBM's time and the 76 x 57 one 2.6 times.  It costs a little accuracy
+    there (``bench/stereo.py``: fused bad-2 on Map 1.17 % against 1.04 %,
+    log10 0.0252 against 0.0242; over the 11 pairs up to 450 px 5.12 %
+    against 5.06 %; over all 25 10.42 % against 10.39 %, log10 0.01327
+    against 0.01326).  A fixed 100 x 75 copy for all of them costs more
+    (5.28 %: the 450 px pairs lose up to 1.2 points), and twice as many
+    stereo points on the small copies (stride 2) won back only 0.02 points.
 
     Parameters
     ----------
@@ -1471,10 +1485,13 @@ def fusion_settings(width, height):
     >>> fusion_settings(741, 497), fusion_settings(550, 400), fusion_settings(450, 375)
     ({'work_long': 320, 'work_short': 240}, {'work_long': 220, 'work_short': 165}, \
 {'work_long': 120, 'work_short': 90})
+    >>> fusion_settings(284, 216)
+    {'work_long': 76, 'work_short': 57}
     """
     top = FUSION_SETTINGS["work_long"]
-    (p0, c0), (p1, c1) = FUSION_LONG_SIDES
-    long_side = int(min(top, round(np.interp(max(width, height), (p0, p1), (c0, c1)))))
+    pair, copy = zip(*FUSION_LONG_SIDES)
+    long_side = int(min(top, max(FUSION_MIN_LONG_SIDE,
+                                 round(np.interp(max(width, height), pair, copy)))))
     short = FUSION_SETTINGS["work_short"] * long_side / top
     return {"work_long": long_side, "work_short": int(round(short))}
 
@@ -2133,7 +2150,7 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         Overrides of the model's pipeline settings; default, the monocular
         part on a small working copy (stereo carries the detail):
         :func:`fusion_settings` of the pair's size with the plane fusion (at
-        most 320 x 240, 0.45 times the pair), :data:`FUSION_SETTINGS`
+        most 320 x 240, less for pairs under 650 px), :data:`FUSION_SETTINGS`
         (320 x 240) with the point-wise one.
     matcher_options : dict, optional
         Extra keywords of :func:`match_sad` / :func:`match_sgbm`.
