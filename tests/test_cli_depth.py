@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 import struct
 import zlib
 
@@ -336,6 +337,44 @@ def test_staging_never_replaces_a_file_without_overwrite(tmp_path, monkeypatch, 
     assert (tmp_path / "a.txt").read_text() == "new a"
     _stage_two(tmp_path, lambda: (tmp_path / "b.txt").write_text("other b"), overwrite=True)
     assert (tmp_path / "b.txt").read_text() == "new b"   # --overwrite still replaces
+
+
+@pytest.mark.parametrize("fails", ["move-aside", "place"])
+def test_overwrite_replaces_the_set_whole_or_not_at_all(tmp_path, monkeypatch, fails):
+    """With --overwrite a file that cannot be replaced (e.g. immutable) leaves every old
+    file of the set as it was, and the error names that file, not a staging path."""
+    from make3d.cli import outputs
+    from make3d.errors import FormatError
+
+    (tmp_path / "a.txt").write_text("old a")
+    (tmp_path / "b.txt").write_text("old b")
+    real_rename, real_replace = os.rename, os.replace
+
+    def rename(src, dst):       # b.txt cannot be moved (an immutable file)
+        if fails == "move-aside" and Path(src) == tmp_path / "b.txt":
+            raise PermissionError(1, "Operation not permitted", str(src))
+        return real_rename(src, dst)
+
+    def replace(src, dst):      # the new b.txt cannot be put in place (once)
+        if fails == "place" and Path(dst) == tmp_path / "b.txt" and not failed:
+            failed.append(dst)
+            raise PermissionError(1, "Operation not permitted", str(src), None, str(dst))
+        return real_replace(src, dst)
+
+    failed = []
+
+    monkeypatch.setattr(outputs.os, "rename", rename)
+    monkeypatch.setattr(outputs.os, "replace", replace)
+    with pytest.raises(FormatError, match=r"^cannot write .*b\.txt: Operation not permitted"
+                       ) as info:
+        _stage_two(tmp_path, overwrite=True)
+    assert ".make3d-" not in str(info.value)
+    assert sorted(os.listdir(tmp_path)) == ["a.txt", "b.txt"]     # no staging folder left
+    assert (tmp_path / "a.txt").read_text() == "old a"
+    assert (tmp_path / "b.txt").read_text() == "old b"
+    monkeypatch.undo()
+    _stage_two(tmp_path, overwrite=True)
+    assert [(tmp_path / n).read_text() for n in ("a.txt", "b.txt")] == ["new a", "new b"]
 
 
 def test_featureless_photo_gets_a_warning(runner, photo_path, tmp_path):

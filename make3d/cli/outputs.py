@@ -16,9 +16,10 @@ The rules, shared by ``make3d depth``, ``make3d mesh`` and ``make3d stereo``:
   if another run wrote one of the family meanwhile (after the skip check),
   none of this run's set is left in place and the input is skipped
   (:class:`WrittenMeanwhile`).
-* With ``--overwrite``, the family files this run does not write are removed
-  after the new ones are in place (:func:`remove_stale`), so outputs of two
-  runs never mix.
+* With ``--overwrite`` the set replaces the old files as one: if any of them
+  cannot be replaced (an immutable file, say), every old one stays as it was.
+  The family files this run does not write are removed after the new ones
+  are in place (:func:`remove_stale`), so outputs of two runs never mix.
 * Inputs of one batch whose outputs would share a path: the first keeps it,
   each later one fails (:func:`find_collisions`).
 """
@@ -186,6 +187,9 @@ def remove_stale(paths):
 
 #: Name prefix of the hidden staging folders (then the writing process's id).
 STAGING_PREFIX = ".make3d-"
+#: Folder inside a staging folder that holds the files an ``--overwrite`` set replaces
+#: until the set is in place (no output is named so: outputs are files).
+_REPLACED = ".replaced"
 
 
 def _pid_alive(pid):
@@ -267,7 +271,8 @@ class Staging:
     Parameters
     ----------
     overwrite : bool, default False
-        Replace files in the way (``--overwrite``). Without it no file is ever
+        Replace files in the way (``--overwrite``), all of them or, if one
+        cannot be replaced, none (the others are put back). Without it no file is ever
         replaced: each is moved in with a no-clobber hard link (an exclusive
         create and copy where the file system has no hard links), and if a
         destination, or a path of ``family``, exists by then (another run wrote
@@ -353,23 +358,34 @@ class Staging:
         if not self._overwrite:
             self._commit_no_clobber(moves)
             return
-        existed = {dst: os.path.lexists(dst) for _, dst in moves}
-        done = []
+        # Replace as one set: first every file in the way is moved aside into the staging
+        # folder (a file that cannot be replaced, e.g. immutable, fails here, before any
+        # is), then the new ones go in; on a failure the new ones are taken away and the
+        # old ones put back, so the family never holds files of two runs.
+        aside, placed = [], []
+        dst = None
         try:
             # one set at a time per folder: two --overwrite runs must not interleave
             with contextlib.ExitStack() as locks:
                 for folder in sorted(self._dirs):
                     locks.enter_context(_folder_lock(folder))
+                for k, (_, dst) in enumerate(moves):
+                    if os.path.lexists(dst):
+                        keep = self._dirs[dst.parent] / _REPLACED
+                        keep.mkdir(exist_ok=True)
+                        os.rename(dst, keep / f"{k}-{dst.name}")
+                        aside.append((dst, keep / f"{k}-{dst.name}"))
                 for src, dst in moves:
                     os.replace(src, dst)
-                    done.append(dst)
+                    placed.append(dst)
         except OSError as exc:
-            for dst in done:  # take the new files away again (replaced ones cannot come back)
-                if not existed[dst]:
-                    with contextlib.suppress(OSError):
-                        dst.unlink()
-            raise FormatError(f"cannot write {exc.filename or dst}: "
-                              f"{exc.strerror or exc}") from None
+            for p in placed:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            for p, old in reversed(aside):
+                with contextlib.suppress(OSError):
+                    os.replace(old, p)
+            raise FormatError(f"cannot write {dst}: {exc.strerror or exc}") from None
         self.written = [dst for _, dst in moves]
 
     def _commit_no_clobber(self, moves):
