@@ -400,10 +400,9 @@ class Staging:
         except FileExistsError as exc:
             _take_back(done)
             raise WrittenMeanwhile(exc.filename or dst) from None
-        except OSError as exc:
+        except OSError as exc:  # (named by its destination: exc.filename is the staged file)
             _take_back(done)
-            raise FormatError(f"cannot write {exc.filename or dst}: "
-                              f"{exc.strerror or exc}") from None
+            raise FormatError(f"cannot write {dst}: {exc.strerror or exc}") from None
         for src, _, _ in done:  # the staging folder goes anyway; the links keep the data
             with contextlib.suppress(OSError):
                 os.unlink(src)
