@@ -378,6 +378,39 @@ def test_a_pair_that_barely_matches_warns_that_the_depth_is_monocular(runner, pa
     assert r.exit_code == 0 and "warning" not in r.stderr, r.output
 
 
+def test_a_swapped_pair_is_named_and_called_swapped(runner, pair, tmp_path):
+    left, right, calib = pair
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(right), str(left), "--calib", str(calib), "--out",
+                            str(out)])
+    _assert_failed_cleanly(r, out, "look swapped")
+    line = r.stderr.strip().splitlines()[-1]
+    assert str(right) in line and str(left) in line and "give the left view first" in line
+    assert "lower the minimum disparity" not in line
+
+
+def test_views_of_two_scenes_are_warned_about(runner, pair, tmp_path):
+    """Views that share (almost) no feature and match little: perhaps not one pair."""
+    left, _, calib = pair
+    _, other = write_pair(tmp_path / "other", seed=7)
+    r = runner.invoke(cli, ["stereo", str(left), str(other), "--calib", str(calib), "--out",
+                            str(tmp_path / "o"), "--no-preview", "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["feature_matches"] < 20
+    warnings = [ln for ln in r.stderr.splitlines() if ln.startswith("make3d: warning:")]
+    assert len(warnings) == 1 and "may not be the two views of one rectified pair" in \
+        warnings[0] and str(other) in warnings[0], r.stderr
+
+
+def test_doffs_with_a_calibration_file_is_a_usage_error(runner, pair, tmp_path):
+    left, right, calib = pair
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--doffs", "5", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "--doffs goes with --focal-px" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_summary_line_copes_with_no_valid_depth(runner, pair, tmp_path, monkeypatch):
     import make3d.cli.stereo as cli_stereo
 

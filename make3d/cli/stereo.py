@@ -19,6 +19,12 @@ from make3d.errors import Make3DError
 #: one image twice or of two textureless views 0 %: 5 % is an order of magnitude below any
 #: real pair yet leaves a pair whose matches cover only a small object unflagged.
 MIN_STEREO_FRACTION = 0.05
+#: A pair whose views share fewer than make3d.core.stereo.MIN_FEATURE_MATCHES features (so
+#: its rectification could not be checked) and whose stereo matched less than this fraction
+#: of the pixels gets a warning that the two files may not be one pair. Views of two
+#: different scenes, or a mirrored right view, match 12-16 % (of ArtL); the 2014Q pairs
+#: 59-91 %, Jadeplant, with only 17 feature matches, 65 %.
+UNCHECKED_PAIR_FRACTION = 0.4
 
 #: Outputs per pair, named after the left image.
 SUFFIXES = (".depth.npy", ".depth.png", ".preview.png", ".planes.npz", ".disparity.pfm",
@@ -187,6 +193,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
                                 res.stereo.min_disparity + res.stereo.num_disparities],
             "stereo_valid_fraction": round(float(res.stereo.valid.mean()), 4),
             "row_offset_px": res.rectification.get("row_offset_px"),
+            "feature_matches": res.rectification.get("matches"),
             "mono_scale": round(res.mono_scale, 4),
             "min_m": float(np.min(d[valid])) if valid.any() else None,
             "median_m": float(np.median(d[valid])) if valid.any() else None,
@@ -247,6 +254,10 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
 
     if calib_path is not None and (focal_px is not None or baseline_m is not None):
         raise click.UsageError("give either --calib or --focal-px with --baseline-m, not both")
+    if calib_path is not None and \
+            ctx.get_parameter_source("doffs") is not click.core.ParameterSource.DEFAULT:
+        raise click.UsageError("--doffs goes with --focal-px and --baseline-m; with --calib "
+                               "the calibration file gives it (Middlebury's doffs=)")
     if calib_path is None and (focal_px is None or baseline_m is None):
         raise click.UsageError("calibration missing: give --calib calib.txt, or both "
                                "--focal-px and --baseline-m")
@@ -263,7 +274,7 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         fail(f"calibration {calib_path} does not exist; give the pair's calib.txt "
              f"(Middlebury or KITTI)")
         sys.exit(1)
-    from make3d.core.stereo import LARGE_BASELINE_M, WARN_ROW_OFFSET_PX
+    from make3d.core.stereo import LARGE_BASELINE_M, MIN_FEATURE_MATCHES, WARN_ROW_OFFSET_PX
 
     if baseline_m is not None and baseline_m > LARGE_BASELINE_M:
         warn(f"--baseline-m {baseline_m:g} is over {LARGE_BASELINE_M:g} m; it takes metres "
@@ -283,6 +294,8 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
     except Exception as exc:  # noqa: BLE001 - one line, never a traceback
         if isinstance(exc, Make3DError):
             message = str(exc)
+            if not any(str(p) in message for p in (left, right, calib_path) if p):
+                message = f"{left}, {right}: {message}"   # name the pair, as depth does
         elif isinstance(exc, MemoryError):
             message = "out of memory; try smaller images or a smaller --max-disparity"
         else:
@@ -307,6 +320,13 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         warn(f"{left}: matched features are {offset:.1f} px apart vertically; the pair is "
              f"rectified only roughly, and from about 1 px on fewer pixels match and more are "
              f"wrong (rectify it more precisely, cv2.stereoRectify)")
+    if not r.get("skipped") and r.get("feature_matches") is not None \
+            and r["feature_matches"] < MIN_FEATURE_MATCHES \
+            and MIN_STEREO_FRACTION <= r["stereo_valid_fraction"] < UNCHECKED_PAIR_FRACTION \
+            and verbosity >= 0:     # (below MIN_STEREO_FRACTION the next warning says it)
+        warn(f"{left}, {right}: only {r['feature_matches']} features match between the views "
+             f"and stereo matched {100 * r['stereo_valid_fraction']:.0f}% of the pixels: "
+             f"they may not be the two views of one rectified pair; check the two files")
     if (not r.get("skipped") and r["stereo_valid_fraction"] < MIN_STEREO_FRACTION
             and verbosity >= 0):
         what = ("mostly unknown (NaN)" if r["method"].endswith("+none")

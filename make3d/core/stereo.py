@@ -756,11 +756,12 @@ def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):
     """
     dx = np.zeros(0) if dx is None else np.asarray(dx, float)
     enough = dx.size >= MIN_FEATURE_MATCHES
-    if enough and min_disparity is None and max_disparity is None \
-            and np.mean(dx < -2) > 0.5:
+    # swapped views first: a caller (or a calibration) that asked for no negative
+    # disparities gets told so, rather than to search below 0
+    if enough and (min_disparity is None or min_disparity >= 0) and np.mean(dx < -2) > 0.5:
         raise InvalidInputError(
-            f"disparity out of range: most matched features have negative disparity "
-            f"(median {np.median(dx):.1f} px); the left and right images look swapped")
+            f"the left and right images look swapped: most matched features have negative "
+            f"disparity (median {np.median(dx):.1f} px); give the left view first")
     lo = (0 if not enough else min(0, int(math.floor(np.percentile(dx, 1))) - 4)) \
         if min_disparity is None else int(math.floor(min_disparity))
     if lo <= -width:
