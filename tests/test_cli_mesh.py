@@ -186,6 +186,16 @@ def test_unknown_extension(runner, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.planes.npz", "scene.png"]
 
 
+def test_a_trailing_slash_names_a_folder(runner, tmp_path):
+    """`--out models.v1/` is a folder (to be made), not a file of format '.v1'."""
+    src = _planes(tmp_path)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "models.v1") + "/",
+                            "--preview", str(tmp_path / "views.v1") + "/"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "models.v1" / "scene.glb").is_file()
+    assert len(list((tmp_path / "views.v1").glob("scene*.png"))) == 1
+
+
 def test_unwritable_path(runner, tmp_path):
     src = _planes(tmp_path)
     blocker = tmp_path / "a_file"

@@ -273,24 +273,26 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
 
     out_file = out_dir = preview_dir = None
     if out is not None:
-        suffix = Path(out).suffix.lower()
+        as_folder = str(out).endswith(("/", os.sep))   # "models.v1/" is a folder
+        suffix = "" if as_folder else Path(out).suffix.lower()
         if suffix in MESH_FORMATS:
             out_file = Path(out)
             if len(paths) > 1:
                 _usage(f"--out {out} names one file but there are {len(paths)} inputs; "
                        f"give a folder")
             if fmt is not None and MESH_FORMATS[suffix] != fmt:
-                _usage(f"--out {out} is a {MESH_FORMATS[suffix]} file but --format is {fmt}; "
+                _usage(f"--out {out} names a {suffix} file but --format is {fmt}; "
                        f"give --out a .{fmt} name, or leave --format out")
-        elif Path(out).is_dir() or not suffix:
+        elif as_folder or Path(out).is_dir() or not suffix:
             out_dir = Path(out)
         else:
             _usage(f"unknown mesh format {Path(out).suffix!r} in --out {out}; use one of "
                    f"{', '.join(MESH_FORMATS)} (or a folder)")
     if preview is not None:
         p = Path(preview)
-        if len(paths) > 1 or p.is_dir() or not p.suffix:
-            if p.suffix:
+        slash = str(preview).endswith(("/", os.sep))
+        if len(paths) > 1 or p.is_dir() or not p.suffix or slash:
+            if p.suffix and not slash and not p.is_dir():
                 _usage(f"--preview {preview}: with several inputs give a folder")
             preview_dir = p
         elif p.suffix.lower() != ".png":
