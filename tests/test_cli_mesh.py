@@ -196,6 +196,13 @@ def test_a_trailing_slash_names_a_folder(runner, tmp_path):
     assert len(list((tmp_path / "views.v1").glob("scene*.png"))) == 1
 
 
+def test_a_folder_as_input_asks_for_a_photo_or_planes_file(runner, tmp_path):
+    (tmp_path / "shots").mkdir()
+    r = runner.invoke(cli, ["mesh", str(tmp_path / "shots"), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1 and "is a folder" in _one_error_line(r)
+    assert "planes.npz" in _one_error_line(r) and not (tmp_path / "o").exists()
+
+
 def test_unwritable_path(runner, tmp_path):
     src = _planes(tmp_path)
     blocker = tmp_path / "a_file"

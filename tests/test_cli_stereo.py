@@ -178,6 +178,17 @@ def test_calibration_inconsistent(runner, pair, tmp_path, kw, match):
     assert "bad_calib.txt" in r.stderr                        # the message names the file
 
 
+def test_calibration_missing_a_camera_says_which_line(runner, pair, tmp_path):
+    left, right, _ = pair
+    calib = tmp_path / "partial.txt"
+    calib.write_text("cam0=[200 0 87.5; 0 200 59.5; 0 0 1]\nbaseline=100\n")
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(out)])
+    _assert_failed_cleanly(r, out, "no 'cam1=' line")
+    assert "None" not in r.stderr and "partial.txt" in r.stderr
+
+
 def test_calibration_of_another_size_without_size_lines(runner, pair, tmp_path):
     """A full-size calib.txt with a quarter-size pair: its principal point gives it away."""
     left, right, _ = pair

@@ -117,6 +117,11 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     from make3d.core.depth import estimate_depth
     from make3d.io.images import read_image
 
+    if os.path.isdir(src):
+        from make3d.errors import FormatError
+
+        raise FormatError(f"{src} is a folder; give a photo (JPEG, PNG, TIFF or WebP) or a "
+                          f"NAME.planes.npz of make3d depth (e.g. {Path(src) / '*.planes.npz'})")
     ph = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
     res = estimate_depth(ph.image, ph.intrinsics, model, solver=solver)
     s = model.settings

@@ -78,7 +78,8 @@ def read_calibration(path, width, height, *, grey=False):
         raise InvalidInputError(f"{path}: {exc}") from None
     raise FormatError(f"{path} is neither a Middlebury calib.txt (cam0=..., cam1=..., "
                       f"baseline=..., doffs=...) nor a KITTI calibration (P2:/P3:, "
-                      f"P_rect_02:/P_rect_03:, or the grey cameras' P0:/P1:)")
+                      f"P_rect_02:/P_rect_03:, or the grey cameras' P0:/P1:); give the pair's "
+                      f"calibration file, or --focal-px and --baseline-m instead of --calib")
 
 
 def searched_depth_range(res, calib, model):

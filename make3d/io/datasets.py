@@ -698,6 +698,9 @@ def read_middlebury_calib(path):
             raise FormatError(f"{path}, line {n}: cannot parse the matrix {value.strip()!r}; "
                               f"expected '[a b c; d e f; g h i]'") from None
     for key in ("cam0", "cam1"):
+        if key not in calib:
+            raise FormatError(f"{path}: no '{key}=' line; a Middlebury calib.txt gives cam0, "
+                              f"cam1, doffs and baseline (mm)")
         if not (isinstance(calib.get(key), np.ndarray) and calib[key].shape == (3, 3)):
             raise FormatError(f"{path}: expected {key}=[3x3 matrix], got {calib.get(key)!r}")
     for key in ("doffs", "baseline"):
@@ -1605,9 +1608,14 @@ class Synth(Dataset):
         index_path = root / "dataset.json"
         try:
             header = json.loads(index_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FormatError(f"{root} has no dataset.json, so it is not a make3d synth "
+                              f"dataset; give a folder written by make3d synth (or another "
+                              f"dataset kind, e.g. middlebury: or rgbd:)") from None
         except (OSError, ValueError) as exc:
-            raise FormatError(f"{root}: cannot read dataset.json of a make3d synth dataset "
-                              f"({exc}); is this a folder written by make3d synth?") from None
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise FormatError(f"{index_path}: cannot read it ({why}); is this a folder "
+                              f"written by make3d synth?") from None
         if not isinstance(header, dict) or header.get("format") != SYNTH_FORMAT:
             raise FormatError(f"{index_path}: expected format {SYNTH_FORMAT!r}, got "
                               f"{header.get('format') if isinstance(header, dict) else header!r}")

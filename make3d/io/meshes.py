@@ -685,7 +685,8 @@ def texture_for_planes(path, planes, photo=None):
         if img is not None:
             return img, str(preview)
     raise InvalidInputError(f"no photo to texture {path} with: pass --photo PHOTO (or a "
-                            f"folder holding {stem}.jpg), or put {stem}.jpg beside it")
+                            f"folder holding {stem}.jpg), or put {stem}.jpg (or .png, .tif, "
+                            f".webp) beside it")
 
 
 def _photo_from_preview(preview, image_shape):
