@@ -208,7 +208,7 @@ def test_unwritable_path(runner, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     r = runner.invoke(cli, ["mesh", str(src), "--out", str(blocker / "m.glb")])
-    assert r.exit_code == 1 and "cannot create" in _one_error_line(r)
+    assert r.exit_code == 2 and "cannot create" in _one_error_line(r)
     # a folder that exists but where the file cannot be made (a directory is in the way)
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "scene.mtl").mkdir()
@@ -518,7 +518,7 @@ def test_nothing_is_written_when_the_preview_cannot_be(runner, tmp_path, monkeyp
     monkeypatch.setattr(tempfile, "mkstemp", refuse)
     r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "ok.glb"), "--preview",
                             str(views / "v.png")])
-    assert r.exit_code == 1 and "views" in _one_error_line(r)
+    assert r.exit_code == 2 and "views" in _one_error_line(r)   # an unusable folder option
     assert not (tmp_path / "ok.glb").exists()
     monkeypatch.undo()
 

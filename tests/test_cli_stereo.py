@@ -160,7 +160,7 @@ def test_calibration_missing(runner, pair, tmp_path):
     assert r.exit_code == 2 and "calibration missing" in r.stderr
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
                             str(tmp_path / "nope.txt"), "--out", str(out)])
-    _assert_failed_cleanly(r, out, "does not exist")
+    _assert_failed_cleanly(r, out, "does not exist", code=2)
 
 
 @pytest.mark.parametrize("kw, match", [
@@ -353,7 +353,7 @@ def test_a_failed_run_leaves_no_output_folder(runner, pair, tmp_path):
     assert r.exit_code == 1 and "broken.npz" in r.stderr and not (tmp_path / "new").exists()
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
                             str(tmp_path / "nope.txt"), "--out", str(out)])
-    assert r.exit_code == 1 and not (tmp_path / "new").exists()
+    assert r.exit_code == 2 and not (tmp_path / "new").exists()
 
 
 def _grey_pair(folder):
@@ -570,5 +570,5 @@ def test_a_missing_calibration_is_an_error_even_when_outputs_exist(runner, pair,
     assert r.exit_code == 0, r.output
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib",
                             str(tmp_path / "nonexist.txt"), "--out", str(out)])
-    assert r.exit_code == 1 and "skipped" not in r.stderr
+    assert r.exit_code == 2 and "skipped" not in r.stderr
     assert "nonexist.txt does not exist" in r.stderr and "Traceback" not in r.output

@@ -504,7 +504,7 @@ def test_train_creates_a_missing_out_folder(runner, tmp_path):
 def test_train_unwritable_out_fails_before_any_work(runner, synth_dir, tmp_path, where):
     (tmp_path / "file").write_text("in the way")
     r = run_train(runner, synth_dir, tmp_path / where)
-    assert r.exit_code == 1, r.output
+    assert r.exit_code == 2, r.output                   # a usage error, as depth's --out
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("make3d: error: cannot write") and where in err[0]
     assert r.stdout == "" and "Traceback" not in r.output

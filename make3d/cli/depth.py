@@ -9,7 +9,7 @@ import click
 
 from make3d.cli.options import (expand_inputs, focal_opts, internal_error, jobs_opt, json_opt,
                                 load_model_or_exit, method_opt, model_opt, out_opt, overwrite_opt,
-                                prepare_out_dir, solver_opt)
+                                prepare_out_dir, solver_opt, stage_times)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, existing, find_collisions,
                                 remove_stale, skip_reason)
 from make3d.errors import Make3DError
@@ -181,6 +181,8 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
                 bar.write(f"{prefix}{r['input']}: depth {r['min_m']:.2f}-{r['max_m']:.2f} m "
                           f"(median {r['median_m']:.2f}), focal {r['focal_px']:.1f} px from "
                           f"{r['focal_source']}, {r['seconds']:.2f} s")
+            if verbosity > 0 and r.get("timings"):   # -v: where the time went
+                bar.write(f"{prefix}{r['input']}: {stage_times(r['timings'])}")
             n_sp = r.get("superpixels")
             if verbosity >= 0 and n_sp is not None and n_sp < FEW_SUPERPIXELS:
                 bar.write(f"make3d: warning: {r['input']}: only {n_sp} superpixel"

@@ -6,7 +6,7 @@ import time
 
 import click
 
-from make3d.cli.options import (fail, internal_error, jobs_opt, json_opt, load_model_or_exit,
+from make3d.cli.options import (fail, internal_error, jobs_opt, load_model_or_exit,
                                 method_opt, model_opt, solver_opt)
 from make3d.workers import process_pool
 from make3d.errors import Make3DError
@@ -39,7 +39,7 @@ def _eval_one(args):
         sec = time.perf_counter() - t0
         sums = compare_to_truth(res.depth, s.depth, s.depth_kind, s.intrinsics,
                                 max_truth=max_truth, scale=scale)
-        return {"name": s.name, "truth": s.depth_kind, "sums": sums, "seconds": sec,
+        return {"name": s.name, "truth": s.depth_kind, "sums": sums, "seconds": round(sec, 3),
                 **summarise([sums])}
     except Make3DError as exc:
         return {"name": f"{spec}[{index}]", "error": f"{spec}[{index}]: {exc}"}
@@ -65,7 +65,9 @@ def _eval_one(args):
 @click.option("--max-images", type=click.IntRange(min=1), default=None,
               help="Evaluate at most this many images of DATASET (the first ones; "
                    "default: all).")
-@json_opt
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON line per image on stdout (its sample name under "
+                   "\"name\"), then one {\"summary\": ...} line of the whole dataset.")
 @jobs_opt
 def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, as_json, jobs):
     """Evaluate a depth model on DATASET (make3d:DIR, middlebury:DIR, rgbd:DIR, ...).

@@ -113,7 +113,9 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="make3d")
-@click.option("-v", "--verbose", count=True, help="More log output on stderr (repeatable).")
+@click.option("-v", "--verbose", count=True,
+              help="More output on stderr: -v the time of each stage, -vv debug log "
+                   "lines too.")
 @click.option("-q", "--quiet", count=True, help="Less output on stderr (repeatable).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Random seed: the same seed gives the same output.")

@@ -258,11 +258,11 @@ def _usage(message):
 
 
 def _check_folder(path, what):
-    """Exit 1 with one line if files cannot be written in ``path`` (nothing is created)."""
+    """Exit 2 (a usage error, as ``make3d depth --out``) with one line if files cannot be
+    written in ``path`` (nothing is created)."""
     problem = check_folder(path)
     if problem:
-        fail(f"{problem}; choose another {what} folder")
-        sys.exit(1)
+        _usage(f"{problem}; choose another {what} folder")
 
 
 def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):

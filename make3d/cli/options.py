@@ -29,9 +29,14 @@ solver_opt = click.option(
     "--solver", type=click.Choice(["fast", "highs"]), default="fast", show_default=True,
     help="MAP solver: a sparse primal-dual interior-point method (fast) or the exact LP in "
          "HiGHS.")
-out_opt = click.option(
-    "--out", "out_dir", type=click.Path(file_okay=False), default=None,
-    help="Output folder (created if missing; default: beside each input).")
+def out_option(beside="each input"):
+    """``--out DIR`` (an output folder, created if missing; default beside ``beside``)."""
+    return click.option(
+        "--out", "out_dir", type=click.Path(file_okay=False), default=None,
+        help=f"Output folder (created if missing; default: beside {beside}).")
+
+
+out_opt = out_option()
 overwrite_opt = click.option(
     "--overwrite", is_flag=True,
     help="Replace an input's existing outputs, and remove its old ones this run does not "
@@ -99,6 +104,11 @@ def prepare_out_dir(out_dir):
     problem = check_folder(out_dir)
     if problem:
         raise click.BadParameter(problem, param_hint="--out")
+
+
+def stage_times(timings):
+    """``"stages: filters 0.03 s, superpixels 0.12 s, ..."`` of a result's timings (seconds)."""
+    return "stages: " + ", ".join(f"{k} {v:.3f} s" for k, v in timings.items())
 
 
 def fail(message):

@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 
 from make3d.cli.options import (fail, finite_float, internal_error, json_opt, load_model_or_exit,
-                                model_opt, out_opt, overwrite_opt, positive_float,
-                                prepare_out_dir, solver_opt, warn)
+                                model_opt, out_option, overwrite_opt, positive_float,
+                                prepare_out_dir, solver_opt, stage_times, warn)
 from make3d.cli.outputs import Staging, WrittenMeanwhile, existing, remove_stale, skip_reason
 from make3d.errors import Make3DError
 
@@ -215,7 +215,7 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
               help="Baseline in metres (instead of --calib; with --focal-px).")
 @click.option("--doffs", type=float, default=0.0, show_default=True, callback=finite_float,
               help="Disparity offset cx_right - cx_left in pixels (with --focal-px).")
-@out_opt
+@out_option("LEFT")
 @model_opt
 @click.option("--backend", type=click.Choice(["sgbm", "sad"]), default="sgbm",
               show_default=True,
@@ -274,7 +274,7 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         # checked first: even a pair whose outputs exist (and would be skipped)
         fail(f"calibration {calib_path} does not exist; give the pair's calib.txt "
              f"(Middlebury or KITTI)")
-        sys.exit(1)
+        sys.exit(2)      # a usage error, as a missing --model
     from make3d.core.stereo import LARGE_BASELINE_M, MIN_FEATURE_MATCHES, WARN_ROW_OFFSET_PX
 
     if baseline_m is not None and baseline_m > LARGE_BASELINE_M:
@@ -316,6 +316,8 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
         click.echo(f"{left}: {depth_range}, {r['method']}, stereo matched "
                    f"{100 * r['stereo_valid_fraction']:.0f}% of pixels, {r['seconds']:.2f} s",
                    err=True)
+    if verbosity > 0 and not r.get("skipped") and r.get("timings"):   # -v: where the time went
+        click.echo(f"{left}: {stage_times(r['timings'])}", err=True)
     offset = None if r.get("skipped") else r.get("row_offset_px")
     if offset is not None and offset >= WARN_ROW_OFFSET_PX and verbosity >= 0:
         warn(f"{left}: matched features are {offset:.1f} px apart vertically; the pair is "

@@ -127,7 +127,8 @@ def _command_line(seed, datasets, out_path, pointwise, max_images, exclude_scene
 @click.option("--pointwise/--no-pointwise", default=True, show_default=True,
               help="Also train the point-wise Gaussian and Laplacian MRFs.")
 @click.option("--max-images", type=click.IntRange(min=1), default=None,
-              help="Use at most this many images per dataset (the first ones).")
+              help="Use at most this many images of each DATASET given (the first ones; a "
+                   "folder of several datasets counts as one).")
 @click.option("--exclude-scene", multiple=True,
               help="Leave out samples of this scene (repeatable), e.g. for leave-scene-out "
                    "tests: an exact scene name (e.g. middlebury/teddy) or a sample's last name "
@@ -185,6 +186,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     import os
 
     from make3d.cli.outputs import check_folder
+    from make3d.cli.progress import Progress
     from make3d.core.model import DEFAULT_SETTINGS, parse_settings
     from make3d.core.training import train_depth_model
     from make3d.io.datasets import open_dataset
@@ -196,14 +198,17 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     except Make3DError as exc:  # a usage error: one line, exit status 2
         fail(f"--setting: {exc}")
         sys.exit(2)
+    if not str(out_path).lower().endswith(".npz"):
+        raise click.UsageError(f"--out {out_path}: a model is an .npz file; give a name "
+                               f"ending in .npz")
     if os.path.exists(out_path) and not overwrite:
         raise click.UsageError(f"{out_path} exists; use --overwrite to replace it")
     # before any feature extraction; a missing folder is created only when the model is
     # written, as the other commands do (make3d.cli.outputs), so a failed run leaves none
     problem = check_folder(os.path.dirname(out_path))
-    if problem:
+    if problem:   # a usage error, as an unwritable --out of the other commands
         fail(f"cannot write {out_path}: {problem}")
-        sys.exit(1)
+        sys.exit(2)
     if not pointwise and overrides.get("pointwise_blend"):
         warn("--setting pointwise_blend does nothing with --no-pointwise: the model has no "
              "point-wise MRF to blend into the plane MRF")
@@ -235,10 +240,11 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
     rows, kept = [], []
     stack = contextlib.ExitStack()
     mapper = map if jobs == 1 else stack.enter_context(process_pool(jobs)).map
-    with stack, click.progressbar(length=len(jobs_list), label="features",
-                                  file=sys.stderr) as bar:
-        for job, (r, msg, bad) in zip(jobs_list, mapper(_rows_of, jobs_list)):
-            bar.update(1)
+    verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
+    bar = Progress(len(jobs_list), "features of photos", enabled=verbosity >= 0)
+    with stack:
+        for k, (job, (r, msg, bad)) in enumerate(zip(jobs_list, mapper(_rows_of, jobs_list)), 1):
+            bar.update(k)
             if bad:
                 failed.add(job[:2])
                 skipped.append(f"error: {msg}")
@@ -252,7 +258,8 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
         click.echo(f"make3d: {msg}", err=True)
     n_points = sum(len(r.log_range) if max_points is None else min(len(r.log_range), max_points)
                    for r in rows)
-    click.echo(f"fitting on {len(rows)} photos, {n_points} points", err=True)
+    click.echo(f"fitting on {len(rows)} photo{'s' if len(rows) != 1 else ''}, {n_points} "
+               f"points", err=True)
     n_scenes = len({scene_of[(spec, i)] for spec, i, _ in kept})
     cv = [o for o, v in (("--shared-penalty", shared_penalty), ("--band-penalty", band_penalty),
                          ("--pointwise-ridge", pointwise_ridge if pointwise else None),
