@@ -203,6 +203,17 @@ def test_a_folder_as_input_asks_for_a_photo_or_planes_file(runner, tmp_path):
     assert "planes.npz" in _one_error_line(r) and not (tmp_path / "o").exists()
 
 
+def test_a_featureless_photo_is_warned_about_as_by_depth(runner, tmp_path):
+    from make3d.io.images import write_image
+
+    grey = tmp_path / "grey.png"
+    write_image(grey, np.full((120, 160, 3), 0.5, np.float32))
+    r = runner.invoke(cli, ["mesh", str(grey), "--out", str(tmp_path / "o") + "/", "--json"])
+    assert r.exit_code == 0, r.output
+    assert "warning" in r.stderr and "featureless" in r.stderr
+    assert json.loads(r.stdout)["superpixels"] < 10
+
+
 def test_unwritable_path(runner, tmp_path):
     src = _planes(tmp_path)
     blocker = tmp_path / "a_file"

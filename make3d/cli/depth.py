@@ -7,9 +7,10 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import (expand_inputs, focal_opts, internal_error, jobs_opt, json_opt,
-                                load_model_or_exit, method_opt, model_opt, out_opt, overwrite_opt,
-                                prepare_out_dir, solver_opt, stage_times)
+from make3d.cli.options import (FEW_SUPERPIXELS, expand_inputs, focal_opts, internal_error,
+                                jobs_opt, json_opt, load_model_or_exit, method_opt, model_opt,
+                                out_opt, overwrite_opt, prepare_out_dir, solver_opt,
+                                stage_times)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, existing, find_collisions,
                                 remove_stale, skip_reason)
 from make3d.errors import Make3DError
@@ -23,11 +24,6 @@ def output_paths(src, out_dir):
     folder = Path(out_dir) if out_dir else src.parent
     return {s: folder / (src.stem + s) for s in SUFFIXES}
 
-
-#: Fewer superpixels than this and ``make3d depth`` warns that the photo gave the model
-#: almost nothing to go on (real 640 x 480 photos give 700-1900: bench/depth_ablation.py;
-#: a uniform grey or black photo gives 1).
-FEW_SUPERPIXELS = 10
 
 
 def run_one(src, model, *, out_dir, method, solver, focal_px, fov_deg, overwrite, preview=True):

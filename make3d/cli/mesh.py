@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from make3d.cli.options import (expand_inputs, fail, finite_float, focal_opts, internal_error,
-                                json_opt, load_model_or_exit, model_opt, not_nan,
+from make3d.cli.options import (FEW_SUPERPIXELS, expand_inputs, fail, finite_float, focal_opts,
+                                internal_error, json_opt, load_model_or_exit, model_opt, not_nan,
                                 overwrite_opt, solver_opt, warn)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
                                 find_collisions, remove_stale, skip_reason)
@@ -187,7 +187,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     kw = dict(sky=sky, sky_mask=data["sky_mask"], min_depth=data["min_depth"],
               max_depth=data["max_depth"])
     planes = (data["labels"], data["alpha"], data["intrinsics"])
-    summary = {"input": str(src), "texture": data["texture_source"]}
+    summary = {"input": str(src), "texture": data["texture_source"],
+               "superpixels": int(data["alpha"].shape[0])}
     mesh = cloud = None
     if point_cloud:
         cap = {} if max_faces is None else {"max_points": max_faces}
@@ -465,6 +466,10 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             where = ", ".join(f for fs in r["outputs"].values() for f in fs[:1])
             click.echo(f"{prefix}{src}: {what} -> {where} ({r['bytes'] / 1e6:.1f} MB), "
                        f"{r['seconds']:.2f} s", err=True)
+            if r["superpixels"] < FEW_SUPERPIXELS:   # as make3d depth says of such a photo
+                warn(f"{src}: only {r['superpixels']} superpixel"
+                     f"{'s' if r['superpixels'] != 1 else ''} (a featureless or tiny photo): "
+                     f"its depth is little more than a guess")
         if as_json:
             click.echo(json_line(r))
             sys.stdout.flush()

@@ -106,6 +106,12 @@ def prepare_out_dir(out_dir):
         raise click.BadParameter(problem, param_hint="--out")
 
 
+#: Fewer superpixels than this and ``make3d depth`` / ``make3d mesh`` warn that the photo
+#: gave the model almost nothing to go on (real 640 x 480 photos give 700-1900:
+#: bench/depth_ablation.py; a uniform grey or black photo gives 1).
+FEW_SUPERPIXELS = 10
+
+
 def stage_times(timings):
     """``"stages: filters 0.03 s, superpixels 0.12 s, ..."`` of a result's timings (seconds)."""
     return "stages: " + ", ".join(f"{k} {v:.3f} s" for k, v in timings.items())
