@@ -178,17 +178,6 @@ def test_calibration_inconsistent(runner, pair, tmp_path, kw, match):
     assert "bad_calib.txt" in r.stderr                        # the message names the file
 
 
-def test_calibration_missing_a_camera_says_which_line(runner, pair, tmp_path):
-    left, right, _ = pair
-    calib = tmp_path / "partial.txt"
-    calib.write_text("cam0=[200 0 87.5; 0 200 59.5; 0 0 1]\nbaseline=100\n")
-    out = tmp_path / "o"
-    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
-                            "--out", str(out)])
-    _assert_failed_cleanly(r, out, "no 'cam1=' line")
-    assert "None" not in r.stderr and "partial.txt" in r.stderr
-
-
 def test_calibration_of_another_size_without_size_lines(runner, pair, tmp_path):
     """A full-size calib.txt with a quarter-size pair: its principal point gives it away."""
     left, right, _ = pair
@@ -280,14 +269,19 @@ def test_the_planes_file_names_its_photo_and_the_searched_depths(runner, pair, t
     assert z.max() <= pl.meta["max_depth"] * 1.001
 
 
-def test_calibration_in_no_known_format(runner, pair, tmp_path):
+@pytest.mark.parametrize("text, match", [
+    ("focal 200\n", "neither a Middlebury"),                       # no known format
+    ("cam0=[200 0 87.5; 0 200 59.5; 0 0 1]\nbaseline=100\n", "no 'cam1=' line"),
+])
+def test_calibration_in_no_known_format_or_incomplete(runner, pair, tmp_path, text, match):
     left, right, _ = pair
     c = tmp_path / "c.txt"
-    c.write_text("focal 200\n")
+    c.write_text(text)
     out = tmp_path / "o"
     r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(c),
                             "--out", str(out)])
-    _assert_failed_cleanly(r, out, "neither a Middlebury")
+    _assert_failed_cleanly(r, out, match)
+    assert "None" not in r.stderr and "c.txt" in r.stderr
 
 
 def test_disparity_out_of_range(runner, pair, tmp_path):
