@@ -628,3 +628,10 @@ def test_balance_ignores_datasets_without_depth(runner, synth_dir, tmp_path):
     ma, mb = load_model(a), load_model(b)
     assert list(mb.meta["balance"]) == [f"synth:{synth_dir}"]
     np.testing.assert_array_equal(ma.theta, mb.theta)
+
+
+@pytest.mark.parametrize("command", [["train", "foo:/tmp", "--out", "m.npz"], ["eval", "foo:/tmp"]])
+def test_an_unknown_dataset_kind_is_a_usage_error(runner, tmp_path, command):
+    r = runner.invoke(cli, [c.replace("m.npz", str(tmp_path / "m.npz")) for c in command])
+    assert r.exit_code == 2 and "unknown dataset kind 'foo'" in r.stderr
+    assert "Traceback" not in r.output and not (tmp_path / "m.npz").exists()

@@ -9,7 +9,7 @@ import click
 from make3d.cli.options import (fail, internal_error, jobs_opt, load_model_or_exit,
                                 method_opt, model_opt, solver_opt)
 from make3d.workers import process_pool
-from make3d.errors import Make3DError
+from make3d.errors import InvalidInputError, Make3DError
 
 _W = {}
 
@@ -87,7 +87,7 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
         ds = open_dataset(dataset)
     except Make3DError as exc:
         fail(str(exc))
-        sys.exit(1)
+        sys.exit(2 if isinstance(exc, InvalidInputError) else 1)  # a bad spec is a usage error
     # fails once, up front: a missing or corrupt model (1), one without --method's MRF (2)
     _W["model"] = load_model_or_exit(model_path, method)
     n = len(ds) if max_images is None else min(len(ds), max_images)

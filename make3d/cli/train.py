@@ -222,7 +222,7 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
             ds = open_dataset(spec)
         except Make3DError as exc:
             fail(str(exc))
-            sys.exit(1)
+            sys.exit(2 if isinstance(exc, InvalidInputError) else 1)  # a bad spec: usage
         n = len(ds) if max_images is None else min(len(ds), max_images)
         for i, (name, scene) in enumerate(zip(ds.sample_names[:n], ds.scenes[:n])):
             # a scene is excluded by its scene name or by its sample's last name part
