@@ -461,8 +461,9 @@ def test_a_bug_fails_its_photo_in_one_line_and_the_batch_goes_on(runner, photo_p
                             "--no-preview"])
     assert r.exit_code == 1
     err = [x for x in r.stderr.splitlines() if "error" in x]
-    assert err == [f"make3d: error: {photo_path}: internal error (RuntimeError: boom second "
-                   f"line); this is a bug, please report it with the output of 'make3d -vv'"]
+    assert err == [f"make3d: error: [1/2] {photo_path}: internal error (RuntimeError: boom "
+                   f"second line); this is a bug, please report it with the output of "
+                   f"'make3d -vv'"]
     assert "Traceback" not in r.stderr
     assert (tmp_path / "o" / "other.depth.npy").is_file()
     assert not (tmp_path / "o" / "scene.depth.npy").exists()

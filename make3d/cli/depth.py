@@ -168,7 +168,7 @@ def depth(ctx, inputs, out_dir, model_path, method, solver, focal_px, fov_deg, n
     def report(k, r):
         prefix = f"[{k}/{len(paths)}] " if len(paths) > 1 and not bar.tty else ""
         if "error" in r:
-            bar.write(f"make3d: error: {r['error']}")
+            bar.write(f"make3d: error: {prefix}{r['error']}")   # [k/N] as the other lines
         elif r.get("skipped"):
             if verbosity >= 0:  # even on a terminal: the user asked for outputs not written
                 bar.write(f"{prefix}{r['input']}: skipped, {r['reason']}")

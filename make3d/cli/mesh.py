@@ -456,7 +456,7 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             r = {"input": str(src), "error": internal_error(src, exc)}
         if "error" in r:
             failed += 1
-            fail(r["error"])
+            fail(f"{prefix}{r['error']}")          # [k/N] as the other lines of a batch
         elif r.get("skipped"):
             if verbosity >= 0:
                 click.echo(f"{prefix}{src}: skipped, {r['reason']}", err=True)
