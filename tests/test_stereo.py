@@ -241,10 +241,35 @@ def test_kitti_calibration():
 
 
 def test_bad_calibration_values():
-    with pytest.raises(InvalidInputError, match="baseline_m must be positive"):
+    with pytest.raises(InvalidInputError, match="baseline_m must be a finite number > 0"):
         st.StereoCalib.from_focal_baseline(100.0, 0.0, 64, 64)
-    with pytest.raises(InvalidInputError, match="fx must be positive"):
+    with pytest.raises(InvalidInputError, match="fx must be a finite number > 0, got nan"):
         st.StereoCalib.from_focal_baseline(float("nan"), 0.1, 64, 64)
+    for kw, match in ((dict(width=640.5), "width .* whole number"), (dict(ndisp=-5), "ndisp"),
+                      (dict(width="640"), "width"), (dict(doffs=None), "doffs")):
+        args = dict(fx=700, fy=700, cx=320, cy=240, baseline_m=0.1, width=640, height=480)
+        with pytest.raises(InvalidInputError, match=match):
+            st.StereoCalib(**{**args, **kw})
+    # numbers from a numpy matrix are welcome, and stored as Python numbers
+    K = np.array([[935, 0, 148], [0, 935, 138], [0, 0, 1]])
+    c = st.StereoCalib(K[0, 0], K[1, 1], K[0, 2], K[1, 2], 0.16, np.int64(347), 277)
+    assert c.fx == 935.0 and type(c.fx) is float and type(c.width) is int
+
+
+def test_bad_arguments_of_estimate_stereo_depth_are_named(motorcycle):
+    from make3d.io.models import load_model
+
+    left, right, _, calib = motorcycle
+    model = load_model()
+    for kw, match in ((dict(sigma_g=-1.0), "sigma_g"), (dict(sigma_g=float("nan")), "sigma_g"),
+                      (dict(keep_px=-1), "keep_px"), (dict(max_disparity=float("nan")),
+                                                      "max_disparity"),
+                      (dict(min_disparity="5"), "min_disparity"),
+                      (dict(fusion_options={"stride": 0}), "stride"),
+                      (dict(settings={"work_lng": 92}), "unknown pipeline setting 'work_lng'"),
+                      (dict(settings="abc"), "settings must be a dict")):
+        with pytest.raises(InvalidInputError, match=match):
+            st.estimate_stereo_depth(left, right, calib, model, **kw)
 
 
 # --------------------------------------------------------------------------- bad input

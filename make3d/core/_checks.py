@@ -194,3 +194,25 @@ def check_options(fn, options, name, *, exclude=()):
             f"unknown {name} {', '.join(repr(str(k)) for k in unknown)} for {fname}(); "
             f"it accepts {takes}")
     return options
+
+
+def check_number(value, name, *, low=None, low_open=False, integer=False, none_ok=False):
+    """``value`` as a float (an int with ``integer``) if it is a finite real number at or
+    above ``low`` (above it with ``low_open``); else InvalidInputError naming ``name``.
+    None passes through with ``none_ok``.  Booleans and strings are refused."""
+    import numbers
+
+    if value is None and none_ok:
+        return None
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and np.isfinite(float(value))
+    if ok and integer:
+        ok = float(value) == int(value)
+    if ok and low is not None:
+        ok = float(value) > low if low_open else float(value) >= low
+    if not ok:
+        kind = "a whole number" if integer else "a finite number"
+        bound = "" if low is None else f" {'>' if low_open else '>='} {low:g}"
+        raise InvalidInputError(f"{name} must be {kind}{bound}"
+                                f"{' or None' if none_ok else ''}, got {value!r}")
+    return int(value) if integer else float(value)

@@ -70,7 +70,7 @@ class L1Result:
     iterations : int
         Interior-point iterations.
     method : str
-        ``"fast"`` or ``"highs"``.
+        The method that solved it: ``"fast"``, ``"highs"`` or ``"highs-simplex"``.
     seconds : float
         Wall time of the solve.
     """
@@ -89,6 +89,7 @@ def _as_matrix(A):
         if A.ndim != 2:
             raise InvalidInputError(f"A must be a 2-D matrix, got {A.ndim} dimensions")
         A.sum_duplicates()
+        A.eliminate_zeros()     # an explicit zero involves no unknown (as in a dense A)
         data = A.data
     else:
         A = np.array(A, dtype=np.float64, copy=True)

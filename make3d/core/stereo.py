@@ -72,7 +72,7 @@ import time
 import cv2
 import numpy as np
 
-from make3d.core._checks import (check_image_values, check_options, unit_float,
+from make3d.core._checks import (check_image_values, check_number, check_options, unit_float,
                                  warn_if_8bit_in_16)
 from make3d.core.camera import (CameraIntrinsics, depth_from_planes, pixel_rays, range_to_z,
                                z_to_range)
@@ -195,17 +195,17 @@ class StereoCalib:
     ndisp: int = None
 
     def __post_init__(self):
-        for name in ("fx", "fy", "baseline_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"calibration {name} must be positive and finite, "
-                                        f"got {float(v) if isinstance(v, numbers.Real) else v!r}")
-        if not (math.isfinite(self.doffs) and math.isfinite(self.cx) and math.isfinite(self.cy)):
-            raise InvalidInputError(f"calibration cx, cy and doffs must be finite, got "
-                                    f"{float(self.cx)}, {float(self.cy)}, {float(self.doffs)}")
-        if int(self.width) < 1 or int(self.height) < 1:
-            raise InvalidInputError(f"calibration size must be positive, got "
-                                    f"{self.width}x{self.height}")
+        # every field a plain Python number (numpy scalars, e.g. from a matrix, welcome)
+        fields = {name: check_number(getattr(self, name), f"calibration {name}", low=0,
+                                     low_open=True) for name in ("fx", "fy", "baseline_m")}
+        fields.update({name: check_number(getattr(self, name), f"calibration {name}")
+                       for name in ("cx", "cy", "doffs")})
+        fields.update({name: check_number(getattr(self, name), f"calibration {name} (pixels)",
+                                          low=1, integer=True) for name in ("width", "height")})
+        fields["ndisp"] = check_number(self.ndisp, "calibration ndisp", low=0, integer=True,
+                                       none_ok=True)
+        for name, v in fields.items():
+            object.__setattr__(self, name, v)
         if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
             raise InvalidInputError(
                 f"the calibration's principal point ({float(self.cx):g}, {float(self.cy):g}) "
@@ -1503,6 +1503,25 @@ def fusion_settings(width, height):
 KEEP_PLANE_TOL = 0.05
 
 
+def _fusion_pipeline_settings(model, copy, settings):
+    """The pipeline settings of a fusion's monocular part: the model's, then the fusion's
+    working ``copy`` (``work_long`` / ``work_short``), then the caller's ``settings``
+    (a dict of known settings, checked; None for none)."""
+    from make3d.core.model import DEFAULT_SETTINGS, check_settings
+
+    if settings is None:
+        settings = {}
+    if not isinstance(settings, dict):
+        raise InvalidInputError(f"settings must be a dict of pipeline settings, got "
+                                f"{type(settings).__name__}")
+    unknown = sorted(str(k) for k in settings if k not in DEFAULT_SETTINGS)
+    if unknown:
+        raise InvalidInputError(f"unknown pipeline setting{'s' if len(unknown) > 1 else ''} "
+                                f"{', '.join(map(repr, unknown))}; known: "
+                                f"{', '.join(DEFAULT_SETTINGS)}")
+    return check_settings({**model.settings, **copy, **settings})
+
+
 def planes_for_depth(res):
     """Plane parameters of a fused stereo result that agree with its depth map.
 
@@ -1612,8 +1631,8 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
         Relative duality-gap tolerance of the MAP solve.
     solver : {"fast", "highs"}
     settings : dict, optional
-        Overrides of ``model.settings``; default :func:`fusion_settings` of
-        the image's size.
+        Overrides of the pipeline settings (checked), over ``model.settings``
+        with :func:`fusion_settings` of the image's size.
     scene : make3d.core.depth.SceneData, optional
         ``analyse_image(image, calib.intrinsics, settings, lines=False)`` if
         already computed (e.g. in parallel with the matching).
@@ -1640,9 +1659,13 @@ def fuse_plane(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None, st
                                    upsample_labels)
     from make3d.core.mrf_plane import PlaneMRF, solve_plane_mrf
 
+    stride = check_number(stride, "stride", low=1, integer=True)
+    max_points = check_number(max_points, "max_points", low=1, integer=True, none_ok=True)
+    mono_weight = check_number(mono_weight, "mono_weight", low=0)
+    tol = check_number(tol, "tol", low=0, low_open=True)
     intr = calib.intrinsics
-    s = dict(check_model(model, "fuse_plane").settings)
-    s.update(fusion_settings(image.shape[1], image.shape[0]) if settings is None else settings)
+    s = _fusion_pipeline_settings(check_model(model, "fuse_plane"),
+                                  fusion_settings(image.shape[1], image.shape[0]), settings)
     if scene is None:
         scene = analyse_image(image, intr, s, callback=callback, lines=False)
     timings = dict(scene.timings)
@@ -2068,8 +2091,7 @@ def fuse_pointwise(image, calib, match_, model, *, sigma_g=SIGMA_G, keep_px=None
                                 "`make3d train` or use --fusion plane")
     pm = PointwiseModel.from_arrays(model.pointwise)
     intr = calib.intrinsics
-    s = dict(model.settings)
-    s.update(FUSION_SETTINGS if settings is None else settings)
+    s = _fusion_pipeline_settings(model, FUSION_SETTINGS, settings)
     timings = {}
     t0 = time.perf_counter()
     work, _ = working_copy(np.asarray(image, np.float32), intr, s["work_long"], s["work_short"])
@@ -2148,11 +2170,14 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
         the disparity range against them).
     solver : {"fast", "highs"}
     settings : dict, optional
-        Overrides of the model's pipeline settings; default, the monocular
-        part on a small working copy (stereo carries the detail):
-        :func:`fusion_settings` of the pair's size with the plane fusion (at
-        most 320 x 240, less for pairs under 650 px), :data:`FUSION_SETTINGS`
-        (320 x 240) with the point-wise one.
+        Overrides of the pipeline settings (known keys of
+        :data:`make3d.core.model.DEFAULT_SETTINGS`, checked), applied over the
+        model's settings with the monocular part on a small working copy
+        (stereo carries the detail): :func:`fusion_settings` of the pair's
+        size with the plane fusion (at most 320 x 240, less for pairs under
+        650 px), :data:`FUSION_SETTINGS` (320 x 240) with the point-wise one.
+        So ``{"sp_k": 60}`` keeps that copy; ``work_long`` / ``work_short``
+        replace it.
     matcher_options : dict, optional
         Extra keywords of :func:`match_sad` / :func:`match_sgbm`.
     fusion_options : dict, optional
@@ -2214,6 +2239,10 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
             f"one with StereoCalib.from_middlebury, .from_kitti or .from_focal_baseline")
     if fusion not in FUSIONS:
         raise InvalidInputError(f"unknown fusion {fusion!r}; choose from {FUSIONS}")
+    sigma_g = check_number(sigma_g, "sigma_g (disparity noise, px)", low=0, low_open=True)
+    keep_px = check_number(keep_px, "keep_px", low=0, none_ok=True)
+    min_disparity = check_number(min_disparity, "min_disparity", none_ok=True)
+    max_disparity = check_number(max_disparity, "max_disparity", none_ok=True)
     if fusion != "none" and model is None:
         raise InvalidInputError(f"fusion {fusion!r} needs a monocular model; pass "
                                 f"make3d.io.models.load_model() or use fusion='none'")
@@ -2284,8 +2313,7 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
 
         from make3d.core.depth import analyse_image, build_plane_mrf
 
-        s = dict(model.settings)
-        s.update(fusion_settings(W, H) if settings is None else settings)
+        s = _fusion_pipeline_settings(model, fusion_settings(W, H), settings)
         checks = None
         with ThreadPoolExecutor(1) as pool:
             job = pool.submit(match, left, right, backend, lo, num, **matcher_options)
