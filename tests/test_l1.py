@@ -261,3 +261,16 @@ def test_simplex_matches_interior_point_on_dense_regression(nonneg):
     assert spx.objective == pytest.approx(ipm.objective, rel=1e-9)
     if nonneg:
         assert (spx.x >= 0).all()
+
+
+@pytest.mark.parametrize("method", ["fast", "highs"])
+def test_an_unknown_with_only_explicit_zeros_keeps_x0(method):
+    # a sparse column that holds only stored zeros involves no row, as in a dense A
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(60, 5))
+    b = A @ np.arange(5.0) + 0.1 * rng.laplace(size=60)
+    Ae = sp.csr_matrix(np.c_[A, np.ones(60)])
+    Ae.data[Ae.indices == 5] = 0.0
+    res = solve_weighted_l1(Ae, b, x0=np.arange(6.0), method=method)
+    assert res.x[5] == 5.0
+    np.testing.assert_allclose(res.x[:5], np.arange(5.0), atol=0.1)
