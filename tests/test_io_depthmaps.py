@@ -277,3 +277,20 @@ def test_planes_failure_while_compressing(tmp_path, monkeypatch):
     with pytest.raises(MemoryError):
         write_planes(tmp_path / "p.npz", **_planes_args())
     assert list(tmp_path.iterdir()) == []
+
+
+def test_write_planes_refuses_what_make3d_mesh_would_refuse(tmp_path):
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.errors import InvalidInputError
+    from make3d.io.depthmaps import write_planes
+
+    labels, alpha = np.zeros((4, 6), np.int32), np.array([[0.0, 0.0, 0.5]])
+    photo = CameraIntrinsics.from_fov(12, 8, 60)      # the photo's camera, not the grid's
+    with pytest.raises(InvalidInputError, match="labels are 6x4 but the intrinsics are for 12x8"):
+        write_planes(tmp_path / "p.npz", labels=labels, alpha=alpha, intrinsics=photo,
+                     image_shape=(8, 12, 3))
+    grid = CameraIntrinsics.from_fov(6, 4, 60)
+    with pytest.raises(InvalidInputError, match="image_shape"):
+        write_planes(tmp_path / "p.npz", labels=labels, alpha=alpha, intrinsics=grid,
+                     image_shape=(-5,))
+    assert not (tmp_path / "p.npz").exists()

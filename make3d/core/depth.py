@@ -118,7 +118,7 @@ class DepthResult:
         Superpixel adjacency and the model's P(no occlusion/fold).
     method, solver : str
     objective : float
-        MAP objective (NaN for the Gaussian point-wise model).
+        MAP objective of the plane MRF (NaN for the point-wise models).
     timings : dict
         Seconds per stage.
     pointwise_blend : float

@@ -485,9 +485,11 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
     alpha : ndarray of shape (K, 3)
         Finite plane parameters; stored as float64.
     intrinsics : CameraIntrinsics
-        Camera of the image the planes refer to.
+        Camera of the label grid (``width`` x ``height`` = the labels' W x H:
+        a :class:`~make3d.core.depth.DepthResult`'s ``work_intrinsics``).
     image_shape : tuple of int
-        Shape of the photo, e.g. ``(H, W, 3)``.
+        Shape of the photo, e.g. ``(H, W, 3)``: two or three positive sizes,
+        of the labels' aspect ratio.
     extra : dict of str to array_like, optional
         More arrays (edges ``y_ij``, sample points, sky mask, ...), stored
         as they come under their names, which must be identifiers other
@@ -539,11 +541,19 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
     if not isinstance(intrinsics, CameraIntrinsics):
         raise InvalidInputError(f"intrinsics must be a CameraIntrinsics, got "
                                 f"{type(intrinsics).__name__}")
+    h, w = lab.shape
+    if (intrinsics.width, intrinsics.height) != (w, h):
+        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
+                                f"{intrinsics.width}x{intrinsics.height}; pass the "
+                                f"intrinsics of the label grid (DepthResult.work_intrinsics)")
     try:
         shape = [int(s) for s in image_shape]
     except (TypeError, ValueError):
         raise InvalidInputError(f"image_shape must be a tuple of ints, got "
                                 f"{image_shape!r}") from None
+    if len(shape) not in (2, 3) or min(shape) < 1:
+        raise InvalidInputError(f"image_shape must be (H, W) or (H, W, C) of positive sizes, "
+                                f"got {tuple(image_shape)!r}")
     arrays = {}
     for name, value in (extra or {}).items():
         if not isinstance(name, str) or not _NAME.match(name) or name in _RESERVED:
