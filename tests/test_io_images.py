@@ -658,3 +658,12 @@ def test_roundtrip_through_read_image(tmp_path):
     p = read_image(tmp_path / "o.png", fov_deg=math.degrees(2 * math.atan(1.0)))
     assert p.intrinsics.fx == pytest.approx(20.0)
     np.testing.assert_array_equal(np.rint(p.image * 255).astype(np.uint8), a)
+
+
+@pytest.mark.parametrize("quality", ["hi", 0, 1000, 2.5])
+def test_a_bad_jpeg_quality_is_one_clear_error(tmp_path, quality):
+    from make3d.io.images import write_image
+
+    with pytest.raises(InvalidInputError, match="quality"):
+        write_image(tmp_path / "o.jpg", np.zeros((8, 8, 3), np.uint8), quality=quality)
+    assert not (tmp_path / "o.jpg").exists()

@@ -183,8 +183,9 @@ def test_l1_objective():
     (dict(A=np.full((3, 2), np.inf), b=np.ones(3)), "A must be finite"),
     (dict(A=np.ones((3, 2)), b=np.ones(3), x0=np.ones(3)), "x0 must have shape"),
     (dict(A=np.ones((3, 2)), b=np.ones(3), method="simplex"), "method must be one of"),
-    (dict(A=np.ones((3, 2)), b=np.ones(3), tol=0.0), "tol must be a positive"),
-    (dict(A=np.ones((3, 2)), b=np.ones(3), max_iter=0), "max_iter must be >= 1"),
+    (dict(A=np.ones((3, 2)), b=np.ones(3), tol=0.0), "tol must be a finite number > 0"),
+    (dict(A=np.ones((3, 2)), b=np.ones(3), tol="a"), "tol must be a finite number"),
+    (dict(A=np.ones((3, 2)), b=np.ones(3), max_iter=0), "max_iter must be a whole number >= 1"),
     (dict(A=np.ones((3, 2)), b=np.ones(3), ridge=-1.0), "ridge must be"),
 ])
 def test_bad_inputs_raise(kwargs, match):

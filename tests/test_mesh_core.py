@@ -575,3 +575,21 @@ def test_uint16_photos_are_read_as_such_by_the_mesh():
     np.testing.assert_array_equal(sample_colors(u16, uv), sample_colors(u8, uv))
     np.testing.assert_allclose(edge_contrast(u16, (24, 32)), edge_contrast(u8, (24, 32)),
                                atol=1e-5)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(max_faces="abc"), "max_faces must be a whole number >= 2"),
+    (dict(max_faces=2.9), "max_faces must be a whole number"),
+    (dict(step=2.5), r"step \(pixels\) must be a whole number"),
+    (dict(occluded_pairs=[0, 1, 2]), r"occluded_pairs must be a \(P, 2\) integer array"),
+    (dict(occluded_pairs=[[0, 99]]), "occluded_pairs name superpixels 0..99 but there are 2"),
+])
+def test_bad_mesh_arguments_are_one_clear_error(kw, match):
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.core.mesh import build_mesh
+
+    k = CameraIntrinsics.from_fov(64, 48, 60)
+    lab = np.zeros((48, 64), np.int32)
+    lab[:, 32:] = 1
+    with pytest.raises(InvalidInputError, match=match):
+        build_mesh(lab, [[0, 0, 0.5], [0, 0, 0.25]], k, **kw)

@@ -730,3 +730,17 @@ def test_planes_for_depth_keeps_the_mrfs_planes_that_follow_the_depth_map():
     res.alpha = np.array([[0.05 * 1.2, 0.0, 0.25 * 1.2], [0.0, 0.0, 0.25]])
     out = st.planes_for_depth(res)
     np.testing.assert_allclose(out[0], [0.05, 0.0, 0.25], atol=1e-6)
+
+
+@pytest.mark.parametrize("fn, kw, match", [
+    ("match_sad", dict(num_disparities=1000), "leave no room"),
+    ("match_sad", dict(window=7.5), "window must be a whole number"),
+    ("match_sgbm", dict(block=2.5), "block must be a whole number"),
+    ("match_sgbm", dict(block=4), "block must be an odd number"),
+    ("match_sgbm", dict(uniqueness=0.1), "uniqueness"),
+])
+def test_bad_matcher_options_are_one_clear_error(fn, kw, match):
+    tex = np.random.default_rng(0).uniform(0, 1, (40, 96, 3)).astype(np.float32)
+    args = dict(min_disparity=0, num_disparities=16)
+    with pytest.raises(InvalidInputError, match=match):
+        getattr(st, fn)(tex, tex, **{**args, **kw})

@@ -228,12 +228,11 @@ def solve_weighted_l1(A, b, w=None, *, method="fast", x0=None, tol=1e-6, max_ite
     start = time.perf_counter()
     if method not in METHODS:
         raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise InvalidInputError(f"tol must be a positive number, got {tol!r}")
-    if int(max_iter) < 1:
-        raise InvalidInputError(f"max_iter must be >= 1, got {max_iter!r}")
-    if not (np.isfinite(ridge) and ridge >= 0):
-        raise InvalidInputError(f"ridge must be a finite number >= 0, got {ridge!r}")
+    from make3d.core._checks import check_number
+
+    tol = check_number(tol, "tol", low=0, low_open=True)
+    max_iter = check_number(max_iter, "max_iter", low=1, integer=True)
+    ridge = check_number(ridge, "ridge", low=0)
     A, b, w, x0 = _check_inputs(A, b, w, x0)
     m, n = A.shape
     if ridge > 0 and n:

@@ -73,7 +73,7 @@ import math
 
 import numpy as np
 
-from make3d.core._checks import check_options, unit_float
+from make3d.core._checks import check_number, check_options, unit_float
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
@@ -496,9 +496,10 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         raise InvalidInputError(f"need 0 <= edge_weak <= edge_strong, got {edge_weak} and "
                                 f"{edge_strong}")
     ykey, yval = _edge_y(edges, y, len(alpha))
-    s = grid_step(h, w, max_cells) if step is None else int(step)
-    if s < 1:
-        raise InvalidInputError(f"step must be a positive number of pixels, got {step}")
+    if occluded_pairs is not None:
+        occluded_pairs = _check_pairs(occluded_pairs, len(alpha))
+    s = grid_step(h, w, max_cells) if step is None else \
+        check_number(step, "step (pixels)", low=1, integer=True)
     K = len(alpha)
     k = intrinsics
 
@@ -594,7 +595,7 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
         la, lb = clab[pa], clab[pb]
         pkey = np.minimum(la, lb) * K + np.maximum(la, lb)
         if occluded_pairs is not None and len(pa):
-            op = np.asarray(occluded_pairs, dtype=np.int64).reshape(-1, 2)
+            op = occluded_pairs
             okey = np.minimum(op[:, 0], op[:, 1]) * K + np.maximum(op[:, 0], op[:, 1])
             join &= ~np.isin(pkey, okey)
         y_open = np.zeros(len(pa), bool)
@@ -636,6 +637,20 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
                          intrinsics, np.zeros(0, bool), s, stats)
     return SceneMesh(np.concatenate(verts), np.concatenate(faces).astype(np.int64),
                      np.concatenate(uvs), intrinsics, np.concatenate(backdrop), s, stats)
+
+
+def _check_pairs(pairs, n_planes):
+    """``occluded_pairs`` as a checked (P, 2) int64 array of superpixel indices."""
+    p = np.asarray(pairs)
+    if p.size == 0:
+        return np.zeros((0, 2), np.int64)
+    if p.ndim != 2 or p.shape[1] != 2 or not np.issubdtype(p.dtype, np.integer):
+        raise InvalidInputError(f"occluded_pairs must be a (P, 2) integer array of superpixel "
+                                f"pairs, got {p.dtype} {p.shape}")
+    if p.min() < 0 or p.max() >= n_planes:
+        raise InvalidInputError(f"occluded_pairs name superpixels {int(p.min())}.."
+                                f"{int(p.max())} but there are {n_planes} planes")
+    return p.astype(np.int64)
 
 
 def _edge_y(edges, y, n_planes):
@@ -729,9 +744,8 @@ def point_cloud_from_planes(labels, alpha, intrinsics, image, *, step=None,
     lab, alpha = _check_planes(labels, alpha, intrinsics)
     h, w = lab.shape
     sky_mask, bz = _check_sky(sky, sky_mask, (h, w), min_depth, max_depth, backdrop_depth)
-    s = grid_step(h, w, max_points) if step is None else int(step)
-    if s < 1:
-        raise InvalidInputError(f"step must be a positive number of pixels, got {step}")
+    s = grid_step(h, w, max_points) if step is None else \
+        check_number(step, "step (pixels)", low=1, integer=True)
     k = intrinsics
     r = np.arange(s // 2, h, s)
     c = np.arange(s // 2, w, s)
@@ -877,9 +891,7 @@ def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
         raise DependencyNotInstalled("quadric decimation needs fast-simplification; run: "
                                      "pip install fast-simplification (or use "
                                      "simplify='grid')")
-    max_faces = int(max_faces)
-    if max_faces < 2:
-        raise InvalidInputError(f"max_faces must be at least 2, got {max_faces}")
+    max_faces = check_number(max_faces, "max_faces", low=2, integer=True)
     if mesh.n_faces <= max_faces:
         return mesh
     verts, faces, back = [], [], []
@@ -979,9 +991,7 @@ def build_mesh(labels, alpha, intrinsics, *, max_faces=None, simplify="auto", **
                            exclude=("labels", "alpha", "intrinsics"))
     if max_faces is None:
         return mesh_from_planes(labels, alpha, intrinsics, **kwargs)
-    max_faces = int(max_faces)
-    if max_faces < 2:
-        raise InvalidInputError(f"max_faces must be at least 2, got {max_faces}")
+    max_faces = check_number(max_faces, "max_faces", low=2, integer=True)
     for key in ("step", "max_cells"):
         if kwargs.get(key) is not None:
             raise InvalidInputError(f"give either {key} or max_faces, not both")

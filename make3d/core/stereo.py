@@ -943,10 +943,15 @@ def match_sad(left, right, min_disparity=0, num_disparities=64, *, window=7,
     """
     t0 = time.perf_counter()
     L, R = check_pair(left, right)
-    if window < 3 or window % 2 == 0:
+    window = check_number(window, "window", low=3, integer=True)
+    if window % 2 == 0:
         raise InvalidInputError(f"window must be odd and >= 3, got {window}")
-    if num_disparities < 2:
-        raise InvalidInputError(f"num_disparities must be >= 2, got {num_disparities}")
+    num_disparities = check_number(num_disparities, "num_disparities", low=2, integer=True)
+    min_disparity = check_number(min_disparity, "min_disparity", integer=True)
+    if min_disparity + num_disparities >= L.shape[1]:
+        raise InvalidInputError(f"disparities {min_disparity}..{min_disparity + num_disparities}"
+                                f" px leave no room in a {L.shape[1]} px wide pair; search less")
+    uniqueness = check_number(uniqueness, "uniqueness", low=0)
     if not 0 <= uniqueness < 1:
         raise InvalidInputError(f"uniqueness must be in [0, 1), got {uniqueness}")
     H, W = L.shape
@@ -1066,9 +1071,15 @@ def match_sgbm(left, right, min_disparity=0, num_disparities=64, *, block=5,
     """
     t0 = time.perf_counter()
     L, R = check_pair(left, right)
-    if num_disparities % 16 or num_disparities < 16:
+    num_disparities = check_number(num_disparities, "num_disparities", low=16, integer=True)
+    if num_disparities % 16:
         raise InvalidInputError(f"num_disparities must be a positive multiple of 16 for SGBM, "
                                 f"got {num_disparities}")
+    min_disparity = check_number(min_disparity, "min_disparity", integer=True)
+    block = check_number(block, "block", low=1, integer=True)
+    if block % 2 == 0:
+        raise InvalidInputError(f"block must be an odd number of pixels, got {block}")
+    uniqueness = check_number(uniqueness, "uniqueness (percent)", low=0, integer=True)
     modes = {"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "hh": cv2.STEREO_SGBM_MODE_HH,
              "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY}
     if mode not in modes:

@@ -711,10 +711,17 @@ def write_image(path, image, *, quality=95):
     if ext not in (".png", ".jpg", ".jpeg"):
         raise InvalidInputError(f"cannot write {path}: expected a .png, .jpg or .jpeg file "
                                 f"name, got {path.suffix!r}")
+    from make3d.core._checks import check_number
+
+    quality = check_number(quality, "quality (JPEG, 1..100)", low=1, integer=True)
+    if quality > 100:
+        raise InvalidInputError(f"quality (JPEG) must be 1..100, got {quality}")
     arr = _image_for_writing(image, allow16=ext == ".png")
     if arr.ndim == 3:
         arr = np.ascontiguousarray(arr[..., ::-1])
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext != ".png" else []
+    if 0 in arr.shape[:2]:
+        raise InvalidInputError(f"cannot write {path}: the image is empty ({arr.shape})")
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if ext != ".png" else []
     ok, buf = cv2.imencode(".png" if ext == ".png" else ".jpg", arr, params)
     if not ok:
         raise FormatError(f"cannot encode {path}")
