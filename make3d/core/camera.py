@@ -15,8 +15,8 @@ import numpy as np
 
 from make3d.errors import InvalidInputError
 
-__all__ = ["DEFAULT_FOV_DEG", "CameraIntrinsics", "scale_intrinsics", "pixel_rays", "ray_grid",
-           "range_to_z", "z_to_range", "depth_from_planes"]
+__all__ = ["DEFAULT_FOV_DEG", "CameraIntrinsics", "scale_intrinsics", "same_aspect",
+           "pixel_rays", "ray_grid", "range_to_z", "z_to_range", "depth_from_planes"]
 
 #: Field of view (along the long side) assumed when a photo says nothing of its focal
 #: length.  60 degrees is a typical phone or compact-camera main lens
@@ -253,9 +253,29 @@ def ray_grid(intr):
     return pixel_rays(intr, r.ravel(), c.ravel()).reshape(intr.height, intr.width, 3)
 
 
+def same_aspect(W, H, w, h):
+    """Whether a W x H image and a w x h one can be the same photo at two sizes.
+
+    Each side of a resized copy is rounded to whole pixels (a 1000x29 photo's
+    working copy is 640x19): some scale must take W, H to w, h within a pixel
+    each (and 2 %).
+
+    Examples
+    --------
+    >>> from make3d.core.camera import same_aspect
+    >>> same_aspect(1000, 29, 640, 19), same_aspect(640, 480, 480, 640)
+    (True, False)
+    """
+    return max((w - 1) / W, (h - 1) / H) <= 1.02 * min((w + 1) / W, (h + 1) / H)
+
+
 def _zfactor(intr, shape):
     """z / range for every pixel of an image of ``shape`` (the ray's z component)."""
+    if len(shape) != 2:
+        raise InvalidInputError(f"a depth or range map must be (H, W), got shape {shape}")
     if shape != (intr.height, intr.width):
+        # a map of any size covers the same field of view (Make3D's 55 x 305 laser grid of
+        # a 1704 x 2272 photo, too): its pixels need not be square
         intr = scale_intrinsics(intr, shape[1], shape[0])
     r = np.arange(shape[0], dtype=np.float64)[:, None]
     c = np.arange(shape[1], dtype=np.float64)[None, :]

@@ -57,7 +57,7 @@ import numpy as np
 
 import make3d
 from make3d.core._checks import check_image_values
-from make3d.core.camera import CameraIntrinsics
+from make3d.core.camera import CameraIntrinsics, same_aspect
 from make3d.core.mesh import PointCloud, SceneMesh, sample_colors, to_y_up
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
 from make3d.io.atomic import atomic_write
@@ -586,23 +586,13 @@ def _photo_in(folder, stem):
     return None
 
 
-def _same_aspect(W, H, w, h):
-    """Whether a W x H image and a w x h one can be the same photo at two sizes.
-
-    Each side of a resized copy is rounded to whole pixels (a 1000x29 photo's
-    working copy is 640x19): some scale must take W, H to w, h within a pixel
-    each (and 2 %).
-    """
-    return max((w - 1) / W, (h - 1) / H) <= 1.02 * min((w + 1) / W, (h + 1) / H)
-
-
 def _check_texture_aspect(texture, intr):
     """The UVs span the photo: a texture of another aspect ratio would be stretched."""
     t = np.asarray(texture)
     if t.ndim < 2 or min(t.shape[:2]) < 1:
         return              # the texture checks that follow say what is wrong
     H, W = t.shape[:2]
-    if not _same_aspect(W, H, intr.width, intr.height):
+    if not same_aspect(W, H, intr.width, intr.height):
         raise InvalidInputError(f"the texture is {W}x{H} but the mesh is of a "
                                 f"{intr.width}x{intr.height} photo (another aspect ratio: it "
                                 f"would be stretched); texture it with that photo")
@@ -611,7 +601,7 @@ def _check_texture_aspect(texture, intr):
 def _check_aspect(image, image_shape, source):
     H, W = image.shape[:2]
     h, w = int(image_shape[0]), int(image_shape[1])
-    if not _same_aspect(W, H, w, h):
+    if not same_aspect(W, H, w, h):
         raise InvalidInputError(f"the texture {source} is {W}x{H} but the planes are of a "
                                 f"{w}x{h} photo; pass the photo they were made from with "
                                 f"--photo")
