@@ -583,6 +583,7 @@ def test_uint16_photos_are_read_as_such_by_the_mesh():
     (dict(step=2.5), r"step \(pixels\) must be a whole number"),
     (dict(occluded_pairs=[0, 1, 2]), r"occluded_pairs must be a \(P, 2\) integer array"),
     (dict(occluded_pairs=[[0, 99]]), "occluded_pairs name superpixels 0..99 but there are 2"),
+    (dict(image=np.zeros((64, 48, 3), np.float32)), "another aspect ratio"),   # transposed
 ])
 def test_bad_mesh_arguments_are_one_clear_error(kw, match):
     from make3d.core.camera import CameraIntrinsics

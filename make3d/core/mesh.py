@@ -74,7 +74,7 @@ import math
 import numpy as np
 
 from make3d.core._checks import check_number, check_options, unit_float
-from make3d.core.camera import CameraIntrinsics
+from make3d.core.camera import CameraIntrinsics, same_aspect
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
 __all__ = ["SKY_MODES", "OCCLUSION_GAP", "OCCLUSION_Y", "OCCLUSION_Y_GAP", "MAX_CELLS",
@@ -334,7 +334,8 @@ def edge_contrast(image, shape):
     Raises
     ------
     InvalidInputError
-        If ``image`` is not (H, W, 3), or a float image out of [0, 1].
+        If ``image`` is not (H, W, 3), a float image out of [0, 1], or of
+        another aspect ratio than the grid.
 
     Examples
     --------
@@ -352,6 +353,10 @@ def edge_contrast(image, shape):
     if img.dtype != np.uint8:
         img = unit_float(img)
     h, w = int(shape[0]), int(shape[1])
+    if not same_aspect(img.shape[1], img.shape[0], w, h):
+        raise InvalidInputError(f"the image is {img.shape[1]}x{img.shape[0]}, another aspect "
+                                f"ratio than the {w}x{h} label grid: give the photo the planes "
+                                f"are of (a transposed or cropped one would be stretched)")
     if img.shape[:2] != (h, w):     # resized first: a 12 MP photo costs no more than its copy
         img = cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
     grey = img.mean(axis=2, dtype=np.float32) / (255.0 if img.dtype == np.uint8 else 1.0)
