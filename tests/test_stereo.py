@@ -744,3 +744,17 @@ def test_bad_matcher_options_are_one_clear_error(fn, kw, match):
     args = dict(min_disparity=0, num_disparities=16)
     with pytest.raises(InvalidInputError, match=match):
         getattr(st, fn)(tex, tex, **{**args, **kw})
+
+
+@pytest.mark.parametrize("fusion", ["plane", "point-laplacian"])
+def test_grey_pairs_of_one_channel_are_welcome(fusion):
+    from make3d.io.models import load_model
+
+    rng = np.random.default_rng(3)
+    tex = cv2.GaussianBlur(rng.uniform(0, 1, (96, 160)).astype(np.float32), (0, 0), 1.5)
+    calib = st.StereoCalib.from_focal_baseline(150.0, 0.1, 128, 96)
+    left, right = tex[:, :128, None], tex[:, 8:136, None]          # (H, W, 1), disparity 8
+    res = st.estimate_stereo_depth(left, right, calib, load_model(), fusion=fusion,
+                                   max_disparity=32, check_rectification=False)
+    assert res.depth.shape == (96, 128)
+    assert np.nanmedian(res.disparity) == pytest.approx(8, abs=0.5)

@@ -2153,9 +2153,9 @@ def estimate_stereo_depth(left, right, calib, model=None, *, backend="sgbm", fus
 
     Parameters
     ----------
-    left, right : ndarray of shape (H, W, 3)
-        The rectified pair, RGB (uint8, uint16 or float in [0, 1]); ``left`` is the
-        reference view.
+    left, right : ndarray of shape (H, W, 3), (H, W) or (H, W, 1)
+        The rectified pair, RGB or grey (uint8, uint16 or float in [0, 1]);
+        ``left`` is the reference view.
     calib : StereoCalib
         Of the pair (:meth:`StereoCalib.from_middlebury`,
         :meth:`StereoCalib.from_kitti`, :meth:`StereoCalib.from_focal_baseline`).
@@ -2410,8 +2410,11 @@ def _timed(fn, *args):
 
 
 def _as_rgb(image):
-    """(H, W, 3) float32 RGB in [0, 1] (grey images replicated)."""
+    """(H, W, 3) float32 RGB in [0, 1] (grey images, (H, W) or (H, W, 1), replicated;
+    RGBA's alpha dropped), as :func:`to_gray` accepts them."""
     a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
     return unit_float(a[:, :, :3])
