@@ -74,3 +74,16 @@ def test_intrinsics_refuse_values_that_are_not_pixels():
         CameraIntrinsics(80, 80, 47.5, 35.5, 96.5, 72)
     k = CameraIntrinsics(np.float32(80), 80, 47.5, 35.5, np.int64(96), 72.0)
     assert type(k.fx) is float and type(k.width) is int and k.height == 72
+
+
+def test_the_constructors_refuse_a_fractional_size_as_the_class_does():
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.errors import InvalidInputError
+
+    for make in (lambda: CameraIntrinsics.from_focal(640.7, 480, 500),
+                 lambda: CameraIntrinsics.from_fov(640.7, 480),
+                 lambda: CameraIntrinsics.from_matrix([[500, 0, 320], [0, 500, 240], [0, 0, 1]],
+                                                      640.7, 480)):
+        with pytest.raises(InvalidInputError, match="width must be a whole number"):
+            make()
+    assert CameraIntrinsics.from_focal(640.0, 480, 500).width == 640

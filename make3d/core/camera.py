@@ -111,7 +111,7 @@ class CameraIntrinsics:
             raise InvalidInputError(f"side must be 'width' or 'long', got {side!r}")
         span = width if side == "width" else max(width, height)
         f = 0.5 * span / math.tan(math.radians(fov_deg) / 2)
-        return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
+        return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)  # whole: checked there
 
     @classmethod
     def from_focal(cls, width, height, focal_px):
@@ -136,7 +136,7 @@ class CameraIntrinsics:
             not positive.
         """
         return cls(float(focal_px), float(focal_px), (width - 1) / 2.0, (height - 1) / 2.0,
-                   int(width), int(height))
+                   width, height)
 
     @classmethod
     def from_matrix(cls, K, width, height):
@@ -166,7 +166,7 @@ class CameraIntrinsics:
             raise InvalidInputError(f"K must be (3, 3), got {K.shape=}")
         if abs(K[0, 1]) > 1e-9 * abs(K[0, 0]):
             raise InvalidInputError(f"K with skew is not supported, got K[0,1]={K[0, 1]}")
-        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], int(width), int(height))
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], width, height)
 
     @property
     def K(self):
@@ -211,7 +211,7 @@ def scale_intrinsics(intr, width, height):
     sy = height / intr.height
     return replace(intr, fx=intr.fx * sx, fy=intr.fy * sy,
                    cx=(intr.cx + 0.5) * sx - 0.5, cy=(intr.cy + 0.5) * sy - 0.5,
-                   width=int(width), height=int(height))
+                   width=width, height=height)
 
 
 def pixel_rays(intr, rows, cols):
