@@ -180,14 +180,14 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
     >>> photo.image.shape, photo.focal_source               # doctest: +SKIP
     ((3000, 4000, 3), 'exif:FocalLengthIn35mmFilm')
     """
-    if focal_px is not None and not (math.isfinite(focal_px) and focal_px > 0):
-        raise InvalidInputError(f"focal_px must be a positive number of pixels, got {focal_px}")
-    if fov_deg is not None and not (math.isfinite(fov_deg) and 0 < fov_deg < 180):
+    from make3d.core._checks import check_number
+
+    focal_px = check_number(focal_px, "focal_px (pixels)", low=0, low_open=True, none_ok=True)
+    fov_deg = check_number(fov_deg, "fov_deg", low=0, low_open=True, none_ok=True)
+    if fov_deg is not None and not fov_deg < 180:
         raise InvalidInputError(f"fov_deg must be in (0, 180) degrees, got {fov_deg}")
-    if not max_pixels >= MIN_SIDE * MIN_SIDE:
-        raise InvalidInputError(f"max_pixels must be at least {MIN_SIDE * MIN_SIDE}, "
-                                f"got {max_pixels}")
-    path = str(os.fspath(path))
+    max_pixels = check_number(max_pixels, "max_pixels", low=MIN_SIDE * MIN_SIDE, integer=True)
+    path = os.fsdecode(path)      # str, bytes or a path object
     if ImageFile.LOAD_TRUNCATED_IMAGES:
         log.warning("PIL.ImageFile.LOAD_TRUNCATED_IMAGES is set by some other code: truncated "
                     "images are no longer detected")
