@@ -567,7 +567,8 @@ def check_pair(left, right):
     Parameters
     ----------
     left, right : ndarray of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4)
-        The two views, of one size and one dtype (see :func:`to_gray`).
+        The two views, of one size (see :func:`to_gray`; each is scaled by its
+        own dtype, so a uint8 view and a float one can make a pair).
 
     Returns
     -------
@@ -576,8 +577,8 @@ def check_pair(left, right):
     Raises
     ------
     InvalidInputError
-        If the images differ in size or dtype, or are not images (see
-        :func:`to_gray`; float images must be in [0, 1]).
+        If the images differ in size, or are not images (see :func:`to_gray`;
+        float images must be in [0, 1]).
     """
     L = np.asarray(left)
     R = np.asarray(right)
