@@ -141,7 +141,7 @@ def l1_objective(A, b, w, x):
     Raises
     ------
     InvalidInputError
-        On mismatched shapes.
+        On mismatched shapes or a negative weight.
 
     Examples
     --------
@@ -150,14 +150,16 @@ def l1_objective(A, b, w, x):
     >>> l1_objective(np.eye(2), [1.0, 2.0], [1.0, 3.0], [0.0, 0.0])
     7.0
     """
-    n = A.shape[1] if hasattr(A, "shape") and len(A.shape) == 2 else None
-    x = np.asarray(x, dtype=np.float64)
-    if n is None:
-        raise InvalidInputError(f"A must have shape (m, n), got {np.shape(A)}")
-    check_shape(x, (n,), "x")
-    m = A.shape[0]
+    if not sp.issparse(A):
+        A = np.asarray(A, dtype=np.float64)     # a nested list too
+    if len(A.shape) != 2:
+        raise InvalidInputError(f"A must have shape (m, n), got {A.shape}")
+    m, n = A.shape
+    x = check_shape(np.asarray(x, dtype=np.float64), (n,), "x")
     b = check_shape(np.asarray(b, dtype=np.float64), (m,), "b")
     w = np.ones(m) if w is None else check_shape(np.asarray(w, dtype=np.float64), (m,), "w")
+    if m and w.min() < 0:
+        raise InvalidInputError(f"w must be >= 0, got min {w.min():.6g}")
     return float(w @ np.abs(A @ x - b))
 
 
