@@ -392,3 +392,17 @@ def test_indoor_camera_at_eye_height_facing_a_wall_2_to_12_m_away():
                 assert door["state"] in ("open", "closed")
                 assert door["body"] is None or door["body"] in labels["classes"]["door"]
         assert on_wall >= 1
+
+
+def test_bad_render_arguments_are_one_clear_error():
+    from make3d.errors import InvalidInputError
+    from make3d.sim import make_world
+
+    with make_world("outdoor", width=64, height=48) as world:
+        world.reset(seed=0)
+        for call, match in ((lambda: world.render_stereo("0.1"), "stereo baseline"),
+                            (lambda: world.render(None, (1, 2, 3)), "CameraIntrinsics"),
+                            (lambda: world.render(np.full((4, 4), np.nan)), "finite"),
+                            (lambda: world.render(np.eye(3)), r"\(4, 4\) pose")):
+            with pytest.raises(InvalidInputError, match=match):
+                call()

@@ -417,7 +417,14 @@ class SimWorld:
             raise InvalidInputError("call reset() before render()")
         T = self.world_from_camera if world_from_camera is None else np.asarray(world_from_camera,
                                                                                  np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise InvalidInputError(f"world_from_camera must be a finite (4, 4) pose, got "
+                                    f"shape {T.shape}" + ("" if T.shape != (4, 4) else
+                                                          " with NaN or infinite entries"))
         K = self.intrinsics if intrinsics is None else intrinsics
+        if not isinstance(K, CameraIntrinsics):
+            raise InvalidInputError(f"intrinsics must be a make3d.core.camera.CameraIntrinsics, "
+                                    f"got {type(K).__name__}")
         rgb, depth, seg = render_camera(self.client, K, T, self.near, self.far,
                                         light=self.light, shadow=self.shadow)
         view = View(rgb, depth, seg, K, T.copy())
@@ -443,7 +450,8 @@ class SimWorld:
         InvalidInputError
             As :meth:`stereo_pose` and :meth:`render`.
         """
-        return self.render(), self.render(self.stereo_pose(baseline_m))
+        right = self.stereo_pose(baseline_m)          # checked before anything is rendered
+        return self.render(), self.render(right)
 
     def stereo_pose(self, baseline_m):
         """``world_from_camera`` of the right camera of a rectified pair (:meth:`render_stereo`).
@@ -463,8 +471,9 @@ class SimWorld:
         InvalidInputError
             If ``baseline_m`` is not positive and finite.
         """
-        if not baseline_m > 0 or not math.isfinite(baseline_m):
-            raise InvalidInputError(f"stereo baseline must be positive metres, got {baseline_m!r}")
+        from make3d.core._checks import check_number
+
+        baseline_m = check_number(baseline_m, "stereo baseline (metres)", low=0, low_open=True)
         right_pose = self.world_from_camera.copy()
         right_pose[:3, 3] += baseline_m * self.world_from_camera[:3, 0]
         return right_pose
