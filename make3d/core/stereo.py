@@ -1197,6 +1197,8 @@ def fill_holes(disparity):
     array([[4., 4., 2., 2., 2., 2.]], dtype=float32)
     """
     d = np.asarray(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise InvalidInputError(f"disparity must be an (H, W) map, got shape {d.shape}")
     H, W = d.shape
     ok = np.isfinite(d)
     if not ok.any():
