@@ -57,7 +57,12 @@ def _check_depth(depth, name="depth"):
                              or np.issubdtype(arr.dtype, np.integer)):
         raise InvalidInputError(f"{name} must be an (H, W) array of metres, got "
                                 f"shape {arr.shape} and dtype {arr.dtype}")
-    arr = arr.astype(np.float32, copy=True)
+    with np.errstate(over="ignore"):
+        big = np.isfinite(arr) & (np.abs(arr) > np.finfo(np.float32).max)
+        arr = arr.astype(np.float32, copy=True)
+    if big.any():
+        raise InvalidInputError(f"{name} has {int(big.sum())} pixels beyond float32's range "
+                                f"(over 3.4e38 m); set them to NaN")
     bad = np.isinf(arr) | (arr <= 0)
     if bad.any():
         raise InvalidInputError(
