@@ -271,6 +271,12 @@ class StereoCalib:
             If the two cameras disagree, the baseline is not positive, or the
             size differs from the images'.
         """
+        if (width is None) != (height is None):
+            raise InvalidInputError(f"give both width and height of the pair, or neither; "
+                                    f"got width={width!r}, height={height!r}")
+        if width is not None:
+            width = check_number(width, "width (pixels)", low=1, integer=True)
+            height = check_number(height, "height (pixels)", low=1, integer=True)
         K0 = np.asarray(calib["cam0"], float)
         K1 = np.asarray(calib["cam1"], float)
         W = int(calib.get("width", width if width is not None else round(2 * K0[0, 2] + 1)))
