@@ -331,3 +331,20 @@ def test_the_camera_written_is_the_photos(scene, tmp_path):
     with pytest.raises(InvalidInputError, match="field of view"):
         write_mesh(tmp_path / "w.glb", mesh, photo, camera=wide)
     assert not (tmp_path / "w.glb").exists()
+
+
+def test_a_16_bit_photo_textures_a_mesh_and_a_preview(tmp_path):
+    """uint16 photos, which estimate_depth takes, go through to the output files too."""
+    from make3d.core.camera import CameraIntrinsics
+    from make3d.core.mesh import build_mesh
+    from make3d.io.depthmaps import write_preview
+    from make3d.io.images import read_image
+    from make3d.io.meshes import write_mesh
+
+    img16 = (np.random.default_rng(0).random((48, 64, 3)) * 65535).astype(np.uint16)
+    k = CameraIntrinsics.from_fov(64, 48, 60)
+    mesh = build_mesh(np.zeros((48, 64), np.int32), [[0, 0, 0.5]], k)
+    write_mesh(tmp_path / "m.glb", mesh, img16)
+    write_preview(tmp_path / "p.png", img16, np.full((48, 64), 2.0, np.float32))
+    left = read_image(tmp_path / "p.png").image[:, :64]
+    np.testing.assert_allclose(left, img16 / 65535.0, atol=1 / 255)

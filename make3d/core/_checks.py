@@ -118,6 +118,15 @@ def unit_float(image, name="image"):
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def to_uint8(image, name="image"):
+    """An image as C-contiguous uint8: uint16 and float [0, 1] images scaled, others checked
+    as :func:`unit_float` checks them."""
+    arr = np.asarray(image)
+    if arr.dtype == np.uint8:
+        return np.ascontiguousarray(arr)
+    return (np.clip(unit_float(arr, name), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
 def warn_if_8bit_in_16(image, name="image"):
     """Warn when a uint16 image holds only values up to 255: likely 8-bit data.
 

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 import make3d
-from make3d.core._checks import check_image_values
+from make3d.core._checks import to_uint8
 from make3d.core.camera import CameraIntrinsics
 from make3d.errors import FormatError, InvalidInputError
 from make3d.io._npy import load_error_reason, load_numpy
@@ -310,12 +310,7 @@ def _to_u8_rgb(image):
         arr = np.repeat(arr[..., None], 3, axis=2)
     if arr.ndim != 3 or arr.shape[2] != 3:
         raise InvalidInputError(f"image must be (H, W, 3) RGB, got {arr.shape=}")
-    if arr.dtype == np.uint8:
-        return arr
-    if np.issubdtype(arr.dtype, np.floating):
-        a = check_image_values(arr, "image").astype(np.float32)
-        return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-    raise InvalidInputError(f"image must be float in [0, 1] or uint8, got {arr.dtype=}")
+    return to_uint8(arr, "image")
 
 
 def _nice_ticks(vmin, vmax):
@@ -405,7 +400,7 @@ def write_preview(path, image, depth, *, vmin=None, vmax=None):
     path : str or os.PathLike
         Output ``.png`` file.
     image : ndarray of shape (H, W, 3)
-        The photo, float in [0, 1] or uint8, RGB.
+        The photo, RGB: uint8, uint16 or float in [0, 1].
     depth : ndarray of shape (h, w)
         Metres, NaN unknown; any resolution with the photo's field of view.
     vmin, vmax : float, optional

@@ -56,7 +56,7 @@ import struct
 import numpy as np
 
 import make3d
-from make3d.core._checks import check_image_values
+from make3d.core._checks import to_uint8
 from make3d.core.camera import CameraIntrinsics, same_aspect
 from make3d.core.mesh import PointCloud, SceneMesh, sample_colors, to_y_up
 from make3d.errors import DependencyNotInstalled, FormatError, InvalidInputError
@@ -163,12 +163,7 @@ def _to_u8(image):
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3:
         raise InvalidInputError(f"texture must be an (H, W, 3) RGB image, got {img.shape=}")
-    if img.dtype == np.uint8:
-        return np.ascontiguousarray(img)
-    if np.issubdtype(img.dtype, np.floating):
-        a = check_image_values(img, "texture").astype(np.float32)
-        return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-    raise InvalidInputError(f"texture must be float in [0, 1] or uint8, got {img.dtype}")
+    return to_uint8(img, "texture")
 
 
 def encode_texture(image, max_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY):
@@ -177,7 +172,7 @@ def encode_texture(image, max_size=TEXTURE_SIZE, quality=TEXTURE_QUALITY):
     Parameters
     ----------
     image : ndarray of shape (H, W, 3)
-        float in [0, 1] or uint8, RGB.
+        uint8, uint16 or float in [0, 1], RGB.
     max_size : int
     quality : int
         JPEG quality 1..100.
@@ -420,7 +415,7 @@ def write_mesh(path, mesh, texture, *, texture_size=TEXTURE_SIZE, quality=TEXTUR
     mesh : SceneMesh
         In the OpenCV camera frame (converted to +Y up here).
     texture : ndarray of shape (H, W, 3)
-        The photo, float in [0, 1] or uint8 (any resolution with the mesh's
+        The photo, uint8, uint16 or float in [0, 1] (any resolution with the mesh's
         field of view).
     texture_size : int, optional
         Longest side of the stored texture, pixels.
