@@ -30,7 +30,7 @@ import numbers
 import cv2
 import numpy as np
 
-from make3d.core._checks import check_image_values, check_shape
+from make3d.core._checks import check_image_values, check_shape, warn_if_8bit_in_16
 from make3d.errors import InvalidInputError, import_kernels
 
 _fh = import_kernels("_felzenszwalb")
@@ -331,6 +331,7 @@ def segment_superpixels(image, *, scales=(0.8, 1.6, 5.0), k=40.0, sigma=0.5, min
     number of superpixels about the same.
     """
     image = check_image_values(check_shape(image, ("H", "W", 3), "image"), "image")
+    warn_if_8bit_in_16(image)           # as estimate_depth warns of it
     k = _check_nonneg(k, "k")
     scales = np.atleast_1d(np.asarray(scales, dtype=np.float64))
     return felzenszwalb_multi(image, k * scales, sigma=sigma, min_size=min_size)
