@@ -1,5 +1,7 @@
 """Shared argument validators for the public functions of :mod:`make3d.core`."""
 
+import numbers
+
 import numpy as np
 
 from make3d.errors import InvalidInputError
@@ -209,8 +211,6 @@ def check_number(value, name, *, low=None, low_open=False, integer=False, none_o
     """``value`` as a float (an int with ``integer``) if it is a finite real number at or
     above ``low`` (above it with ``low_open``); else InvalidInputError naming ``name``.
     None passes through with ``none_ok``.  Booleans and strings are refused."""
-    import numbers
-
     if value is None and none_ok:
         return None
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool) \
