@@ -238,7 +238,8 @@ def test_cli_unwritable_folder(runner, tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(blocker / "sub")])
-    assert r.exit_code == 1 and "cannot make folder" in r.stderr and "Traceback" not in r.output
+    # a usage error (exit 2), as an unwritable --out of the other commands
+    assert r.exit_code == 2 and "cannot create" in r.stderr and "Traceback" not in r.output
     # a folder without write permission (checked with os.access, as root may write anyway)
     ro = tmp_path / "ro"
     ro.mkdir()
@@ -246,7 +247,7 @@ def test_cli_unwritable_folder(runner, tmp_path, monkeypatch):
     monkeypatch.setattr(os, "access", lambda path, mode: real(path, mode) and not (
         str(path) == str(ro) and mode & os.W_OK))
     r = runner.invoke(cli, ["synth", "outdoor", "--count", "1", "--out", str(ro)])
-    assert r.exit_code == 1 and "not writable" in r.stderr
+    assert r.exit_code == 2 and "not writable" in r.stderr
     assert os.listdir(ro) == []
 
 

@@ -4,7 +4,7 @@ import sys
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, positive_float
+from make3d.cli.options import fail, jobs_opt, positive_float, prepare_out_dir
 from make3d.errors import Make3DError
 from make3d.sim import WORLDS
 
@@ -72,6 +72,7 @@ def synth(ctx, world, count, out_dir, size, detail, stereo_m, views, jobs, resum
                                stereo_baseline_m=stereo_m, views=views)
     except Make3DError as exc:   # an option out of range: a usage error (exit 2), as train's
         raise click.UsageError(str(exc)) from None
+    prepare_out_dir(out_dir)     # an --out that cannot be written: exit 2, as the others
     try:
         bar = Progress(count, f"synth {world}", enabled=verbosity >= 0)
 
