@@ -644,16 +644,17 @@ def mesh_from_planes(labels, alpha, intrinsics, *, step=None, max_cells=MAX_CELL
                      np.concatenate(uvs), intrinsics, np.concatenate(backdrop), s, stats)
 
 
-def _check_pairs(pairs, n_planes):
-    """``occluded_pairs`` as a checked (P, 2) int64 array of superpixel indices."""
+def _check_pairs(pairs, n_planes, name="occluded_pairs", shape="a (P, 2)"):
+    """``pairs`` as a checked (N, 2) int64 array of superpixel indices < ``n_planes``
+    (``shape`` names the expected shape in the error)."""
     p = np.asarray(pairs)
     if p.size == 0:
         return np.zeros((0, 2), np.int64)
     if p.ndim != 2 or p.shape[1] != 2 or not np.issubdtype(p.dtype, np.integer):
-        raise InvalidInputError(f"occluded_pairs must be a (P, 2) integer array of superpixel "
-                                f"pairs, got {p.dtype} {p.shape}")
+        raise InvalidInputError(f"{name} must be {shape} integer array of superpixel pairs, "
+                                f"got {p.dtype} {p.shape}")
     if p.min() < 0 or p.max() >= n_planes:
-        raise InvalidInputError(f"occluded_pairs name superpixels {int(p.min())}.."
+        raise InvalidInputError(f"{name} name superpixels {int(p.min())}.."
                                 f"{int(p.max())} but there are {n_planes} planes")
     return p.astype(np.int64)
 
@@ -668,18 +669,12 @@ def _edge_y(edges, y, n_planes):
     yv = np.asarray(y, dtype=np.float64)
     if e.size == 0 and yv.size == 0:
         return np.zeros(0, np.int64), np.zeros(0)
-    if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
-        raise InvalidInputError(f"edges must be an (M, 2) integer array of superpixel pairs, "
-                                f"got {e.dtype} {e.shape}")
+    e = _check_pairs(e, n_planes, "edges", "an (M, 2)")
     if yv.shape != (len(e),):
         raise InvalidInputError(f"y must have one value per edge, shape ({len(e)},), got "
                                 f"{yv.shape}")
     if not (np.isfinite(yv).all() and (yv >= 0).all() and (yv <= 1).all()):
         raise InvalidInputError("y must be probabilities in [0, 1]")
-    e = e.astype(np.int64)
-    if len(e) and (e.min() < 0 or e.max() >= n_planes):
-        raise InvalidInputError(f"edges name superpixels {int(e.min())}..{int(e.max())} but "
-                                f"there are {n_planes} planes")
     key = np.minimum(e[:, 0], e[:, 1]) * n_planes + np.maximum(e[:, 0], e[:, 1])
     order = np.lexsort((yv, key))
     key, yv = key[order], yv[order]
