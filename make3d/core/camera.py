@@ -15,7 +15,7 @@ import numpy as np
 
 from make3d.errors import InvalidInputError
 
-__all__ = ["DEFAULT_FOV_DEG", "CameraIntrinsics", "scale_intrinsics", "same_aspect",
+__all__ = ["DEFAULT_FOV_DEG", "CameraIntrinsics", "scale_intrinsics", "same_aspect", "check_size",
            "pixel_rays", "ray_grid", "range_to_z", "z_to_range", "depth_from_planes"]
 
 #: Field of view (along the long side) assumed when a photo says nothing of its focal
@@ -253,6 +253,19 @@ def ray_grid(intr):
     return pixel_rays(intr, r.ravel(), c.ravel()).reshape(intr.height, intr.width, 3)
 
 
+def check_size(intr, shape, what="labels", fix=""):
+    """InvalidInputError unless ``intr`` is for an image of ``shape`` ``(H, W)``.
+
+    The message reads ``"{what} are WxH but the intrinsics are for wxh"`` (``is`` for
+    ``what="depth"``), then ``"; " + fix`` when ``fix`` is given.
+    """
+    H, W = shape[:2]
+    if (intr.width, intr.height) != (W, H):
+        verb = "is" if what == "depth" else "are"
+        raise InvalidInputError(f"{what} {verb} {W}x{H} but the intrinsics are for "
+                                f"{intr.width}x{intr.height}" + (f"; {fix}" if fix else ""))
+
+
 def same_aspect(W, H, w, h):
     """Whether a W x H image and a w x h one can be the same photo at two sizes.
 
@@ -357,9 +370,7 @@ def depth_from_planes(labels, alpha, intr, *, max_depth=None):
     labels = np.asarray(labels)
     alpha = np.asarray(alpha, dtype=np.float64)
     H, W = labels.shape
-    if (H, W) != (intr.height, intr.width):
-        raise InvalidInputError(
-            f"labels are {W}x{H} but the intrinsics are for {intr.width}x{intr.height}")
+    check_size(intr, (H, W))
     # z = range * Rz = Rz / (R @ a) = 1 / (v @ a) with v = R / Rz = (x, y, 1).
     x = (np.arange(W, dtype=np.float64) - intr.cx) / intr.fx
     y = (np.arange(H, dtype=np.float64) - intr.cy) / intr.fy

@@ -74,7 +74,7 @@ import math
 import numpy as np
 
 from make3d.core._checks import check_number, check_options, unit_float
-from make3d.core.camera import CameraIntrinsics, same_aspect
+from make3d.core.camera import CameraIntrinsics, check_size, same_aspect
 from make3d.errors import DependencyNotInstalled, InvalidInputError
 
 __all__ = ["SKY_MODES", "OCCLUSION_GAP", "OCCLUSION_Y", "OCCLUSION_Y_GAP", "MAX_CELLS",
@@ -279,11 +279,8 @@ def _check_planes(labels, alpha, intrinsics):
     if not isinstance(intrinsics, CameraIntrinsics):
         raise InvalidInputError(f"intrinsics must be a CameraIntrinsics, got "
                                 f"{type(intrinsics).__name__}")
-    h, w = lab.shape
-    if (intrinsics.width, intrinsics.height) != (w, h):
-        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
-                                f"{intrinsics.width}x{intrinsics.height}; pass the "
-                                f"intrinsics of the label grid (the working copy)")
+    check_size(intrinsics, lab.shape, fix="pass the intrinsics of the label grid (the "
+                                         "working copy)")
     return lab, a
 
 
@@ -1083,9 +1080,7 @@ def planes_from_depth(labels, depth, intrinsics, *, min_pixels=3, robust=False):
     if lab.ndim != 2 or not np.issubdtype(lab.dtype, np.integer):
         raise InvalidInputError(f"labels must be an (h, w) integer array, got {lab.shape}")
     h, w = lab.shape
-    if (intrinsics.width, intrinsics.height) != (w, h):
-        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
-                                f"{intrinsics.width}x{intrinsics.height}")
+    check_size(intrinsics, (h, w))
     d = np.asarray(depth, dtype=np.float32)
     if d.ndim != 2:
         raise InvalidInputError(f"depth must be (H, W), got {d.shape=}")
@@ -1405,9 +1400,7 @@ def depth_points(depth, intrinsics, *, step=1):
     """
     z = np.asarray(depth, dtype=np.float64)
     H, W = z.shape
-    if (intrinsics.width, intrinsics.height) != (W, H):
-        raise InvalidInputError(f"depth is {W}x{H} but the intrinsics are for "
-                                f"{intrinsics.width}x{intrinsics.height}")
+    check_size(intrinsics, (H, W), "depth")
     r, c = np.mgrid[0:H:step, 0:W:step]
     zz = z[r, c]
     ok = np.isfinite(zz) & (zz > 0)
@@ -1448,9 +1441,7 @@ class TrueSurface:
         if z.ndim != 2:
             raise InvalidInputError(f"depth must be (H, W), got {z.shape=}")
         H, W = z.shape
-        if (intrinsics.width, intrinsics.height) != (W, H):
-            raise InvalidInputError(f"depth is {W}x{H} but the intrinsics are for "
-                                    f"{intrinsics.width}x{intrinsics.height}")
+        check_size(intrinsics, (H, W), "depth")
         k = intrinsics
         r, c = np.mgrid[0:H, 0:W]
         ok = np.isfinite(z) & (z > 0)

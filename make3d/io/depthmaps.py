@@ -25,7 +25,7 @@ import numpy as np
 
 import make3d
 from make3d.core._checks import to_uint8
-from make3d.core.camera import CameraIntrinsics
+from make3d.core.camera import CameraIntrinsics, check_size
 from make3d.errors import FormatError, InvalidInputError
 from make3d.io._npy import load_error_reason, load_numpy
 from make3d.io.atomic import atomic_write
@@ -541,11 +541,8 @@ def write_planes(path, *, labels, alpha, intrinsics, image_shape, extra=None, so
     if not isinstance(intrinsics, CameraIntrinsics):
         raise InvalidInputError(f"intrinsics must be a CameraIntrinsics, got "
                                 f"{type(intrinsics).__name__}")
-    h, w = lab.shape
-    if (intrinsics.width, intrinsics.height) != (w, h):
-        raise InvalidInputError(f"labels are {w}x{h} but the intrinsics are for "
-                                f"{intrinsics.width}x{intrinsics.height}; pass the "
-                                f"intrinsics of the label grid (DepthResult.work_intrinsics)")
+    check_size(intrinsics, lab.shape, fix="pass the intrinsics of the label grid "
+                                         "(DepthResult.work_intrinsics)")
     try:
         shape = [int(s) for s in image_shape]
     except (TypeError, ValueError):
