@@ -144,6 +144,29 @@ def test_read_only_output_folder(runner, photo_path, tmp_path, monkeypatch):
     assert list(ro.iterdir()) == []
 
 
+def test_a_full_disk_is_one_line_naming_the_output(runner, photo_path, tmp_path,
+                                                    monkeypatch):
+    import errno
+
+    real = os.fsync
+    calls = []
+
+    def fsync(fd):   # the third file written finds the disk full
+        calls.append(fd)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd)
+    monkeypatch.setattr("make3d.io.atomic.os.fsync", fsync)
+    out = tmp_path / "out"
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(out)])
+    assert r.exit_code == 1, r.output
+    line, = r.stderr.strip().splitlines()
+    assert "No space left on device" in line and "this is a bug" not in line
+    # the message names the output, not the hidden staging folder
+    assert f"cannot write {out}{os.sep}scene." in line and ".tmp" not in line
+    assert not out.exists() or list(out.iterdir()) == []
+
+
 def test_corrupt_model_file(runner, photo_path, tmp_path):
     m = tmp_path / "broken.npz"
     m.write_bytes(b"PK\x03\x04 definitely not a model")

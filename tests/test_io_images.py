@@ -644,11 +644,37 @@ def test_write_image_roundtrip(tmp_path):
 
 
 def test_write_image_failure_leaves_no_file(tmp_path, monkeypatch):
+    import errno
+
+    from make3d.errors import FormatError
+
     def boom(fd):
-        raise OSError("disk full")
+        raise OSError(errno.ENOSPC, "No space left on device")
     monkeypatch.setattr("make3d.io.atomic.os.fsync", boom)
-    with pytest.raises(OSError, match="disk full"):
+    # a full disk is the user's to fix, so it is a FormatError naming the file (the command
+    # line's one line), not a bare OSError (which it reports as a bug)
+    with pytest.raises(FormatError, match=r"cannot write .*o\.png: No space left on device"):
         write_image(tmp_path / "o.png", np.zeros((16, 16, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_path_reports_a_failed_rename_as_a_format_error(tmp_path, monkeypatch):
+    import errno
+
+    from make3d.errors import FormatError
+    from make3d.io.atomic import atomic_path
+
+    def boom(src, dst):
+        raise OSError(errno.EIO, "Input/output error")
+    monkeypatch.setattr("make3d.io.atomic.os.replace", boom)
+    with pytest.raises(FormatError, match=r"cannot write .*m\.glb: Input/output error"):
+        with atomic_path(tmp_path / "m.glb") as tmp:
+            tmp.write_bytes(b"x")
+    assert list(tmp_path.iterdir()) == []
+    # an error of the caller's own code passes through unchanged
+    with pytest.raises(KeyError):
+        with atomic_path(tmp_path / "m.glb"):
+            raise KeyError("k")
     assert list(tmp_path.iterdir()) == []
 
 

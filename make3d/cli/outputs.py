@@ -345,7 +345,18 @@ class Staging:
                     for folder in self._made:
                         with contextlib.suppress(OSError):
                             os.rmdir(folder)
+        if isinstance(exc, FormatError) and type(exc).__init__ is FormatError.__init__:
+            message = self._final_names(str(exc))
+            if message != str(exc):   # a writer failed (a full disk): name the output
+                raise type(exc)(message) from None
         return False
+
+    def _final_names(self, message):
+        """``message`` with each staging path replaced by the output it stands for."""
+        for folder, tmp in self._dirs.items():
+            final = "" if str(folder) == "." else f"{folder}{os.sep}"
+            message = message.replace(f"{tmp}{os.sep}", final)
+        return message
 
     def _commit(self):
         rank = {p: i for i, p in enumerate(self._asked)}

@@ -52,9 +52,10 @@ def atomic_write(path, mode="wb"):
             os.fsync(fh.fileno())
         os.chmod(tmp, _default_mode())  # mkstemp makes 0o600 files
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        _raise_as_write_error(exc, path)
         raise
 
 
@@ -85,9 +86,23 @@ class _AtomicPath:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
-            os.chmod(self.tmp, _default_mode())
-            os.replace(self.tmp, self.path)
-        else:
-            with contextlib.suppress(OSError):
-                os.unlink(self.tmp)
+            try:
+                os.chmod(self.tmp, _default_mode())
+                os.replace(self.tmp, self.path)
+            except OSError as e:
+                with contextlib.suppress(OSError):
+                    os.unlink(self.tmp)
+                _raise_as_write_error(e, self.path)
+            return False
+        with contextlib.suppress(OSError):
+            os.unlink(self.tmp)
+        _raise_as_write_error(exc, self.path)
         return False
+
+
+def _raise_as_write_error(exc, path):
+    """Re-raise an operating-system failure while writing ``path`` (a full disk, a quota,
+    an I/O error) as a :class:`FormatError` that names ``path``; anything else is left
+    to propagate as it is."""
+    if isinstance(exc, OSError) and not isinstance(exc, FormatError) and exc.errno:
+        raise FormatError(f"cannot write {path}: {exc.strerror or exc}") from exc
