@@ -564,6 +564,29 @@ def test_quadric_decimation_that_folds_the_mesh_over_is_refused(monkeypatch):
         build_mesh(lab, [[0.0, 0.02, 0.5]], k, max_faces=2, simplify="quadric")
 
 
+def test_quadric_decimation_that_uncovers_the_photo_is_refused():
+    """At tiny budgets decimation eats in from the borders (--max-faces 3 kept 31 % of a
+    photo, 10 faces 66 %): that is refused, and build_mesh takes the coarse grid, which
+    keeps the whole photo."""
+    pytest.importorskip("fast_simplification")
+    k = CameraIntrinsics.from_fov(96, 64, 60.0)
+    lab = (np.arange(64)[:, None] // 8 * 12 + np.arange(96)[None] // 8).astype(np.int32)
+    alpha = np.tile([0.0, 0.02, 0.5], (96, 1)) + np.random.default_rng(0).normal(0, 0.003,
+                                                                                (96, 3))
+    full = mesh_from_planes(lab, alpha, k, step=2, occlusion_gap=np.inf)
+    assert _photo_area(full).sum() == pytest.approx(1.0)
+    loose = simplify_mesh(full, 10, max_loss=1.0)
+    assert loose.n_faces <= 10 and _photo_area(loose).sum() < 0.9    # what it did
+    with pytest.raises(InvalidInputError, match="covers only"):
+        simplify_mesh(full, 10)
+    for n in (3, 10, 100):
+        m = build_mesh(lab, alpha, k, max_faces=n, occlusion_gap=np.inf)
+        assert m.n_faces <= n and m.stats["simplify"] == "grid"
+        assert _photo_area(m).sum() == pytest.approx(1.0)
+    big = build_mesh(lab, alpha, k, max_faces=1500, occlusion_gap=np.inf)
+    assert big.stats["simplify"] == "quadric" and _photo_area(big).sum() > 0.98
+
+
 def test_uint16_photos_are_read_as_such_by_the_mesh():
     """A 16-bit photo gives the colours and edge contrast of its 8-bit twin (not 255s)."""
     from make3d.core.mesh import edge_contrast, sample_colors

@@ -335,7 +335,8 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
                    "puts sky on near planes like any other region.")
 @click.option("--max-faces", type=click.IntRange(min=2), default=None,
               help="At most this many triangles, at least 2 (quadric decimation if "
-                   "fast-simplification is installed and it does not fold the model over, "
+                   "fast-simplification is installed and it neither folds the model over nor "
+                   "uncovers the photo's borders, "
                    "else a coarser grid: 2 faces are one textured quad; a budget whose grid "
                    "sees only sky is refused, naming the one needed); with --point-cloud, "
                    "points.")

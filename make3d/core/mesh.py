@@ -847,7 +847,7 @@ def _fast_simplification():
     return fast_simplification
 
 
-def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
+def simplify_mesh(mesh, max_faces, *, max_fold=0.02, max_loss=0.02):
     """Quadric edge-collapse decimation to at most ``max_faces`` faces, UVs re-projected.
 
     Scene and backdrop are decimated separately, in proportion to their face
@@ -860,7 +860,10 @@ def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
     wound toward the camera.  Decimation to very few faces can fold it over
     (with 2 faces, one lying on top of the other, wound away, and half the
     photo left out); a result whose faces wound away (or edge-on) cover more
-    than ``max_fold`` of its area in the photo is refused.
+    than ``max_fold`` of its area in the photo is refused.  So is one that
+    no longer covers the photo as the mesh did: at a few dozen faces,
+    decimation eats in from the borders (10 faces kept two thirds of a
+    photo), where a coarser grid keeps all of it.
 
     Parameters
     ----------
@@ -869,6 +872,10 @@ def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
     max_fold : float, optional
         Largest share of the photo-space area (in the texture's ``uv``) of
         faces not wound toward the camera.
+    max_loss : float, optional
+        Largest share of the mesh's photo-space area that the result may
+        leave uncovered (the area of its faces wound toward the camera
+        against the mesh's).
 
     Returns
     -------
@@ -881,7 +888,8 @@ def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
         If ``fast-simplification`` is not installed.
     InvalidInputError
         If ``max_faces`` is below 2, or decimation cannot reach it, or it
-        folds the mesh over by more than ``max_fold``.
+        folds the mesh over by more than ``max_fold``, or leaves more than
+        ``max_loss`` of the photo uncovered.
     """
     fs = _fast_simplification()
     if fs is None:
@@ -917,17 +925,28 @@ def simplify_mesh(mesh, max_faces, *, max_fold=0.02):
     V = np.concatenate(verts)
     F = np.concatenate(faces)
     uv = project_uv(V, mesh.intrinsics)
-    t = uv[F]  # signed area in the photo (v up): > 0 when wound toward the camera
-    area = 0.5 * ((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
-                  - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
+    area = _uv_area(uv[F])
     folded = ~(area > 0) | (V[F][:, :, 2] <= 0).any(axis=1)
     total = np.abs(area).sum()
     if not (total > 0) or np.abs(area[folded]).sum() > max_fold * total:
         raise InvalidInputError(f"quadric decimation to {max_faces} faces folds the mesh over "
                                 f"({int(folded.sum())} of {len(F)} faces wound away from the "
                                 f"camera); use simplify='grid' or more faces")
+    before = np.abs(_uv_area(mesh.uv[mesh.faces])).sum()
+    kept = area[~folded].sum() / before
+    if kept < 1.0 - max_loss:
+        raise InvalidInputError(f"quadric decimation to {max_faces} faces covers only "
+                                f"{100 * kept:.0f} % of the photo the mesh covered; use "
+                                f"simplify='grid' or more faces")
     stats = dict(mesh.stats, simplified_from=mesh.n_faces)
     return SceneMesh(V, F, uv, mesh.intrinsics, np.concatenate(back), 0, stats)
+
+
+def _uv_area(t):
+    """Signed areas of triangles ``t`` (F, 3, 2) in texture space (v up): > 0 when
+    wound toward the camera."""
+    return 0.5 * ((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                  - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
 
 
 def _drop_unused(v, f):
