@@ -781,3 +781,43 @@ def test_preview_without_pybullet_fails_before_any_model(runner, tmp_path, monke
     assert r.stderr.count("\n") == 1 and "pip install pybullet" in r.stderr
     assert "Traceback" not in r.output
     assert not (tmp_path / "m.glb").exists() and not (tmp_path / "v.png").exists()
+
+
+def test_outputs_never_replace_the_texture_photo_nor_each_other(runner, tmp_path):
+    """Audit 2026-12-22: --photo that was the model's own texture file was overwritten with
+    --overwrite, and a --preview named as a fly-through frame was silently replaced by it."""
+    src = _planes(tmp_path)
+    photo = tmp_path / "q_obj_texture.jpg"
+    write_image(photo, np.full((64, 96, 3), 90, np.uint8))
+    before = photo.read_bytes()
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "q.obj"), "--photo",
+                            str(photo), "--overwrite"])
+    assert r.exit_code == 1
+    assert "would replace the photo that textures it" in _one_error_line(r)
+    assert photo.read_bytes() == before and not (tmp_path / "q.obj").exists()
+    fly = tmp_path / "fly"
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "c.glb"), "--preview",
+                            str(fly / "c_0000.png"), "--flythrough", str(fly), "--frames", "2"])
+    assert r.exit_code == 1
+    assert "named both as the preview and as a fly-through frame" in _one_error_line(r)
+    assert not (tmp_path / "c.glb").exists() and not list(fly.glob("*.png"))
+
+
+def test_a_point_cloud_too_coarse_for_the_scene_says_so(runner, tmp_path):
+    """A sampling grid that misses every valid pixel was reported as 'no valid depth'."""
+    lab = np.full((64, 96), -1, np.int32)
+    lab[28:36, 44:52] = 0          # a small patch of scene in a photo of sky
+    src = _planes(tmp_path, labels=lab, alpha=np.array([[0.0, 0.0, 0.5]]))
+    out = tmp_path / "pc.ply"
+    r = runner.invoke(cli, ["mesh", str(src), "--point-cloud", "--grid-step", "64", "--sky",
+                            "drop", "--out", str(out)])
+    assert r.exit_code == 1 and "smaller --grid-step" in _one_error_line(r)
+    assert not out.exists()
+    r = runner.invoke(cli, ["mesh", str(src), "--point-cloud", "--grid-step", "4", "--sky",
+                            "drop", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    lab[:] = -1                    # no scene at all: that is still 'no valid depth'
+    (tmp_path / "b").mkdir()
+    src = _planes(tmp_path / "b", labels=lab, alpha=np.array([[0.0, 0.0, 0.5]]))
+    r = runner.invoke(cli, ["mesh", str(src), "--point-cloud", "--out", str(tmp_path / "n.ply")])
+    assert r.exit_code == 1 and "has no valid depth" in _one_error_line(r)

@@ -171,11 +171,17 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     if flythrough is not None:  # and the frames of a longer fly-through made before
         named = set(family)
         family += [f for f in old_frames(flythrough, out.stem) if f not in named]
-    src_real = os.path.realpath(src)
-    for f in family:
-        if os.path.realpath(f) == src_real:
-            raise InvalidInputError(f"output {f} would replace the input {src}; choose "
-                                    f"another --out or --format")
+    _refuse_replacing(family, src, "the input")
+    writes = {}   # two of this run's files with one name: the later would replace the earlier
+    for group, files in groups.items():
+        for f in files:
+            first = writes.setdefault(os.path.realpath(f), (group, f))
+            if first[0] != group:
+                what = {"model": "the model", "preview": "the preview",
+                        "flythrough": "a fly-through frame"}
+                raise InvalidInputError(f"{f} is named both as {what[first[0]]} and as "
+                                        f"{what[group]}; give --preview or --flythrough "
+                                        f"another name")
     found = existing(family)  # any of them: outputs of two runs must not mix
     if found and not overwrite:
         return {"input": str(src), "skipped": True, "reason": skip_reason(found),
@@ -184,6 +190,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     data = load_input(src, model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg,
                       photo=photo)
     t_load = time.perf_counter() - t0
+    if data["texture_source"] != str(src):   # a plane file's photo, e.g. --photo
+        _refuse_replacing(family, data["texture_source"], "the photo that textures it")
     kw = dict(sky=sky, sky_mask=data["sky_mask"], min_depth=data["min_depth"],
               max_depth=data["max_depth"])
     planes = (data["labels"], data["alpha"], data["intrinsics"])
@@ -194,6 +202,12 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
         cap = {} if max_faces is None else {"max_points": max_faces}
         cloud = point_cloud_from_planes(*planes, data["texture"], step=grid_step, **cap, **kw)
         if not (~cloud.backdrop).any():
+            every = point_cloud_from_planes(*planes, data["texture"], step=1, **kw)
+            if (~every.backdrop).any():   # the scene is there, between the sampled pixels
+                raise InvalidInputError(
+                    f"{src}: no point sampled every {cloud.step} px falls on the scene "
+                    f"(they are sky or beyond range); give a smaller --grid-step or a "
+                    f"larger --max-faces")
             raise _no_depth(src, data["max_depth"])
         summary["points"] = cloud.n_points
     else:
@@ -250,6 +264,15 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
         summary["depth_m"] = [round(float(np.min(mesh.vertices[:, 2])), 3),
                               round(float(np.max(mesh.vertices[:, 2])), 3)]
     return summary
+
+
+def _refuse_replacing(outputs, path, what):
+    """InvalidInputError if one of ``outputs`` is the file ``path`` (``what`` it is)."""
+    real = os.path.realpath(path)
+    for f in outputs:
+        if os.path.realpath(f) == real:
+            raise InvalidInputError(f"output {f} would replace {what}, {path}; choose "
+                                    f"another --out or --format")
 
 
 def _usage(message):
