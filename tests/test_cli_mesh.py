@@ -821,3 +821,23 @@ def test_a_point_cloud_too_coarse_for_the_scene_says_so(runner, tmp_path):
     src = _planes(tmp_path / "b", labels=lab, alpha=np.array([[0.0, 0.0, 0.5]]))
     r = runner.invoke(cli, ["mesh", str(src), "--point-cloud", "--out", str(tmp_path / "n.ply")])
     assert r.exit_code == 1 and "has no valid depth" in _one_error_line(r)
+
+
+@pytest.mark.parametrize("key, value, says", [
+    ("max_depth", "x", "max_depth 'x' is not a depth"),
+    ("max_depth", 0.0, "min_depth 0.0 is not below max_depth 0.0"),
+    ("image_shape", [0, 0], "image_shape [0, 0] is not a photo's size"),
+    ("version", "1", "version '1'"),
+])
+def test_hand_edited_planes_metadata_is_one_clear_line(runner, tmp_path, key, value, says):
+    """Audit 2026-12-22: a max_depth of "x" was an internal error, image_shape [0, 0] gave a
+    warning and then an error, a version "1" read as 'version 1; this make3d reads 1'."""
+    src = _planes(tmp_path)
+    z = dict(np.load(src))
+    meta = json.loads(str(z["meta"]))
+    meta[key] = value
+    z["meta"] = np.array(json.dumps(meta))
+    np.savez(src, **z)
+    r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "o.glb")])
+    assert r.exit_code == 1 and says in _one_error_line(r)
+    assert not (tmp_path / "o.glb").exists()

@@ -630,6 +630,16 @@ def read_planes(path):
     try:
         intr = CameraIntrinsics(**meta["intrinsics"])
         image_shape = tuple(int(s) for s in meta["image_shape"])
+        if len(image_shape) < 2 or min(image_shape[:2]) < 1:
+            raise ValueError(f"image_shape {list(image_shape)} is not a photo's size")
+        for key in ("min_depth", "max_depth"):   # optional; make3d mesh reads them
+            if key in meta and not (isinstance(meta[key], (int, float))
+                                    and not isinstance(meta[key], bool)
+                                    and math.isfinite(meta[key]) and meta[key] >= 0):
+                raise ValueError(f"{key} {meta[key]!r} is not a depth in metres")
+        if float(meta.get("min_depth", 0.0)) >= float(meta.get("max_depth", math.inf)):
+            raise ValueError(f"min_depth {meta.get('min_depth', 0.0)} is not below "
+                             f"max_depth {meta.get('max_depth')}")
     except (KeyError, TypeError, ValueError, InvalidInputError) as exc:
         raise FormatError(f"{path} has damaged metadata ({exc}); re-create it") from None
     return Planes(labels=labels, alpha=alpha, intrinsics=intr, image_shape=image_shape,
@@ -644,7 +654,7 @@ def _check_planes_meta(path, meta, reads):
     if version != PLANES_FORMAT_VERSION:
         fix = ("upgrade make3d" if isinstance(version, int) and version > PLANES_FORMAT_VERSION
                else "re-create the file with this make3d")
-        raise FormatError(f"{path} is {PLANES_FORMAT} version {version}; {reads}: {fix}")
+        raise FormatError(f"{path} is {PLANES_FORMAT} version {version!r}; {reads}: {fix}")
 
 
 # --------------------------------------------------------------------------- JSON
