@@ -841,3 +841,28 @@ def test_hand_edited_planes_metadata_is_one_clear_line(runner, tmp_path, key, va
     r = runner.invoke(cli, ["mesh", str(src), "--out", str(tmp_path / "o.glb")])
     assert r.exit_code == 1 and says in _one_error_line(r)
     assert not (tmp_path / "o.glb").exists()
+
+
+def test_make3d_depth_outputs_are_not_meshed_as_photos(runner, tmp_path):
+    """`make3d mesh d/*` meshed NAME.depth.png as if it were a photo (audit 2026-12-22)."""
+    src = _planes(tmp_path)
+    for name in ("scene.depth.png", "scene.preview.png"):
+        write_image(tmp_path / name, np.zeros((64, 96), np.uint16))
+    r = runner.invoke(cli, ["mesh", str(tmp_path / "scene.depth.png"), str(src),
+                            str(tmp_path / "scene.preview.png"), "--out", str(tmp_path / "m")])
+    assert r.exit_code == 1
+    errors = [ln for ln in r.stderr.splitlines() if "error" in ln]
+    assert len(errors) == 2 and all(f"mesh {src}" in ln for ln in errors), r.stderr
+    assert [p.name for p in (tmp_path / "m").iterdir()] == ["scene.glb"]
+
+
+def test_verbose_mesh_prints_its_stage_times_and_an_existing_folder_is_a_folder(runner,
+                                                                                tmp_path):
+    src = _planes(tmp_path)
+    folder = tmp_path / "looks_like.glb"
+    folder.mkdir()
+    r = runner.invoke(cli, ["-v", "mesh", str(src), "--out", str(folder), "--json"])
+    assert r.exit_code == 0, r.output
+    assert "stages: read " in r.stderr and ", build " in r.stderr and ", write " in r.stderr
+    assert set(_json_lines(r)[0]["timings"]) == {"read", "build", "write"}
+    assert (folder / "scene.glb").is_file()

@@ -10,12 +10,12 @@ from click.core import ParameterSource
 
 from make3d.cli.options import (FEW_SUPERPIXELS, expand_inputs, fail, finite_float, focal_opts,
                                 internal_error, json_opt, load_model_or_exit, model_opt, not_nan,
-                                overwrite_opt, solver_opt, warn)
+                                overwrite_opt, solver_opt, stage_times, warn)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
                                 find_collisions, remove_stale, skip_reason)
 from make3d.core.mesh import (EDGE_GAP_SCALE, FLAT_GAP_SCALE, OCCLUSION_GAP, OCCLUSION_Y,
                               OCCLUSION_Y_GAP)
-from make3d.errors import InvalidInputError, Make3DError
+from make3d.errors import FormatError, InvalidInputError, Make3DError
 
 FORMATS = ("glb", "gltf", "obj", "ply", "wrl")
 
@@ -118,10 +118,14 @@ def load_input(src, *, model=None, solver="fast", focal_px=None, fov_deg=None, p
     from make3d.io.images import read_image
 
     if os.path.isdir(src):
-        from make3d.errors import FormatError
-
         raise FormatError(f"{src} is a folder; give a photo (JPEG, PNG, TIFF or WebP) or a "
                           f"NAME.planes.npz of make3d depth (e.g. {Path(src) / '*.planes.npz'})")
+    name = Path(src).name.lower()
+    for suffix, what in ((".depth.png", "depth map"), (".preview.png", "depth preview")):
+        if name.endswith(suffix):   # e.g. `make3d mesh d/*` over make3d depth's outputs
+            planes = Path(src).with_name(Path(src).name[:-len(suffix)] + ".planes.npz")
+            raise FormatError(f"{src} is the {what} make3d depth writes, not a photo; mesh "
+                              f"{planes} (no recompute) or the photo itself")
     ph = read_image(src, focal_px=focal_px, fov_deg=fov_deg)
     res = estimate_depth(ph.image, ph.intrinsics, model, solver=solver)
     s = model.settings
@@ -190,6 +194,7 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     data = load_input(src, model=model, solver=solver, focal_px=focal_px, fov_deg=fov_deg,
                       photo=photo)
     t_load = time.perf_counter() - t0
+    timings = {"read" if is_planes_file(src) else "depth": t_load}
     if data["texture_source"] != str(src):   # a plane file's photo, e.g. --photo
         _refuse_replacing(family, data["texture_source"], "the photo that textures it")
     kw = dict(sky=sky, sky_mask=data["sky_mask"], min_depth=data["min_depth"],
@@ -198,6 +203,7 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     summary = {"input": str(src), "texture": data["texture_source"],
                "superpixels": int(data["alpha"].shape[0])}
     mesh = cloud = None
+    t = time.perf_counter()
     if point_cloud:
         cap = {} if max_faces is None else {"max_points": max_faces}
         cloud = point_cloud_from_planes(*planes, data["texture"], step=grid_step, **cap, **kw)
@@ -228,14 +234,18 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                        edge_open_nodes=mesh.stats.get("edge_open_nodes"),
                        flat_joined_nodes=mesh.stats.get("flat_joined_nodes"),
                        simplify=mesh.stats.get("simplify"))
+    timings["build"] = time.perf_counter() - t
     try:
         # model, preview and frames appear together, or none of them
         with Staging(overwrite=overwrite, family=family) as stage:
+            t = time.perf_counter()
             if point_cloud:
                 write_point_cloud(stage.path(out), cloud, camera=data["camera"])
             else:
                 write_mesh(stage.path(out), mesh, data["texture"], texture_size=texture_size,
                            camera=data["camera"])
+            timings["write"] = time.perf_counter() - t
+            t = time.perf_counter()
             model = cloud if point_cloud else mesh   # the views show what was written
             if preview is not None:
                 from make3d.sim.meshview import render_preview
@@ -247,6 +257,8 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
                 for path, rgb in zip(groups["flythrough"],
                                      render_flythrough(model, data["texture"], frames)):
                     write_image(stage.path(path), rgb)
+            if preview is not None or flythrough is not None:
+                timings["render"] = time.perf_counter() - t
     except WrittenMeanwhile as exc:  # another run, started alongside, was first
         return {"input": str(src), "skipped": True, "reason": exc.reason,
                 "existing": [str(exc.path)]}
@@ -259,6 +271,7 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     summary.update(outputs=outputs, format=out.suffix.lower().lstrip("."),
                    point_cloud=bool(point_cloud), bytes=int(size),
                    load_seconds=round(t_load, 3),
+                   timings={k: round(v, 4) for k, v in timings.items()},
                    seconds=round(time.perf_counter() - t0, 3))
     if mesh is not None and "model" in written and not point_cloud:
         summary["depth_m"] = [round(float(np.min(mesh.vertices[:, 2])), 3),
@@ -304,7 +317,7 @@ def _resolve_outputs(paths, out, preview, photo, flythrough, fmt=None):
     if out is not None:
         as_folder = str(out).endswith(("/", os.sep))   # "models.v1/" is a folder
         suffix = "" if as_folder else Path(out).suffix.lower()
-        if suffix in MESH_FORMATS:
+        if suffix in MESH_FORMATS and not Path(out).is_dir():
             out_file = Path(out)
             if len(paths) > 1:
                 _usage(f"--out {out} names one file but there are {len(paths)} inputs; "
@@ -490,6 +503,8 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             where = ", ".join(f for fs in r["outputs"].values() for f in fs[:1])
             click.echo(f"{prefix}{src}: {what} -> {where} ({r['bytes'] / 1e6:.1f} MB), "
                        f"{r['seconds']:.2f} s", err=True)
+            if verbosity >= 1:
+                click.echo(f"{prefix}{src}: {stage_times(r['timings'])}", err=True)
             if r["superpixels"] < FEW_SUPERPIXELS:   # as make3d depth says of such a photo
                 warn(f"{src}: only {r['superpixels']} superpixel"
                      f"{'s' if r['superpixels'] != 1 else ''} (a featureless or tiny photo): "
