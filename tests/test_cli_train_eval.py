@@ -635,3 +635,25 @@ def test_an_unknown_dataset_kind_is_a_usage_error(runner, tmp_path, command):
     r = runner.invoke(cli, [c.replace("m.npz", str(tmp_path / "m.npz")) for c in command])
     assert r.exit_code == 2 and "unknown dataset kind 'foo'" in r.stderr
     assert "Traceback" not in r.output and not (tmp_path / "m.npz").exists()
+
+
+def test_train_reports_a_bug_in_one_sample_and_trains_on_the_others(runner, synth_dir,
+                                                                    tmp_path, monkeypatch):
+    """An exception make3d did not foresee in one sample (a dataset reader's own error) was
+    a traceback that stopped the whole run (audit 2026-12-22)."""
+    import make3d.core.training as training
+
+    real, calls = training.collect_scene_data, []
+
+    def flaky(sample, settings):
+        calls.append(sample.name)
+        if len(calls) == 1:
+            raise KeyError("a reader's own error")
+        return real(sample, settings)
+    monkeypatch.setattr(training, "collect_scene_data", flaky)
+    out = tmp_path / "m.npz"
+    r = runner.invoke(cli, ["train", f"synth:{synth_dir}", "--out", str(out), "--no-pointwise",
+                            "--max-points", "100"])
+    assert r.exit_code == 1, r.output
+    assert "internal error (KeyError" in r.stderr and "Traceback" not in r.output
+    assert "samples unreadable" in r.stderr and out.is_file()

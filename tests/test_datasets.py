@@ -238,6 +238,21 @@ def test_make3d_flat_folder(tmp_path):
     assert s.meta["intrinsics_source"] == "make3d-camera"
 
 
+def test_make3d_unreadable_depth_files_are_format_errors(tmp_path):
+    """A truncated .mat raised scipy's MatReadError (a traceback in make3d train), and one
+    without Position3DGrid said 'found []' (audit 2026-12-22)."""
+    from make3d.errors import FormatError
+
+    _make3d_pair(tmp_path, tmp_path, "a-p-1t0")
+    mat = tmp_path / "depth_sph_corr-a-p-1t0.mat"
+    mat.write_bytes(b"garbage")
+    with pytest.raises(FormatError, match="cannot read Make3D depth file .*a-p-1t0.mat"):
+        D.Make3D(tmp_path)[0]
+    scipy.io.savemat(mat, {"Other": np.zeros(3)})
+    with pytest.raises(FormatError, match=r"found \['Other'\]"):
+        D.Make3D(tmp_path)[0]
+
+
 def test_make3d_original_layout_and_80m_cap_kept(tmp_path):
     _make3d_pair(tmp_path / "Train400Img", tmp_path / "Train400Depth", "a-p-1t0", value=81.0)
     _make3d_pair(tmp_path / "Test134", tmp_path / "Gridlaserdata", "b-p-2t0")

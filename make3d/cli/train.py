@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from make3d.cli.options import fail, jobs_opt, warn
+from make3d.cli.options import fail, internal_error, jobs_opt, warn
 from make3d.workers import process_pool
 from make3d.errors import InvalidInputError, Make3DError
 
@@ -31,6 +31,10 @@ def _rows_of(args):
         return collect_scene_data(sample, settings), None, False
     except Make3DError as exc:
         return None, f"{spec}[{index}]: {exc}", True
+    except MemoryError:
+        return None, f"{spec}[{index}]: out of memory; try smaller photos", True
+    except Exception as exc:  # noqa: BLE001 - a bug in one sample must not stop the others
+        return None, internal_error(f"{spec}[{index}]", exc), True
 
 
 def _has_stereo(args):
@@ -69,6 +73,10 @@ def _pointwise_rows(args):
         return pointwise_training_data(sample, settings), None
     except Make3DError as exc:
         return None, f"{spec}[{index}]: {exc}"
+    except MemoryError:
+        return None, f"{spec}[{index}]: out of memory; try smaller photos"
+    except Exception as exc:  # noqa: BLE001 - a bug in one sample must not stop the others
+        return None, internal_error(f"{spec}[{index}]", exc)
 
 
 def _penalty(ctx, param, value):

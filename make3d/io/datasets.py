@@ -470,12 +470,12 @@ def _load_position3dgrid(path):
         except (KeyError, OSError) as exc:
             raise FormatError(f"{path}: no readable 'Position3DGrid' in the v7.3 file "
                               f"({exc})") from None
-    except (ValueError, OSError, TypeError) as exc:
+    except (ValueError, OSError, TypeError, EOFError, scipy.io.matlab.MatReadError) as exc:
         raise FormatError(f"cannot read Make3D depth file {path}: {exc}; expected a MATLAB "
                           f".mat file with 'Position3DGrid'") from None
     else:
-        if "Position3DGrid" not in mat:
-            keys = sorted(k for k in mat if not k.startswith("__"))
+        if "Position3DGrid" not in mat:   # (loadmat read only that name: list them all)
+            keys = sorted(name for name, _, _ in scipy.io.whosmat(path))
             raise FormatError(f"{path}: expected the variable 'Position3DGrid', found {keys}; "
                               f"is this a Make3D depth_sph_corr file?")
         grid = mat["Position3DGrid"]
