@@ -517,3 +517,16 @@ def test_library_log_warnings_read_as_the_commands_own():
     assert _LogFormat(1).format(record).startswith("WARNING make3d.io.meshes: a.jpg")
     info = logging.LogRecord("make3d.core.l1", logging.INFO, __file__, 1, "ipm", (), None)
     assert _LogFormat(0).format(info) == "INFO make3d.core.l1: ipm"
+
+
+def test_out_of_memory_names_the_photo(runner, photo_path, tmp_path, monkeypatch):
+    import make3d.cli.depth as depth_cli
+
+    def oom(*args, **kwargs):
+        raise MemoryError()
+    monkeypatch.setattr(depth_cli, "run_one", oom)
+    r = runner.invoke(cli, ["depth", str(photo_path), "--out", str(tmp_path / "o"), "--json"])
+    assert r.exit_code == 1
+    line, = r.stderr.strip().splitlines()
+    assert f"{photo_path}: out of memory" in line
+    assert json.loads(r.stdout)["error"].startswith(f"{photo_path}: out of memory")

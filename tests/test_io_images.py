@@ -2,6 +2,7 @@
 
 import io
 import math
+import os
 import struct
 import zlib
 
@@ -693,3 +694,25 @@ def test_a_bad_jpeg_quality_is_one_clear_error(tmp_path, quality):
     with pytest.raises(InvalidInputError, match="quality"):
         write_image(tmp_path / "o.jpg", np.zeros((8, 8, 3), np.uint8), quality=quality)
     assert not (tmp_path / "o.jpg").exists()
+
+
+def test_a_file_that_is_no_image_is_refused_from_its_header(tmp_path, monkeypatch):
+    """A 4 GB video was read whole (14 s, 4 GB) before 'not an image'; /dev/zero never
+    ended (audit 2026-12-22). The header decides, and the file is not read in full."""
+    import make3d.io.images as images
+    from make3d.errors import FormatError
+
+    def whole(path):
+        raise AssertionError("read in full")
+    monkeypatch.setattr(images, "_read_bytes", whole)
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(b"\x00\x00\x00\x18ftypisom" + bytes(1000))
+    with pytest.raises(FormatError, match="ISO media file"):
+        read_image(video)
+    junk = tmp_path / "zeros.jpg"
+    junk.write_bytes(bytes(100_000))
+    with pytest.raises(FormatError, match="not an image make3d can read"):
+        read_image(junk)
+    if os.path.exists("/dev/zero"):
+        with pytest.raises(FormatError, match="not an image"):
+            read_image("/dev/zero")

@@ -101,7 +101,7 @@ def _work(args):
         msg = str(exc)
         return {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
     except MemoryError:
-        return {"input": str(src), "error": "out of memory; try a smaller photo"}
+        return {"input": str(src), "error": f"{src}: out of memory; try a smaller photo"}
     except Exception as exc:  # noqa: BLE001 - a bug must not stop the batch's other photos
         return {"input": str(src), "error": internal_error(src, exc)}
 

@@ -488,7 +488,8 @@ def mesh(ctx, inputs, out, fmt, photo, sky, max_faces, grid_step, occlusion_gap,
             msg = str(exc)
             r = {"input": str(src), "error": msg if str(src) in msg else f"{src}: {msg}"}
         except MemoryError:
-            r = {"input": str(src), "error": "out of memory; try --max-faces or a smaller photo"}
+            r = {"input": str(src),
+                 "error": f"{src}: out of memory; try --max-faces or a smaller photo"}
         except Exception as exc:  # noqa: BLE001 - a bug must not stop the batch's other photos
             r = {"input": str(src), "error": internal_error(src, exc)}
         if "error" in r:

@@ -298,7 +298,8 @@ def stereo(ctx, left, right, calib_path, focal_px, baseline_m, doffs, out_dir, m
             if not any(str(p) in message for p in (left, right, calib_path) if p):
                 message = f"{left}, {right}: {message}"   # name the pair, as depth does
         elif isinstance(exc, MemoryError):
-            message = "out of memory; try smaller images or a smaller --max-disparity"
+            message = (f"{left}, {right}: out of memory; try smaller images or a smaller "
+                       f"--max-disparity")
         else:
             message = internal_error(left, exc)
         fail(message)

@@ -191,6 +191,7 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
     if ImageFile.LOAD_TRUNCATED_IMAGES:
         log.warning("PIL.ImageFile.LOAD_TRUNCATED_IMAGES is set by some other code: truncated "
                     "images are no longer detected")
+    _refuse_non_images(path)
     data = _read_bytes(path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -205,6 +206,41 @@ def read_image(path, *, focal_px=None, fov_deg=None, max_pixels=200_000_000):
 
 
 # --------------------------------------------------------------------------- decoding
+
+_TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+
+
+def _refuse_non_images(path):
+    """Refuse a file that is no image from its header, before reading all of it (a 4 GB
+    video took 14 s and 4 GB of memory to be refused; /dev/zero never ended).  Files that
+    cannot be opened are left to :func:`_read_bytes` to report."""
+    try:
+        fh = open(path, "rb")
+    except OSError:
+        return
+    with fh:
+        try:
+            head = fh.read(32)
+            if not head or head[:4] in _TIFF_MAGIC:   # empty: said later; TIFF: tifffile's
+                return
+            fh.seek(0)
+            Image.open(fh).close()                      # reads the header only
+        except UnidentifiedImageError:
+            _not_an_image(path, head)
+        except Exception:  # noqa: BLE001 - an image Pillow objects to: decoding says why
+            return
+
+
+def _not_an_image(path, head):
+    """Raise the FormatError of a file that is no image make3d reads (``head``: its first
+    bytes)."""
+    if head[4:8] == b"ftyp":
+        brand = head[8:12].decode("ascii", "replace")
+        raise FormatError(f"{path} is an ISO media file ({brand!r}, e.g. HEIC/AVIF), which "
+                          f"make3d cannot read; convert it to JPEG or PNG first")
+    raise FormatError(f"{path} is not an image make3d can read (expected JPEG, PNG, TIFF or "
+                      f"WebP); check the file, or convert it to one of these")
+
 
 def _read_bytes(path):
     try:
@@ -401,14 +437,9 @@ def _colour3(arr):
 
 def _decode_other(path, data, max_pixels):
     head = data[:32]
-    if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+    if head[:4] in _TIFF_MAGIC:
         return _decode_tifffile(path, data, max_pixels)
-    if head[4:8] == b"ftyp":
-        brand = head[8:12].decode("ascii", "replace")
-        raise FormatError(f"{path} is an ISO media file ({brand!r}, e.g. HEIC/AVIF), which "
-                          f"make3d cannot read; convert it to JPEG or PNG first")
-    raise FormatError(f"{path} is not an image make3d can read (expected JPEG, PNG, TIFF or "
-                      f"WebP); check the file, or convert it to one of these")
+    _not_an_image(path, head)
 
 
 def _decode_tifffile(path, data, max_pixels):
