@@ -531,7 +531,10 @@ def test_eval_json_is_valid_when_every_image_fails(runner, tmp_path):
     data = two_samples(tmp_path / "data", unreadable=[0, 1])
     r = runner.invoke(cli, ["eval", f"synth:{data}", "--json"])
     assert r.exit_code == 1
-    summary = strict_json(r.stdout.strip())["summary"]
+    *images, last = r.stdout.strip().splitlines()
+    summary = strict_json(last)["summary"]
+    # a line per image, the failed ones too (they had none before 2026-12-22)
+    assert [sorted(strict_json(x)) for x in images] == [["error", "name"]] * 2
     assert summary["images"] == 0 and summary["rel"] is None
     assert summary["failed"] == 2 and summary["skipped"] == 0
     err = r.stderr.strip().splitlines()   # one line per image, then that nothing was measured

@@ -1,6 +1,7 @@
 """Tests for make3d.io.depthmaps: depth files, colour maps, previews, plane files, JSON."""
 
 import json
+import os
 
 import cv2
 import numpy as np
@@ -294,3 +295,16 @@ def test_write_planes_refuses_what_make3d_mesh_would_refuse(tmp_path):
         write_planes(tmp_path / "p.npz", labels=labels, alpha=alpha, intrinsics=grid,
                      image_shape=(-5,))
     assert not (tmp_path / "p.npz").exists()
+
+
+def test_json_line_of_a_file_name_that_is_not_utf8_stays_utf8():
+    """`make3d depth $'bad\\xffname.jpg' --json` put a raw 0xFF byte on stdout, which no JSON
+    reader takes (audit 2026-12-22); other names keep their characters as they are."""
+    import json
+
+    from make3d.io.depthmaps import json_line
+
+    name = os.fsdecode(b"bad\xffname.jpg")          # how Python holds such a name
+    line = json_line({"input": name})
+    assert json.loads(line.encode("utf-8"))["input"] == name
+    assert json_line({"input": "café.jpg"}) == '{"input": "café.jpg"}'

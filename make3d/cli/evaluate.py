@@ -104,6 +104,8 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
             if "error" in r:
                 failed += 1
                 fail(r["error"])
+                if as_json:   # one line per image, as the help says: failed ones too
+                    click.echo(json_line(r))
                 continue
             if "skipped" in r:
                 skipped += 1

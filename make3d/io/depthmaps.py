@@ -715,7 +715,14 @@ def json_line(obj):
     >>> json_line({"rel": float("nan"), "n": np.int64(3)})
     '{"rel": null, "n": 3}'
     """
-    return json.dumps(_jsonable(obj), allow_nan=False, ensure_ascii=False)
+    line = json.dumps(_jsonable(obj), allow_nan=False, ensure_ascii=False)
+    try:
+        line.encode("utf-8")
+    except UnicodeEncodeError:
+        # a file name that is not UTF-8 (its bytes kept as lone surrogates by Python) would
+        # put bytes that are not UTF-8 on stdout: escape it instead, still valid JSON
+        line = json.dumps(_jsonable(obj), allow_nan=False, ensure_ascii=True)
+    return line
 
 
 def write_json(path, obj, *, indent=2):

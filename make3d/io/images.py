@@ -302,7 +302,8 @@ def _check_size(path, size, max_pixels):
     if w * h > max_pixels:
         raise InvalidInputError(
             f"{path} is {w}x{h} = {w * h} pixels, more than max_pixels={max_pixels}; "
-            f"downscale the image first (or raise max_pixels if you trust the file)")
+            f"downscale the image first (in Python, read_image(..., max_pixels=N) reads it if "
+            f"you trust the file)")
     if min(w, h) < MIN_SIDE:
         raise InvalidInputError(
             f"{path} is {w}x{h} pixels; make3d needs at least {MIN_SIDE} pixels on each "
