@@ -530,3 +530,17 @@ def test_out_of_memory_names_the_photo(runner, photo_path, tmp_path, monkeypatch
     line, = r.stderr.strip().splitlines()
     assert f"{photo_path}: out of memory" in line
     assert json.loads(r.stdout)["error"].startswith(f"{photo_path}: out of memory")
+
+
+def test_a_link_beside_its_target_gets_outputs_of_its_own_name(runner, photo_path, tmp_path):
+    """`make3d depth a.jpg link.jpg` skipped link.jpg as 'given twice' and wrote no link.*
+    (audit 2026-12-22); the same file given twice is still done once."""
+    link = tmp_path / "link.jpg"
+    link.symlink_to(photo_path)
+    out = tmp_path / "o"
+    r = runner.invoke(cli, ["depth", str(photo_path), str(link), str(photo_path), "--out",
+                            str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(OUTS + tuple(n.replace("scene.", "link.") for n in OUTS))
+    assert "given twice" in r.stderr and r.stderr.count("given twice") == 1

@@ -123,26 +123,32 @@ def find_collisions(inputs, outputs_of):
         Input index -> ``{"error": message}`` for an input whose output path is
         also an output of an earlier input (the first keeps it) or another
         input of the batch, and ``{"skipped": True, "reason": ...}`` for an input
-        given a second time. Inputs not in the dict are fine.
+        given a second time with the same outputs (a link of another name to an
+        earlier input's file has outputs of its own name, and is done).
+        Inputs not in the dict are fine.
     """
     sources = {}
     for i, src in enumerate(inputs):
         sources.setdefault(_key(src), i)
     owner = {}
+    done = {}    # (input file, its outputs) -> index of the first input that has them
     bad = {}
     for i, src in enumerate(inputs):
-        first = sources[_key(src)]
+        try:
+            outs = [(o, _key(o)) for o in outputs_of(src)]
+        except Make3DError:  # the input's own run reports it
+            outs = None
+        twin = (_key(src), None if outs is None else frozenset(k for _, k in outs))
+        first = done.setdefault(twin, i)
         if first != i:
             bad[i] = {"skipped": True,
                       "reason": f"given twice (done once, as input {first + 1} of the batch)"}
             continue
-        try:
-            outs = [(o, _key(o)) for o in outputs_of(src)]
-        except Make3DError:  # the input's own run reports it
+        if outs is None:
             continue
         for o, k in outs:
             j = sources.get(k)
-            if j is not None and j != i:
+            if j is not None and k != _key(src):
                 bad[i] = {"error": f"{src}: its output {o} would replace the input "
                                    f"{inputs[j]} of this batch; give --out another folder "
                                    f"or rename one"}
