@@ -317,6 +317,24 @@ def test_disparity_out_of_range(motorcycle):
         st.disparity_range(100, min_disparity=30, max_disparity=10)
 
 
+@pytest.mark.parametrize("fusion", ["plane", "point-laplacian", "none"])
+def test_matches_that_all_lie_past_infinity_are_refused(fusion):
+    """A doffs of -200 px put every match past infinity: the fused result was the monocular
+    depth alone, reported as 'stereo matched 90 %' with exit 0 (audit 2026-12-22)."""
+    from dataclasses import replace
+
+    from make3d.io.models import load_model
+
+    left, right = shifted_pair(6.0)
+    calib = st.StereoCalib.from_focal_baseline(200.0, 0.1, 160, 96, doffs=-200.0)
+    model = None if fusion == "none" else load_model()
+    with pytest.raises(InvalidInputError, match=r"no matched pixel has a positive disparity "
+                                                r"\+ doffs \(matched \d+\.\.\d+ px, doffs -200"):
+        st.estimate_stereo_depth(left, right, calib, model, fusion=fusion)
+    ok = st.estimate_stereo_depth(left, right, replace(calib, doffs=0.0), model, fusion=fusion)
+    assert np.isfinite(ok.depth).mean() > 0.5
+
+
 def test_ndisp_of_the_image_width_is_no_bound(motorcycle):
     """ETH3D's calib.txt says ndisp = width: the range then comes from the features."""
     from dataclasses import replace

@@ -155,13 +155,11 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     d = res.depth
     valid = np.isfinite(d)
     if not valid.any():  # only without fusion: an all-NaN depth would be a meaningless output
-        if not res.stereo.valid.any():
-            raise InvalidInputError(
-                f"{left_path}: stereo matched no pixel (the two views may be the same image "
-                f"or have no texture); nothing written")
+        # (matches that all lie past infinity, d + doffs <= 0, are refused by
+        # estimate_stereo_depth with any fusion)
         raise InvalidInputError(
-            f"{left_path}: no matched pixel has a positive disparity + doffs "
-            f"({calib.doffs:g} px), so no depth; check --min-disparity and the calibration")
+            f"{left_path}: stereo matched no pixel (the two views may be the same image "
+            f"or have no texture); nothing written")
     # everything is computed: now write, into a staging folder (all files appear, or none)
     try:
         with Staging(overwrite=overwrite, family=family.values()) as stage:

@@ -2386,6 +2386,15 @@ def _stereo_depth(left, right, calib, model, backend, fusion, min_disparity, max
         timings["matching"] = time.perf_counter() - t0
     if callback is not None and checks is None:   # (else reported once it was there)
         callback("matching")
+    matched = m.valid
+    if matched.any() and not (m.disparity[matched] + calib.doffs > 0).any():
+        # every match lies past infinity: the fusion would give the monocular depth alone,
+        # and call it stereo
+        g = m.disparity[matched]
+        raise InvalidInputError(
+            f"no matched pixel has a positive disparity + doffs (matched {g.min():.0f}.."
+            f"{g.max():.0f} px, doffs {calib.doffs:g} px), so stereo gives no depth; check "
+            f"the calibration's doffs (and --min-disparity)")
     if fusion == "none":
         sigma = _stereo_sigma(m, calib, sigma_g)
         res = StereoResult(depth=disparity_to_depth(m.disparity, calib),
