@@ -716,3 +716,21 @@ def test_a_file_that_is_no_image_is_refused_from_its_header(tmp_path, monkeypatc
     if os.path.exists("/dev/zero"):
         with pytest.raises(FormatError, match="not an image"):
             read_image("/dev/zero")
+
+
+def test_8bit_values_in_a_16bit_file_are_warned(tmp_path, caplog):
+    """`cv2.imwrite('x.png', img8.astype(np.uint16))` makes a nearly black photo that
+    make3d depth and stereo read without a word (audit 2026-12-22)."""
+    import logging
+
+    img = (np.arange(48 * 64).reshape(48, 64) % 256).astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "x.png"), img)
+    with caplog.at_level(logging.WARNING, logger="make3d"):
+        p = read_image(tmp_path / "x.png")
+    assert p.image.max() <= 255 / 65535 + 1e-6
+    assert any("no value exceeds 255" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    cv2.imwrite(str(tmp_path / "y.png"), img * 257)          # a real 16-bit photo: silent
+    with caplog.at_level(logging.WARNING, logger="make3d"):
+        read_image(tmp_path / "y.png")
+    assert not caplog.records

@@ -528,6 +528,10 @@ def _scale(path, arr):
     if dt == np.uint8:
         return np.true_divide(arr, np.float32(255), dtype=np.float32)
     if dt == np.uint16 or dt == np.dtype(">u2"):
+        if arr.size and int(arr.max()) <= 255:   # as make3d.core's own uint16 inputs are told
+            log.warning("%s is a 16-bit image but no value exceeds 255: 8-bit data saved as "
+                        "16 bits reads as nearly black (values are 0..65535); re-save it as "
+                        "an 8-bit image", path)
         return np.true_divide(arr, np.float32(65535), dtype=np.float32)
     if np.issubdtype(dt, np.integer):
         lo, hi = int(arr.min()), int(arr.max())
