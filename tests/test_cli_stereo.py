@@ -222,6 +222,17 @@ def test_kitti_calibrations(runner, pair, tmp_path):
     _assert_failed_cleanly(r, out, "1242x375")
 
 
+def test_a_calibration_baseline_in_other_units_is_warned(runner, pair, tmp_path):
+    """KITTI projections written in millimetres (a 100 m baseline) were taken silently,
+    where --baseline-m 100 is warned (audit 2026-12-22)."""
+    left, right, _ = pair
+    calib = _kitti_calib(tmp_path / "mm.txt", baseline=100.0)
+    r = runner.invoke(cli, ["stereo", str(left), str(right), "--calib", str(calib),
+                            "--out", str(tmp_path / "o"), "--fusion", "none"])
+    assert r.exit_code == 0, r.output
+    assert "the baseline is 100 m, over 10 m" in r.stderr
+
+
 def test_a_failed_pair_prints_a_json_error_line(runner, tmp_path):
     left, right = write_pair(tmp_path / "in", right_size=(160, 120))
     calib = write_calib(tmp_path / "in" / "calib.txt")

@@ -1,5 +1,7 @@
 """Stereo matching, uncertainty and stereo + mono fusion (make3d.core.stereo, issue 5)."""
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -203,6 +205,13 @@ def test_middlebury_calibration():
     ({"cam1": np.array([[100.0, 0, 60], [0, 100, 47], [0, 0, 1]])}, "inconsistent"),
     ({"doffs": 3.0}, "doffs"),
     ({"baseline": -5.0}, "baseline"),
+    # audit 2026-12-22: an internal error, 'must share the focal length' for a shared
+    # negative one, and 'for -718x496 images'
+    ({"width": "abc"}, r"calibration's width \(pixels\) must be a whole number >= 1, got 'abc'"),
+    ({"width": -101}, r"width \(pixels\) must be a whole number >= 1, got -101"),
+    ({"cam0": np.array([[-100.0, 0, 50], [0, -100, 40], [0, 0, 1]]),
+      "cam1": np.array([[-100.0, 0, 60], [0, -100, 40], [0, 0, 1]])}, "must be positive"),
+    ({"cam0": np.array([[1e400, 0, 50], [0, 1e400, 40], [0, 0, 1]])}, "non-finite"),
 ])
 def test_inconsistent_middlebury_calibration(over, match):
     with pytest.raises(InvalidInputError, match=match):
@@ -238,6 +247,35 @@ def test_kitti_calibration():
         st.StereoCalib.from_kitti({"P0": P2}, 1242, 375)
     with pytest.raises(InvalidInputError, match="not to the right"):
         st.StereoCalib.from_kitti({"P2": P3, "P3": P2}, 1242, 375)
+    zero = P2.copy()
+    zero[[0, 5]] = 0.0                 # f = 0: was a numpy warning, then 'baseline nan m'
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InvalidInputError, match="focal lengths must be positive"):
+            st.StereoCalib.from_kitti({"P2": zero, "P3": zero}, 1242, 375)
+
+
+def test_calib_files_as_editors_save_them(tmp_path):
+    """A byte-order mark (Windows Notepad) hid the cam0= line; a matrix of the wrong size
+    was shown as a numpy repr over two lines (audit 2026-12-22)."""
+    from make3d.errors import FormatError
+    from make3d.io.datasets import read_middlebury_calib
+
+    text = ("cam0=[100 0 50; 0 100 40; 0 0 1]\r\ncam1=[100 0 60; 0 100 40; 0 0 1]\r\n"
+            "doffs=10\r\nbaseline=200\r\n")
+    path = tmp_path / "calib.txt"
+    path.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert read_middlebury_calib(path)["cam0"][0, 0] == 100.0
+    path.write_text(text.replace("[100 0 50; 0 100 40; 0 0 1]", "[100 0; 0 100]", 1))
+    with pytest.raises(FormatError, match=r"expected cam0=\[3x3 matrix\], got a 2x2 matrix$"):
+        read_middlebury_calib(path)
+
+
+def test_a_pair_that_is_no_images_is_named():
+    calib = st.StereoCalib.from_focal_baseline(500.0, 0.1, 64, 48)
+    for bad in (None, np.zeros(5)):
+        with pytest.raises(InvalidInputError, match="left must be an .* image array"):
+            st.estimate_stereo_depth(bad, np.zeros((48, 64)), calib, fusion="none")
 
 
 def test_bad_calibration_values():
@@ -724,6 +762,35 @@ def test_a_1px_misalignment_is_measured_on_a_large_pair():
     assert left.shape[1] == 1482 and info["matches"] >= st.MIN_FEATURE_MATCHES
     assert 0.75 <= info["row_offset_px"] < 1.25
     assert st.check_rectified(*st.check_pair(left, right))["row_offset_px"] < 0.5
+
+
+def test_a_turned_view_is_unrectified_though_its_centre_rows_agree(motorcycle):
+    """Views turned by 1-3 degrees passed the former check (one offset for all features,
+    the rows at the centre agree) with bad-2 of 81 % (audit 2026-12-22); the row offset
+    a + b x + c y sees that the rows part towards the sides."""
+    left, right, _, calib = motorcycle
+    H, W = right.shape[:2]
+    for angle in (1.0, 3.0):
+        turned = cv2.warpAffine(right, cv2.getRotationMatrix2D((W / 2, H / 2), angle, 1.0),
+                                (W, H), borderMode=cv2.BORDER_REFLECT)
+        with pytest.raises(InvalidInputError, match=r"not rectified.*px apart vertically"):
+            st.check_rectified(*st.check_pair(left, turned))
+    info = st.check_rectified(*st.check_pair(left, right))
+    a, b, c = info["row_model"]
+    assert info["row_offset_px"] < 0.5 and abs(b) * W / 2 < 0.5 and abs(c) * H / 2 < 0.5
+
+
+def test_row_offset_model_ignores_wrong_matches():
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-350, 350, (300, 2))
+    dy = 0.3 - 0.012 * xy[:, 0] + 0.002 * xy[:, 1] + rng.normal(0, 0.1, 300)
+    wrong = rng.random(300) < 0.3
+    dy[wrong] = rng.uniform(-40, 40, wrong.sum())
+    coef, inl = st.row_offset_model(xy, dy)
+    assert (np.abs(coef - [0.3, -0.012, 0.002]) < [0.05, 3e-4, 3e-4]).all(), coef
+    assert (inl[~wrong].mean() > 0.95) and inl[wrong].mean() < 0.1
+    again, _ = st.row_offset_model(xy, dy)
+    np.testing.assert_array_equal(coef, again)                 # same input, same model
 
 
 def test_planes_for_depth_keeps_the_mrfs_planes_that_follow_the_depth_map():

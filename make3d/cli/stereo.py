@@ -116,7 +116,8 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     """
     import numpy as np
 
-    from make3d.core.stereo import StereoCalib, estimate_stereo_depth, planes_for_depth
+    from make3d.core.stereo import (LARGE_BASELINE_M, StereoCalib, estimate_stereo_depth,
+                                    planes_for_depth)
     from make3d.errors import InvalidInputError
     from make3d.io.depthmaps import (fit_preview, write_depth_npy, write_depth_png, write_planes,
                                      write_preview)
@@ -147,6 +148,10 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
         img = left.image                 # (H, W, 3); a grey photo has three equal channels
         grey = bool((img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all())
         calib = read_calibration(calib_path, W, H, grey=grey)
+        if calib.baseline_m > LARGE_BASELINE_M:   # as --baseline-m is warned
+            warn(f"{calib_path}: the baseline is {calib.baseline_m:g} m, over "
+                 f"{LARGE_BASELINE_M:g} m: is the calibration in other units (KITTI's are "
+                 f"pixels times metres, Middlebury's baseline millimetres)?")
     else:
         calib = StereoCalib.from_focal_baseline(focal_px, baseline_m, W, H, doffs=doffs)
     res = estimate_stereo_depth(left.image, right.image, calib, model, backend=backend,

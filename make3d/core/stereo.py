@@ -86,8 +86,8 @@ log = logging.getLogger(__name__)
 __all__ = ["SIGMA_G", "MONO_LAMBDA", "FUSION_SETTINGS", "FUSION_LONG_SIDES", "FUSION_TERMS",
            "fusion_settings", "BACKENDS", "FUSIONS", "StereoCalib",
            "StereoMatch", "StereoResult", "to_gray", "check_pair", "check_rectified",
-           "feature_disparities", "disparity_range", "calib_search_limits", "match_sad",
-           "match_sgbm", "opencv_sgbm", "match", "fill_holes", "occlusion_holes",
+           "feature_disparities", "row_offset_model", "disparity_range", "calib_search_limits",
+           "match_sad", "match_sgbm", "opencv_sgbm", "match", "fill_holes", "occlusion_holes",
            "disparity_to_depth", "depth_to_disparity",
            "log_depth_sigma", "stereo_grid_terms", "smooth_stereo_grid", "fuse_plane",
            "fuse_pointwise_grid", "fuse_pointwise", "estimate_stereo_depth",
@@ -132,15 +132,17 @@ MIN_BASELINE_M = 1e-3
 #: millimetres by mistake would be 1000 times too large).
 LARGE_BASELINE_M = 10.0
 
-#: Rectification check: a pair is rejected when the median vertical offset of
-#: matched features is larger than this (pixels) ...
+#: Rectification check: a pair is rejected when its row offset (:func:`check_rectified`:
+#: the 95th percentile over the matched features of an affine row offset a + b x + c y
+#: fitted to them) is larger than this (pixels) ...
 MAX_ROW_OFFSET_PX = 2.0
 #: A smaller offset from this on is worth a warning (``make3d stereo`` gives one): on
 #: scikit-image's Motorcycle pair at half size, the right view moved down by 0.5, 1 and
 #: 1.5 px raised make3d's SGBM bad-2 from 6.4 % to 6.7, 8.1 and 11.9 % and its unmatched
-#: pixels from 7.9 % to 8.1, 10.1 and 15.1 %.  The 25 pairs of bench/stereo.py measure
-#: 0.02-0.46 px as they are (median |dy|; Middlebury 2014's Motorcycle is 0.3 px off), 0.68-1.23
-#: px with the right view 1 px down and 1.17-1.68 px with it 1.5 px down (2026-12-20).
+#: pixels from 7.9 % to 8.1, 10.1 and 15.1 %.  The 21 pairs of bench/stereo.py with enough
+#: matches measure 0.05-0.72 px as they are (Playtable, imperfectly rectified, 0.72),
+#: 0.69-1.98 px with the right view 1 px down; turned by 0.5 degree, the pairs over 450 px
+#: wide are refused (2026-12-22).
 WARN_ROW_OFFSET_PX = 0.75
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20
@@ -279,8 +281,22 @@ class StereoCalib:
             height = check_number(height, "height (pixels)", low=1, integer=True)
         K0 = np.asarray(calib["cam0"], float)
         K1 = np.asarray(calib["cam1"], float)
-        W = int(calib.get("width", width if width is not None else round(2 * K0[0, 2] + 1)))
-        H = int(calib.get("height", height if height is not None else round(2 * K0[1, 2] + 1)))
+        doffs = float(calib["doffs"])
+        if not np.isfinite(K0).all() or not np.isfinite(K1).all() or not math.isfinite(doffs):
+            raise InvalidInputError(f"the calibration has non-finite numbers: cam0 "
+                                    f"{K0.tolist()}, cam1 {K1.tolist()}, doffs {doffs}")
+        if not (K0[0, 0] > 0 and K0[1, 1] > 0 and K1[0, 0] > 0 and K1[1, 1] > 0):
+            raise InvalidInputError(
+                f"the calibration's focal lengths must be positive pixels, got cam0 "
+                f"{K0[0, 0]:g}/{K0[1, 1]:g}, cam1 {K1[0, 0]:g}/{K1[1, 1]:g}; check the calib.txt")
+        size = []
+        for key, given, centre in (("width", width, K0[0, 2]), ("height", height, K0[1, 2])):
+            if key in calib:
+                size.append(check_number(calib[key], f"the calibration's {key} (pixels)",
+                                         low=1, integer=True))
+            else:
+                size.append(given if given is not None else round(2 * centre + 1))
+        W, H = (int(v) for v in size)
         if width is not None and (W, H) != (int(width), int(height)):
             raise InvalidInputError(
                 f"the calibration is for {W}x{H} images but the pair is {width}x{height}; "
@@ -292,10 +308,6 @@ class StereoCalib:
                 f"inconsistent calibration: cam0 and cam1 must share the focal length and cy "
                 f"of a rectified pair, got f={K0[0, 0]:g}/{K1[0, 0]:g}, "
                 f"cy={K0[1, 2]:g}/{K1[1, 2]:g}; check the calib.txt")
-        doffs = float(calib["doffs"])
-        if not np.isfinite(K0).all() or not np.isfinite(K1).all() or not math.isfinite(doffs):
-            raise InvalidInputError(f"the calibration has non-finite numbers: cam0 "
-                                    f"{K0.tolist()}, cam1 {K1.tolist()}, doffs {doffs}")
         if abs((K1[0, 2] - K0[0, 2]) - doffs) > 0.5:
             raise InvalidInputError(
                 f"inconsistent calibration: doffs={doffs:g} but cam1 cx - cam0 cx = "
@@ -373,6 +385,10 @@ class StereoCalib:
         if not (np.isfinite(P2).all() and np.isfinite(P3).all()):
             raise InvalidInputError(f"KITTI {a}/{b} hold non-finite numbers")
         f = P2[0, 0]
+        if not (f > 0 and P2[1, 1] > 0 and P3[0, 0] > 0):
+            raise InvalidInputError(
+                f"KITTI {a}/{b}: focal lengths must be positive pixels, got "
+                f"{a}[0,0]={f:g}, {a}[1,1]={P2[1, 1]:g}, {b}[0,0]={P3[0, 0]:g}")
         if abs(P3[0, 0] - f) > 1e-3 * f or abs(P3[1, 2] - P2[1, 2]) > 0.5:
             raise InvalidInputError(
                 f"inconsistent calibration: {a} and {b} must share the focal length and cy of "
@@ -588,6 +604,11 @@ def check_pair(left, right):
     """
     L = np.asarray(left)
     R = np.asarray(right)
+    for a, name in ((L, "left"), (R, "right")):
+        if a.ndim not in (2, 3) or a.dtype == object:   # e.g. None: not an image at all
+            raise InvalidInputError(f"{name} must be an (H, W) or (H, W, C) image array, got "
+                                    f"{type(left if name == 'left' else right).__name__} of "
+                                    f"shape {a.shape}")
     if L.shape[:2] != R.shape[:2]:
         raise InvalidInputError(
             f"left is {L.shape[1] if L.ndim > 1 else '?'}x{L.shape[0]} but right is "
@@ -596,7 +617,8 @@ def check_pair(left, right):
     return to_gray(L, "left"), to_gray(R, "right")
 
 
-def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
+def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480,
+                        positions=False):
     """Horizontal and vertical offsets of ORB features matched between the views.
 
     Matches are mutual nearest neighbours in Hamming distance that also pass
@@ -618,6 +640,8 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
         Most ORB features found in each view.
     max_side : int, optional
         Longest side, pixels, of the copies features are found on.
+    positions : bool, optional
+        Also return where the matches are in the left view.
 
     Returns
     -------
@@ -625,8 +649,11 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
         ``x_left - x_right`` of each match: its disparity.
     dy : ndarray of shape (n,), float64
         ``y_right - y_left``: 0 on a rectified pair.
+    xy : ndarray of shape (n, 2), float64
+        ``(x, y)`` of each match in the left view (full-size pixels); only with
+        ``positions=True``.
 
-    Both are empty when fewer than two features are found in a view or
+    All are empty when fewer than two features are found in a view or
     nothing matches.
     """
     orb = cv2.ORB_create(nfeatures=n_features)
@@ -638,8 +665,9 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
         to8 = [cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in to8]
     k1, d1 = orb.detectAndCompute(to8[0], None)
     k2, d2 = orb.detectAndCompute(to8[1], None)
+    none = (np.zeros(0), np.zeros(0)) + ((np.zeros((0, 2)),) if positions else ())
     if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:
-        return np.zeros(0), np.zeros(0)
+        return none
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)
     fwd = bf.knnMatch(d1, d2, k=2)
     back = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(d2, d1, k=1) if m}
@@ -652,7 +680,7 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
             p1.append(k1[a.queryIdx].pt)
             p2.append(k2[a.trainIdx].pt)
     if not p1:
-        return np.zeros(0), np.zeros(0)
+        return none
     p1, p2 = np.array(p1) / f, np.array(p2) / f
     q, ok, _ = cv2.calcOpticalFlowPyrLK(
         full[0], full[1], p1.astype(np.float32).reshape(-1, 1, 2),
@@ -664,67 +692,135 @@ def feature_disparities(left_gray, right_gray, *, n_features=800, max_side=480):
     limit = max(2.0, 2.5 / f)
     good = (ok.ravel() == 1) & np.isfinite(q).all(axis=1) & (np.abs(q - p2).max(axis=1) < limit)
     p2 = np.where(good[:, None], q, p2)
-    return p1[:, 0] - p2[:, 0], p2[:, 1] - p1[:, 1]
+    out = (p1[:, 0] - p2[:, 0], p2[:, 1] - p1[:, 1])
+    return out + (p1,) if positions else out
 
 
 def check_rectified(left_gray, right_gray, *, max_row_offset=MAX_ROW_OFFSET_PX,
                     min_inliers=0.25):
     """Detect an unrectified pair: matched features must lie on the same rows.
 
-    The vertical offsets ``dy`` of matched ORB features are searched for the
-    3 px window that holds most of them (wrong matches scatter; right ones
-    agree on one offset, 0 on a rectified pair).  :data:`CHECK_FEATURES`
-    features are looked for, fewer on a pair smaller than 480 px.
+    A rectified pair has ``dy = 0`` everywhere; a vertical shift, a rotation
+    or a scale between the views gives row offsets that vary over the image
+    as ``dy = a + b x + c y``.  That affine model is fitted robustly to the
+    vertical offsets of matched ORB features (:func:`row_offset_model`:
+    wrong matches scatter, right ones follow the model within 1 px), and the
+    pair's row offset is the 95th percentile of ``|a + b x + c y|`` over the
+    matches that follow it: how far apart the rows of the two views are where
+    the features are.  (A test of one offset for all features let views
+    rotated by 2-3 degrees pass, their rows 3-15 px apart at the sides.)
+    :data:`CHECK_FEATURES` features are looked for, fewer on a pair smaller
+    than 480 px.
 
     Parameters
     ----------
     left_gray, right_gray : ndarray of shape (H, W)
     max_row_offset : float
-        Largest vertical offset (pixels) of that window's matches.
+        Largest row offset (pixels).
     min_inliers : float
-        Fraction of the matches the window must hold.
+        Fraction of the matches the model must hold.
 
     Returns
     -------
     dict
-        ``matches`` (int), ``row_offset_px`` (median ``|dy|`` of the window's
-        matches, or None with too few matches), ``dx`` (the disparities of
+        ``matches`` (int), ``row_offset_px`` (the row offset above, or None
+        with too few matches), ``row_model`` (``(a, b, c)``, x and y in
+        pixels from the image centre, or None), ``dx`` (the disparities of
         the matches on one row, for :func:`disparity_range`).
 
     Raises
     ------
     InvalidInputError
-        With at least :data:`MIN_FEATURE_MATCHES` matches: if the window's
-        offset is above ``max_row_offset``, or no 3 px window holds
-        ``min_inliers`` of the matches (the views are rotated or not a pair).
+        With at least :data:`MIN_FEATURE_MATCHES` matches: if the row offset
+        is above ``max_row_offset``, or the model holds fewer than
+        ``min_inliers`` of the matches (the views are warped or not a pair).
     """
     share = min(1.0, max((max(np.shape(left_gray)) / 480) ** 2, 0.5))
-    dx, dy = feature_disparities(left_gray, right_gray,
-                                 n_features=int(round(CHECK_FEATURES * share)))
+    dx, dy, xy = feature_disparities(left_gray, right_gray,
+                                     n_features=int(round(CHECK_FEATURES * share)),
+                                     positions=True)
     n = dx.size
-    info = {"matches": int(n), "row_offset_px": None, "dx": dx[np.abs(dy) <= 1.5]}
+    info = {"matches": int(n), "row_offset_px": None, "row_model": None,
+            "dx": dx[np.abs(dy) <= 1.5]}
     if n < MIN_FEATURE_MATCHES:
         log.info("only %d feature matches: cannot check the rectification", n)
         return info
-    ys = np.sort(dy)
-    count = np.searchsorted(ys, ys + 1.5, "right") - np.searchsorted(ys, ys - 1.5, "left")
-    best = ys[np.argmax(count - 1e-6 * np.abs(ys))]     # ties: the smaller offset
-    inl = np.abs(dy - best) <= 1.5
+    H, W = np.shape(left_gray)[:2]
+    centred = xy - np.array([(W - 1) / 2, (H - 1) / 2])
+    coef, inl = row_offset_model(centred, dy)
     frac = float(inl.mean())
     if frac < min_inliers:
         raise InvalidInputError(
             f"the pair is not rectified: matched features do not lie on common rows (at most "
-            f"{100 * frac:.0f}% of {n} share a vertical offset); rectify it first "
+            f"{100 * frac:.0f}% of {n} follow one row alignment); rectify it first "
             f"(cv2.stereoRectify) or check that the images are one pair")
-    off = float(np.median(np.abs(dy[inl])))
+    fitted = np.abs(coef[0] + centred[inl] @ coef[1:])
+    off = float(np.percentile(fitted, 95))
     info["row_offset_px"] = round(off, 3)
+    info["row_model"] = tuple(round(float(v), 6) for v in coef)
     if off > max_row_offset:
         raise InvalidInputError(
             f"the pair is not rectified: matched features are {off:.1f} px apart "
-            f"vertically (median of {int(inl.sum())}), expected under {max_row_offset:g}; "
-            f"rectify it first (cv2.stereoRectify) or check that the images are one pair")
+            f"vertically (95th percentile of {int(inl.sum())}, by a row offset "
+            f"a + b x + c y fitted to them), expected under {max_row_offset:g}; rectify it "
+            f"first (cv2.stereoRectify) or check that the images are one pair")
     info["dx"] = dx[inl & (np.abs(dy) <= 1.5)]
     return info
+
+
+def row_offset_model(xy, dy, *, tol=1.0, trials=300, rng=0):
+    """Robust fit of ``dy = a + b x + c y`` to feature matches (RANSAC, then least squares).
+
+    Parameters
+    ----------
+    xy : ndarray of shape (n, 2)
+        Positions of the matches (pixels; best centred on the image).
+    dy : ndarray of shape (n,)
+        Their vertical offsets.
+    tol : float, optional
+        Largest ``|residual|`` (pixels) of a match that follows the model.
+    trials : int, optional
+        Random triples of matches tried.
+    rng : int or numpy Generator, optional
+        Seed of the triples: the same input gives the same model.
+
+    Returns
+    -------
+    coef : ndarray of shape (3,)
+        ``(a, b, c)``.
+    inliers : ndarray of shape (n,), bool
+        The matches within ``tol`` of the model.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from make3d.core.stereo import row_offset_model
+    >>> xy = np.random.default_rng(1).uniform(-300, 300, (50, 2))
+    >>> coef, inl = row_offset_model(xy, 0.5 + 0.01 * xy[:, 0])
+    >>> (np.round(coef, 4) + 0.0).tolist(), bool(inl.all())
+    ([0.5, 0.01, 0.0], True)
+    """
+    xy = np.asarray(xy, float)
+    dy = np.asarray(dy, float)
+    n = len(dy)
+    X = np.column_stack([np.ones(n), xy])
+    gen = np.random.default_rng(rng)
+    picks = np.argsort(gen.random((trials, n)), axis=1)[:, :3] if n >= 3 else None
+    best = np.zeros(3)
+    if picks is not None:
+        A = X[picks]                                        # (trials, 3, 3)
+        ok = np.abs(np.linalg.det(A)) > 1e-9 * np.abs(A).max() ** 3
+        if ok.any():
+            cand = np.linalg.solve(A[ok], dy[picks[ok]][..., None])[..., 0]   # (k, 3)
+            counts = (np.abs(cand @ X.T - dy) <= tol).sum(axis=1)
+            best = cand[np.argmax(counts)]
+    inl = np.abs(X @ best - dy) <= tol
+    for _ in range(2):  # refine on the inliers
+        if inl.sum() < 3:
+            break
+        best = np.linalg.lstsq(X[inl], dy[inl], rcond=None)[0]
+        inl = np.abs(X @ best - dy) <= tol
+    return best, inl
 
 
 def disparity_range(width, dx=None, *, min_disparity=None, max_disparity=None):

@@ -680,7 +680,8 @@ def read_middlebury_calib(path):
     (np.float64(100.0), 10.0, 200.5)
     """
     try:
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
+        # utf-8-sig: a calib.txt saved by Windows Notepad starts with a byte-order mark
+        text = Path(path).read_text(encoding="utf-8-sig", errors="replace")
     except OSError as exc:
         raise FormatError(f"cannot read Middlebury calibration {path}: "
                           f"{exc.strerror or exc}") from None
@@ -701,8 +702,11 @@ def read_middlebury_calib(path):
         if key not in calib:
             raise FormatError(f"{path}: no '{key}=' line; a Middlebury calib.txt gives cam0, "
                               f"cam1, doffs and baseline (mm)")
-        if not (isinstance(calib.get(key), np.ndarray) and calib[key].shape == (3, 3)):
-            raise FormatError(f"{path}: expected {key}=[3x3 matrix], got {calib.get(key)!r}")
+        value = calib.get(key)
+        if not (isinstance(value, np.ndarray) and value.shape == (3, 3)):
+            got = (f"a {value.shape[0]}x{value.shape[1]} matrix"
+                   if isinstance(value, np.ndarray) and value.ndim == 2 else repr(value))
+            raise FormatError(f"{path}: expected {key}=[3x3 matrix], got {got}")
     for key in ("doffs", "baseline"):
         if key not in calib:
             raise FormatError(f"{path}: no '{key}=' line; a Middlebury calib.txt gives cam0, "
@@ -1200,7 +1204,7 @@ def read_kitti_calib(path):
     """
     out = {}
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8-sig", errors="replace")
     except OSError as exc:
         raise FormatError(f"cannot read KITTI calibration {path}: {exc.strerror or exc}") from None
     for line in text.splitlines():
