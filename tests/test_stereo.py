@@ -843,3 +843,15 @@ def test_grey_pairs_of_one_channel_are_welcome(fusion):
                                    max_disparity=32, check_rectification=False)
     assert res.depth.shape == (96, 128)
     assert np.nanmedian(res.disparity) == pytest.approx(8, abs=0.5)
+
+
+def test_the_entry_points_import_from_make3d_core():
+    import make3d.core
+    from make3d.core import build_mesh, estimate_depth, estimate_stereo_depth, StereoCalib
+
+    assert estimate_stereo_depth is st.estimate_stereo_depth and StereoCalib is st.StereoCalib
+    assert estimate_depth.__module__ == "make3d.core.depth"
+    assert build_mesh.__module__ == "make3d.core.mesh"
+    assert set(make3d.core.__all__) <= set(dir(make3d.core))
+    with pytest.raises(AttributeError, match="no attribute 'nosuch'"):
+        make3d.core.nosuch
