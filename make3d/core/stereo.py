@@ -805,7 +805,8 @@ def row_offset_model(xy, dy, *, tol=1.0, trials=300, rng=0):
     n = len(dy)
     X = np.column_stack([np.ones(n), xy])
     gen = np.random.default_rng(rng)
-    picks = np.argsort(gen.random((trials, n)), axis=1)[:, :3] if n >= 3 else None
+    # (a triple that repeats a match is singular, and dropped with the degenerate ones)
+    picks = gen.integers(0, n, (trials, 3)) if n >= 3 else None
     best = np.zeros(3)
     if picks is not None:
         A = X[picks]                                        # (trials, 3, 3)
