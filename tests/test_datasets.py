@@ -251,6 +251,9 @@ def test_make3d_unreadable_depth_files_are_format_errors(tmp_path):
     scipy.io.savemat(mat, {"Other": np.zeros(3)})
     with pytest.raises(FormatError, match=r"found \['Other'\]"):
         D.Make3D(tmp_path)[0]
+    mat.write_bytes(mat.read_bytes()[:100])          # cut inside its 128-byte header
+    with pytest.raises(FormatError, match="cannot read Make3D depth file"):
+        D.Make3D(tmp_path)[0]
 
 
 def test_make3d_original_layout_and_80m_cap_kept(tmp_path):

@@ -658,6 +658,13 @@ def test_write_image_failure_leaves_no_file(tmp_path, monkeypatch):
         write_image(tmp_path / "o.png", np.zeros((16, 16, 3), np.uint8))
     assert list(tmp_path.iterdir()) == []
 
+    def short(fd):   # np.save's tofile on a full disk: no errno, only the byte counts
+        raise OSError("340067 requested and 51168 written")
+    monkeypatch.setattr("make3d.io.atomic.os.fsync", short)
+    with pytest.raises(FormatError, match=r"o\.png: 340067 requested .* \(is the disk full\?\)"):
+        write_image(tmp_path / "o.png", np.zeros((16, 16, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []
+
 
 def test_atomic_path_reports_a_failed_rename_as_a_format_error(tmp_path, monkeypatch):
     import errno
@@ -718,6 +725,52 @@ def test_a_file_that_is_no_image_is_refused_from_its_header(tmp_path, monkeypatc
             read_image("/dev/zero")
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no named pipes here")
+def test_a_photo_from_a_pipe_is_read_whole(tmp_path):
+    """`make3d depth <(cat x.png)`: the header check must not eat the start of a stream
+    that cannot be rewound (the reviewer's find, 2026-12-22)."""
+    import threading
+
+    a = _gradient_rgb(24, 32)
+    write_image(tmp_path / "x.png", a)
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    data = (tmp_path / "x.png").read_bytes()
+    got = {}
+
+    def write():
+        try:
+            fifo.write_bytes(data)
+        except BrokenPipeError:    # a reader that closed the pipe early
+            pass
+
+    def read():
+        try:
+            got["photo"] = read_image(fifo)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            got["error"] = exc
+    # daemon threads with a timeout: a reader that opens the pipe twice would wait forever
+    threads = [threading.Thread(target=f, daemon=True) for f in (read, write)]
+    for t in threads:
+        t.start()
+    threads[0].join(20)
+    assert "photo" in got, got.get("error", "read_image did not return")
+    np.testing.assert_array_equal(np.rint(got["photo"].image * 255).astype(np.uint8), a)
+
+
+def test_no_pillow_bomb_warning_below_max_pixels(tmp_path, monkeypatch):
+    """Photos of 89-179 MP (Pillow's warning band) printed Pillow's DecompressionBombWarning
+    from the header check; max_pixels decides."""
+    import warnings
+
+    write_image(tmp_path / "b.png", _gradient_rgb(40, 40))
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)     # 1600 px: in the warning band
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert read_image(tmp_path / "b.png").image.shape == (40, 40, 3)
+    assert not [w for w in caught if issubclass(w.category, Image.DecompressionBombWarning)]
+
+
 def test_8bit_values_in_a_16bit_file_are_warned(tmp_path, caplog):
     """`cv2.imwrite('x.png', img8.astype(np.uint16))` makes a nearly black photo that
     make3d depth and stereo read without a word (audit 2026-12-22)."""
@@ -734,3 +787,9 @@ def test_8bit_values_in_a_16bit_file_are_warned(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="make3d"):
         read_image(tmp_path / "y.png")
     assert not caplog.records
+    # an opaque alpha channel (65535) must not hide it
+    rgba = np.dstack([img, img, img, np.full_like(img, 65535)])
+    cv2.imwrite(str(tmp_path / "z.png"), rgba)
+    with caplog.at_level(logging.WARNING, logger="make3d"):
+        read_image(tmp_path / "z.png")
+    assert any("no value exceeds 255" in r.getMessage() for r in caplog.records)

@@ -141,8 +141,9 @@ MAX_ROW_OFFSET_PX = 2.0
 #: 1.5 px raised make3d's SGBM bad-2 from 6.4 % to 6.7, 8.1 and 11.9 % and its unmatched
 #: pixels from 7.9 % to 8.1, 10.1 and 15.1 %.  The 21 pairs of bench/stereo.py with enough
 #: matches measure 0.05-0.72 px as they are (Playtable, imperfectly rectified, 0.72),
-#: 0.69-1.98 px with the right view 1 px down; turned by 0.5 degree, the pairs over 450 px
-#: wide are refused (2026-12-22).
+#: 0.69-1.98 px with the right view 1 px down; turned by 0.5 degree, 12 of the 13 pairs over
+#: 650 px wide are refused (Vintage reads 1.89 px), by 1 degree all but Map and Cones
+#: (2026-12-22).
 WARN_ROW_OFFSET_PX = 0.75
 #: ... on at least this many matches (fewer: the check cannot tell and passes).
 MIN_FEATURE_MATCHES = 20

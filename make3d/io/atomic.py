@@ -102,7 +102,9 @@ class _AtomicPath:
 
 def _raise_as_write_error(exc, path):
     """Re-raise an operating-system failure while writing ``path`` (a full disk, a quota,
-    an I/O error) as a :class:`FormatError` that names ``path``; anything else is left
-    to propagate as it is."""
-    if isinstance(exc, OSError) and not isinstance(exc, FormatError) and exc.errno:
-        raise FormatError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    an I/O error, a short write) as a :class:`FormatError` that names ``path``; anything
+    else is left to propagate as it is."""
+    if isinstance(exc, OSError) and not isinstance(exc, FormatError):
+        # numpy's tofile (np.save) says only "N requested and M written", with no errno
+        reason = exc.strerror or (f"{exc}" if exc.errno else f"{exc} (is the disk full?)")
+        raise FormatError(f"cannot write {path}: {reason}") from exc

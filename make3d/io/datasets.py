@@ -470,7 +470,8 @@ def _load_position3dgrid(path):
         except (KeyError, OSError) as exc:
             raise FormatError(f"{path}: no readable 'Position3DGrid' in the v7.3 file "
                               f"({exc})") from None
-    except (ValueError, OSError, TypeError, EOFError, scipy.io.matlab.MatReadError) as exc:
+    except (ValueError, OSError, TypeError, EOFError, IndexError,   # (IndexError: a file
+            scipy.io.matlab.MatReadError) as exc:                     # cut in its header)
         raise FormatError(f"cannot read Make3D depth file {path}: {exc}; expected a MATLAB "
                           f".mat file with 'Position3DGrid'") from None
     else:

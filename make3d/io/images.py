@@ -219,12 +219,16 @@ def _refuse_non_images(path):
     except OSError:
         return
     with fh:
+        if not fh.seekable():   # a pipe (<(cat x.jpg), /dev/stdin): what is read is gone
+            return
         try:
             head = fh.read(32)
             if not head or head[:4] in _TIFF_MAGIC:   # empty: said later; TIFF: tifffile's
                 return
             fh.seek(0)
-            Image.open(fh).close()                      # reads the header only
+            with warnings.catch_warnings():           # Pillow's bomb warning: max_pixels
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)   # decides
+                Image.open(fh).close()                  # reads the header only
         except UnidentifiedImageError:
             _not_an_image(path, head)
         except Exception:  # noqa: BLE001 - an image Pillow objects to: decoding says why
@@ -528,7 +532,8 @@ def _scale(path, arr):
     if dt == np.uint8:
         return np.true_divide(arr, np.float32(255), dtype=np.float32)
     if dt == np.uint16 or dt == np.dtype(">u2"):
-        if arr.size and int(arr.max()) <= 255:   # as make3d.core's own uint16 inputs are told
+        colour = arr[..., :-1] if arr.ndim == 3 and arr.shape[2] in (2, 4) else arr  # not alpha
+        if colour.size and int(colour.max()) <= 255:   # as make3d.core's uint16 inputs are told
             log.warning("%s is a 16-bit image but no value exceeds 255: 8-bit data saved as "
                         "16 bits reads as nearly black (values are 0..65535); re-save it as "
                         "an 8-bit image", path)
