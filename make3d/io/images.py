@@ -19,6 +19,7 @@ import io
 import logging
 import math
 import os
+import stat
 from pathlib import Path
 import threading
 import warnings
@@ -215,12 +216,19 @@ def _refuse_non_images(path):
     video took 14 s and 4 GB of memory to be refused; /dev/zero never ended).  Files that
     cannot be opened are left to :func:`_read_bytes` to report."""
     try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if stat.S_ISFIFO(mode):   # a pipe (<(cat x.jpg), /dev/stdin): read once, as it comes
+        return
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISSOCK(mode):
+        raise FormatError(f"{path} is a device, not an image file; give the path of a JPEG, "
+                          f"PNG, TIFF or WebP file")
+    try:
         fh = open(path, "rb")
     except OSError:
         return
     with fh:
-        if not fh.seekable():   # a pipe (<(cat x.jpg), /dev/stdin): what is read is gone
-            return
         try:
             head = fh.read(32)
             if not head or head[:4] in _TIFF_MAGIC:   # empty: said later; TIFF: tifffile's
