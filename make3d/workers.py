@@ -53,6 +53,17 @@ def install_signal_handlers():
         signal.signal(signal.SIGTERM, old)
 
 
+def pid_alive(pid):
+    """Whether process ``pid`` runs (someone else's counts as running: leave its files be)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                       # e.g. someone else's process: leave its files alone
+        return True
+    return True
+
+
 def _watch_parent(parent):
     """End this worker once its parent is gone (re-parented: getppid changes): through
     SIGTERM's clean exit first, at once if that has not worked within 10 s."""

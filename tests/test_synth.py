@@ -3,6 +3,7 @@
 import json
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,6 +178,72 @@ def test_overwrite_starts_again(tmp_path):
     assert out["rendered"] == 2 and json.loads((tmp_path / "dataset.json").read_text())["seed"] == 5
 
 
+def test_an_interrupted_run_keeps_only_whole_samples(tmp_path, monkeypatch):
+    """Ctrl-C while a sample was being written left its first files behind (audit
+    2026-12-22): the run's clean-up removes them, and --resume renders the sample again."""
+    import make3d.sim.synth as synth
+
+    ref = tmp_path / "ref"
+    generate(ref, 3, SMALL, seed=2)
+    real = synth.write_synth_sample
+
+    def cut(folder, index, image, depth, *args, **kwargs):
+        if index == 1:     # the photo is written, then the user presses Ctrl-C
+            (Path(folder) / f"{index:06d}.png").write_bytes(b"half a photo")
+            raise KeyboardInterrupt
+        return real(folder, index, image, depth, *args, **kwargs)
+    monkeypatch.setattr(synth, "write_synth_sample", cut)
+    run = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        generate(run, 3, SMALL, seed=2)
+    assert sorted(n for n in os.listdir(run) if n[0].isdigit() and n.startswith("000001")) == []
+    monkeypatch.setattr(synth, "write_synth_sample", real)
+    # a sample whose photo was deleted since counts as incomplete too, and is rendered again
+    os.remove(run / "000000.png")
+    out = generate(run, 3, SMALL, seed=2, resume=True)
+    assert out["rendered"] == 3 and _files(run) == _files(ref)
+
+
+def test_overwrite_that_cannot_remove_a_file_says_so_and_keeps_whole_samples(tmp_path,
+                                                                             monkeypatch):
+    """A file that could not be removed (chattr +i) was a PermissionError traceback, with
+    the dataset half-deleted (audit 2026-12-22)."""
+    generate(tmp_path, 2, SMALL, seed=0)
+    real = os.remove
+
+    def stuck(path, *args, **kwargs):
+        if str(path).endswith("000001.png"):
+            raise PermissionError(1, "Operation not permitted")
+        return real(path, *args, **kwargs)
+    monkeypatch.setattr(os, "remove", stuck)
+    with pytest.raises(FormatError, match=r"cannot replace the dataset .*000001\.png: "
+                                          r"Operation not permitted"):
+        generate(tmp_path, 2, SMALL, seed=5, overwrite=True)
+    monkeypatch.setattr(os, "remove", real)
+    left = {n.split(".")[0] for n in os.listdir(tmp_path) if n[0].isdigit()}
+    # the JSON files went first: what is left are files of no sample (000001.png), never a
+    # sample that looks whole but has lost its photo or depth
+    assert not any((tmp_path / f"{stem}.json").exists() for stem in left)
+
+
+def test_one_damaged_sample_fails_alone_in_eval(runner, tmp_path):
+    """A sample without its depth, or with a garbage JSON, made eval and train refuse the
+    whole folder (audit 2026-12-22)."""
+    generate(tmp_path, 3, SMALL, seed=0)
+    os.remove(tmp_path / "000001.depth.npy")
+    (tmp_path / "000002.json").write_text("{garbage")
+    ds = open_dataset(f"synth:{tmp_path}")
+    assert len(ds) == 3 and ds[0].depth is not None
+    for i, says in ((1, "no .png or .depth.npy"), (2, "unreadable sample JSON")):
+        with pytest.raises(FormatError, match=says):
+            ds[i]
+    r = runner.invoke(cli, ["eval", f"synth:{tmp_path}", "--json"])
+    assert r.exit_code == 1
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert [("error" in x) for x in lines[:-1]] == [False, True, True]
+    assert lines[-1]["summary"]["images"] == 1 and lines[-1]["summary"]["failed"] == 2
+
+
 @pytest.mark.parametrize("kw, err, match", [
     (dict(count=-1), InvalidInputError, "count"),
     (dict(seed=-2), InvalidInputError, "seed"),
@@ -302,3 +369,21 @@ def test_train_learns_the_stereo_weight_from_stereo_pairs(tmp_path, runner):
     assert sw["pairs"] == 2 and sw["factor"] in STEREO_WEIGHT_GRID
     assert set(sw["log10_by_factor"]) == {str(g) for g in STEREO_WEIGHT_GRID}
     assert PointwiseModel.from_arrays(m.pointwise).stereo_weight == sw["factor"]
+
+
+def test_texture_folders_of_killed_runs_are_swept(tmp_path, monkeypatch):
+    """After a SIGKILL a pool's texture folder (~5 MB) stayed in the temporary folder for
+    good (audit 2026-12-22); the next pool run removes those whose process is gone."""
+    import tempfile
+
+    from make3d.sim.synth import TEXTURE_PREFIX, _sweep_stale_textures
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = tmp_path / f"{TEXTURE_PREFIX}999999999-abc"     # no such process
+    alive = tmp_path / f"{TEXTURE_PREFIX}{os.getpid()}-def"
+    other = tmp_path / "make3d-texture-notes"
+    for d in (dead, alive, other):
+        d.mkdir()
+        (d / "t.png").write_bytes(b"x")
+    _sweep_stale_textures()
+    assert not dead.exists() and alive.exists() and other.exists()

@@ -34,6 +34,7 @@ import threading
 from pathlib import Path
 
 from make3d.errors import FormatError, Make3DError
+from make3d.workers import pid_alive
 
 __all__ = ["check_folder", "existing", "skip_reason", "find_collisions", "remove_stale",
            "Staging", "WrittenMeanwhile", "STAGING_PREFIX", "sweep_stale_staging"]
@@ -198,16 +199,6 @@ STAGING_PREFIX = ".make3d-"
 _REPLACED = ".replaced"
 
 
-def _pid_alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:                       # e.g. someone else's process: leave its files alone
-        return True
-    return True
-
-
 #: Folders this process has swept already (once per folder is enough: a batch of many
 #: photos into one folder would list it again for every photo).
 _SWEPT = set()
@@ -228,7 +219,7 @@ def sweep_stale_staging(folder):
         if not (name.startswith(STAGING_PREFIX) and name.endswith(".tmp")):
             continue
         pid = name[len(STAGING_PREFIX):].split("-", 1)[0]
-        if pid.isdigit() and not _pid_alive(int(pid)):
+        if pid.isdigit() and not pid_alive(int(pid)):
             shutil.rmtree(os.path.join(folder, name), ignore_errors=True)
 
 

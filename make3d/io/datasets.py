@@ -1630,25 +1630,33 @@ class Synth(Dataset):
                               f"reads version {SYNTH_VERSION}; upgrade make3d or re-run synth")
         self.header = header
         stems = sorted(Path(f).stem for f in _listdir(root) if re.fullmatch(r"\d{6}\.json", f))
-        missing = [s for s in stems if not ((root / f"{s}.png").is_file()
-                                            and (root / f"{s}.depth.npy").is_file())]
-        if missing:
-            raise FormatError(f"{root}: samples {missing[:3]} have a .json but no .png or "
-                              f".depth.npy; re-run make3d synth")
         count = header.get("count")
+        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+            raise FormatError(f"{index_path}: count {count!r} is not a number of samples; "
+                              f"re-run make3d synth")
         if count != len(stems):
-            raise FormatError(f"{index_path} says count={count!r} but {len(stems)} samples "
-                              f"were found; the dataset is incomplete: re-run make3d synth")
+            state = ("is incomplete (an interrupted run?): finish it with make3d synth "
+                     "--resume" if len(stems) < count else "holds samples it does not list")
+            raise FormatError(f"{index_path} says count={count} but {len(stems)} samples "
+                              f"were found; the dataset {state}")
         name = name or root.name
         entries = []
         for s in stems:
-            try:
-                scene = str(json.loads((root / f"{s}.json").read_text(encoding="utf-8"))
-                            .get("scene", f"synth/{s}"))
-            except (OSError, ValueError, AttributeError) as exc:
-                raise FormatError(f"{root / (s + '.json')}: unreadable sample JSON ({exc}); "
-                                  f"re-run make3d synth") from None
-            entries.append(_Entry(f"{name}/{s}", scene, {"stem": s}))
+            # a damaged sample fails alone, when it is read (the others are still used)
+            info = {"stem": s}
+            scene = f"synth/{s}"
+            if not ((root / f"{s}.png").is_file() and (root / f"{s}.depth.npy").is_file()):
+                info["error"] = (f"{root / s}: the sample has a .json but no .png or "
+                                 f".depth.npy; make3d synth --resume renders it again")
+            else:
+                try:
+                    scene = str(json.loads((root / f"{s}.json").read_text(encoding="utf-8"))
+                                .get("scene", scene))
+                except (OSError, ValueError, AttributeError) as exc:
+                    info["error"] = (f"{root / (s + '.json')}: unreadable sample JSON ({exc}); "
+                                     f"remove the sample's files and run make3d synth "
+                                     f"--resume")
+            entries.append(_Entry(f"{name}/{s}", scene, info))
         super().__init__(name, entries)
 
     @classmethod
@@ -1660,6 +1668,8 @@ class Synth(Dataset):
             return False
 
     def _load(self, entry):
+        if "error" in entry.info:
+            raise FormatError(entry.info["error"])
         s = entry.info["stem"]
         root = self.root
         jpath = root / f"{s}.json"

@@ -13,6 +13,7 @@ import logging
 import os
 from pathlib import Path
 import re
+import shutil
 import tempfile
 import time
 
@@ -245,25 +246,75 @@ def _work(job):
     return out
 
 
+#: Prefix of the temporary texture folders of a run's worker pool (then the run's process id).
+TEXTURE_PREFIX = "make3d-tex-"
+
+
+def _sweep_stale_textures():
+    """Remove texture folders left in the temporary folder by runs that were killed (SIGKILL
+    leaves no chance to remove them; their process is gone)."""
+    from make3d.workers import pid_alive
+
+    root = tempfile.gettempdir()
+    try:
+        names = os.listdir(root)
+    except OSError:
+        return
+    for name in names:
+        pid = name[len(TEXTURE_PREFIX):].split("-", 1)[0]
+        if name.startswith(TEXTURE_PREFIX) and pid.isdigit() and not pid_alive(int(pid)):
+            shutil.rmtree(os.path.join(root, name), ignore_errors=True)
+
+
 def _header(options, count, seed):
     return {"world": options.world, "count": int(count), "seed": int(seed),
             "options": options.to_json(), "make3d": make3d.__version__,
             "truth": "synthetic: pybullet TinyRenderer depth buffer, exact z-depth"}
 
 
+def _complete(names):
+    """Stems (``"000012"``) of the whole samples among file ``names``: the JSON, written
+    last, with the photo and depth it describes."""
+    names = set(names)
+    return {m.group(1) for m in (re.fullmatch(r"(\d{6})\.json", f) for f in names)
+            if m and {f"{m.group(1)}.png", f"{m.group(1)}.depth.npy"} <= names}
+
+
 def _existing(folder):
-    return {int(m.group(1)) for m in (re.fullmatch(r"(\d{6})\.json", f) for f in os.listdir(folder))
-            if m}
+    return {int(stem) for stem in _complete(os.listdir(folder))}
 
 
 def _remove_partials(folder):
-    """Temporary files of an interrupted run (atomic writes that never finished)."""
-    for name in os.listdir(folder):
-        if name.startswith(".") and name.endswith(".part"):
+    """What an interrupted run left: temporary files (atomic writes that never finished)
+    and the files of incomplete samples (no JSON, which is written last, or a JSON whose
+    photo or depth is gone), which ``--resume`` then renders again."""
+    names = os.listdir(folder)
+    complete = _complete(names)
+    for name in names:
+        m = re.match(r"(\d{6})\.", name)
+        if (name.startswith(".") and name.endswith(".part")) or (m and m.group(1) not in complete):
             try:
                 os.remove(os.path.join(folder, name))
             except OSError:  # pragma: no cover - raced away
                 pass
+
+
+def _remove_samples(folder):
+    """Remove every sample file of ``folder`` (``--overwrite``), the JSON files first: a file
+    that cannot be removed stops it with one FormatError, leaving whole samples (a sample whose
+    JSON is gone is incomplete, and is swept as such)."""
+    names = sorted((n for n in os.listdir(folder) if re.match(r"\d{6}\.", n)),
+                   key=lambda n: (not n.endswith(".json"), n))
+    for name in names:
+        try:
+            os.remove(folder / name)
+        except FileNotFoundError:   # pragma: no cover - raced away
+            pass
+        except OSError as exc:
+            _remove_partials(folder)
+            raise FormatError(f"cannot replace the dataset in {folder}: {folder / name}: "
+                              f"{exc.strerror or exc}; remove it by hand or choose another "
+                              f"--out") from None
 
 
 def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overwrite=False,
@@ -345,9 +396,7 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
                         f"cannot resume {folder}: it was made with {key}={old.get(key)!r}, "
                         f"this run has {key}={header[key]!r}; use the same settings or --overwrite")
         elif overwrite:
-            for name in os.listdir(folder):  # every file of every sample, in one pass
-                if re.match(r"\d{6}\.", name):
-                    os.remove(folder / name)
+            _remove_samples(folder)
             have = set()
         else:
             raise FormatError(f"{folder} already holds a dataset ({len(have)} samples); "
@@ -361,10 +410,24 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
     write_synth_index(folder, **header)
     todo = [i for i in range(count) if i not in have]
     t0 = time.perf_counter()
-    failed, done = [], len(have)
+    done = len(have)
     jobs_list = [(str(folder), i, int(seed)) for i in todo]
     if callback and done:
         callback(done, count, None)
+    try:
+        failed = _render_all(folder, count, options, jobs, todo, jobs_list, done, callback)
+    except BaseException:
+        # Ctrl-C, SIGTERM, an error: the workers are stopped by now; what they were
+        # writing goes, so the folder keeps only whole samples (--resume renders the rest)
+        _remove_partials(folder)
+        raise
+    return {"folder": str(folder), "count": int(count), "rendered": len(todo) - len(failed),
+            "skipped": len(have), "failed": failed, "seconds": time.perf_counter() - t0}
+
+
+def _render_all(folder, count, options, jobs, todo, jobs_list, done, callback):
+    """Render ``jobs_list`` (in ``jobs`` processes); the failed samples' results."""
+    failed = []
     if jobs == 1 or len(todo) < 2:
         _init_worker(options)
         try:
@@ -383,7 +446,9 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
         ctx = mp.get_context("spawn")  # pybullet clients do not survive fork
         # the pool terminates its workers without World.close: their texture files go into
         # one folder of ours, removed however the run ends
-        with tempfile.TemporaryDirectory(prefix="make3d-tex-") as texture_root, \
+        _sweep_stale_textures()
+        with tempfile.TemporaryDirectory(prefix=f"{TEXTURE_PREFIX}{os.getpid()}-") \
+                as texture_root, \
                 ctx.Pool(min(jobs, len(todo)), initializer=_init_pool_worker,
                          initargs=(options, texture_root)) as pool:
             for res in pool.imap_unordered(_work, jobs_list, chunksize=4):
@@ -392,5 +457,8 @@ def generate(folder, count, options=None, *, seed=0, jobs=1, resume=False, overw
                     failed.append(res)
                 if callback:
                     callback(done, count, res)
-    return {"folder": str(folder), "count": int(count), "rendered": len(todo) - len(failed),
-            "skipped": len(have), "failed": failed, "seconds": time.perf_counter() - t0}
+            # all done: let the workers leave by themselves (the with-block's terminate()
+            # would SIGTERM them, which at times printed a traceback at their exit)
+            pool.close()
+            pool.join()
+    return failed
