@@ -660,3 +660,39 @@ def test_train_reports_a_bug_in_one_sample_and_trains_on_the_others(runner, synt
     assert r.exit_code == 1, r.output
     assert "internal error (KeyError" in r.stderr and "Traceback" not in r.output
     assert "samples unreadable" in r.stderr and out.is_file()
+
+
+def test_eval_names_failed_samples_as_good_ones_and_is_quiet_with_q(runner, tmp_path):
+    """A failed sample's --json line was named 'synth:DIR[1]' where good ones are 'DIR/000001';
+    -q and -qq did not quiet eval's per-image lines (audit 2026-12-22)."""
+    data = two_samples(tmp_path / "data", unreadable=[1])
+    r = runner.invoke(cli, ["eval", f"synth:{data}", "--json"])
+    assert r.exit_code == 1
+    names = [strict_json(x).get("name") for x in r.stdout.strip().splitlines()[:-1]]
+    assert names == [f"{data.name}/000000", f"{data.name}/000001"]
+    r = runner.invoke(cli, ["-q", "eval", f"synth:{data}"])
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("make3d: error:")   # the failure only
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--seed", "-1", "train"], "'--seed': -1 is not in the range x>=0"),
+    (["train", "--setting", "sp_sigma=1e9"], "sp_sigma must be at most 20"),
+])
+def test_train_option_values_out_of_range_are_usage_errors(runner, synth_dir, tmp_path, args,
+                                                           says):
+    """`--seed -1` was a traceback after all the features were made, sp_sigma=1e9 an internal
+    error per sample (audit 2026-12-22)."""
+    head, tail = args[:args.index("train") + 1], args[args.index("train") + 1:]
+    r = runner.invoke(cli, head + [f"synth:{synth_dir}", "--out", str(tmp_path / "m.npz"),
+                                   "--no-pointwise", *tail])
+    assert r.exit_code == 2 and says in r.stderr and "Traceback" not in r.output
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_train_says_when_exclude_scene_leaves_nothing(runner, tmp_path):
+    data = two_samples(tmp_path / "data")
+    r = runner.invoke(cli, ["train", f"synth:{data}", "--out", str(tmp_path / "m.npz"),
+                            "--no-pointwise", "--exclude-scene", SCENES[0][0],
+                            "--exclude-scene", SCENES[1][0]])
+    assert r.exit_code == 1 and "excluded every sample" in r.stderr

@@ -30,8 +30,11 @@ def _eval_one(args):
     from make3d.core.metrics import compare_to_truth, summarise
     from make3d.io.datasets import open_dataset
 
+    name = f"{spec}[{index}]"
     try:
-        s = open_dataset(spec)[index]
+        ds = open_dataset(spec)
+        name = ds.sample_names[index]        # the name a good sample's line has
+        s = ds[index]
         if s.depth is None:
             return {"name": s.name, "skipped": True, "reason": "no true depth"}
         t0 = time.perf_counter()
@@ -42,11 +45,11 @@ def _eval_one(args):
         return {"name": s.name, "truth": s.depth_kind, "sums": sums, "seconds": round(sec, 3),
                 **summarise([sums])}
     except Make3DError as exc:
-        return {"name": f"{spec}[{index}]", "error": f"{spec}[{index}]: {exc}"}
+        return {"name": name, "error": f"{spec}[{index}]: {exc}"}
     except MemoryError:
-        return {"name": f"{spec}[{index}]", "error": f"{spec}[{index}]: out of memory"}
+        return {"name": name, "error": f"{spec}[{index}]: out of memory"}
     except Exception as exc:  # noqa: BLE001 - a bug must not stop the other samples
-        return {"name": f"{spec}[{index}]", "error": internal_error(f"{spec}[{index}]", exc)}
+        return {"name": name, "error": internal_error(f"{spec}[{index}]", exc)}
 
 
 @click.command(short_help="Depth errors of a model on a dataset with true depth.")
@@ -90,6 +93,8 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
         sys.exit(2 if isinstance(exc, InvalidInputError) else 1)  # a bad spec is a usage error
     # fails once, up front: a missing or corrupt model (1), one without --method's MRF (2)
     _W["model"] = load_model_or_exit(model_path, method)
+    ctx = click.get_current_context()
+    verbosity = ctx.obj.get("verbosity", 0) if ctx.obj else 0
     n = len(ds) if max_images is None else min(len(ds), max_images)
     args = [(dataset, i, method, solver, PROTOCOLS[protocol], scale) for i in range(n)]
     sums, failed, skipped = [], 0, 0
@@ -109,14 +114,15 @@ def evaluate(dataset, model_path, protocol, scale, method, solver, max_images, a
                 continue
             if "skipped" in r:
                 skipped += 1
-                click.echo(f"{r['name']}: skipped, {r['reason']}", err=True)
+                if verbosity >= 0:
+                    click.echo(f"{r['name']}: skipped, {r['reason']}", err=True)
                 if as_json:
                     click.echo(json_line(r))
                 continue
             sums.append(r.pop("sums"))
             if as_json:
                 click.echo(json_line(r))
-            else:
+            elif verbosity >= 0:
                 kind = _KIND.get(r["truth"], r["truth"])
                 click.echo(f"{r['name']}: rel {r['rel']:.3f} log10 {r['log10']:.3f} "
                            f"rms {r['rms']:.2f} m d1 {r['delta1']:.3f} ({kind} truth, "

@@ -117,7 +117,7 @@ class LazyGroup(click.Group):
               help="More output on stderr: -v the time of each stage, -vv debug log "
                    "lines too.")
 @click.option("-q", "--quiet", count=True, help="Less output on stderr (repeatable).")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Random seed: the same seed gives the same output.")
 @click.pass_context
 def cli(ctx, verbose, quiet, seed):

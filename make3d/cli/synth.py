@@ -6,7 +6,7 @@ import click
 
 from make3d.cli.options import fail, jobs_opt, positive_float, prepare_out_dir
 from make3d.errors import Make3DError
-from make3d.sim import WORLDS
+from make3d.sim import MAX_COUNT, WORLDS
 
 
 def _size(ctx, param, value):
@@ -22,7 +22,7 @@ def _size(ctx, param, value):
 
 @click.command(short_help="Render simulated photos with exact depth.")
 @click.argument("world", metavar="WORLD", type=click.Choice(sorted(WORLDS)))
-@click.option("--count", "-n", type=click.IntRange(min=1), required=True,
+@click.option("--count", "-n", type=click.IntRange(min=1, max=MAX_COUNT), required=True,
               help="Number of samples.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Dataset folder (created if missing).")

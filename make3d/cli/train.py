@@ -262,12 +262,17 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                 rows.append(r)
                 names.append(r.name)
                 kept.append(job)
-    for msg in skipped:
-        click.echo(f"make3d: {msg}", err=True)
+    for msg in skipped:   # errors always; skips and progress lines not with -q
+        if msg.startswith("error: ") or verbosity >= 0:
+            click.echo(f"make3d: {msg}", err=True)
+    if not jobs_list and exclude_scene:
+        fail("--exclude-scene excluded every sample; nothing is left to train on")
+        sys.exit(1)
     n_points = sum(len(r.log_range) if max_points is None else min(len(r.log_range), max_points)
                    for r in rows)
-    click.echo(f"fitting on {len(rows)} photo{'s' if len(rows) != 1 else ''}, {n_points} "
-               f"points", err=True)
+    if verbosity >= 0:
+        click.echo(f"fitting on {len(rows)} photo{'s' if len(rows) != 1 else ''}, {n_points} "
+                   f"points", err=True)
     n_scenes = len({scene_of[(spec, i)] for spec, i, _ in kept})
     cv = [o for o, v in (("--shared-penalty", shared_penalty), ("--band-penalty", band_penalty),
                          ("--pointwise-ridge", pointwise_ridge if pointwise else None),
@@ -363,8 +368,9 @@ def train(ctx, datasets, out_path, pointwise, max_images, exclude_scene, max_poi
                 "method": "fit_stereo_weight: the factor on the stereo term of Eq. 3.2 with "
                           "the least mean |log10| error of the fused MAP on the training pairs",
                 "log10_by_factor": {str(g): round(e, 5) for g, e in errors.items()}}
-            click.echo(f"stereo weight {pm.stereo_weight:g} learned on {len(cases)} stereo "
-                       f"pairs", err=True)
+            if verbosity >= 0:
+                click.echo(f"stereo weight {pm.stereo_weight:g} learned on {len(cases)} "
+                           f"stereo pairs", err=True)
         model.pointwise = pm.to_arrays()
     try:
         os.makedirs(os.path.dirname(out_path) or ".", exist_ok=True)

@@ -45,6 +45,10 @@ DEFAULT_SETTINGS = {
 #: Smallest working-copy side a setting may ask for (make3d.io.images.MIN_SIDE: photos
 #: smaller than this are refused, and the superpixel and feature stages need the room).
 MIN_WORK_SIDE = 16
+#: Largest ``sp_sigma`` (pixels of the working copy): the superpixels' Gaussian smoothing
+#: (the original 0.5) at 20 px already blurs a 640 px copy to a few blobs, and from about
+#: 1e6 OpenCV cannot make the kernel at all.
+MAX_SP_SIGMA = 20.0
 
 
 def check_settings(settings):
@@ -54,7 +58,8 @@ def check_settings(settings):
     numbers for ``sp_scales``, a whole number >= 1 for the integer ones, a
     finite number >= 0 for the others), and together they must make sense
     (working sides of at least :data:`MIN_WORK_SIDE`, ``work_short <=
-    work_long``, ``0 < min_depth < max_depth``, ``pointwise_blend`` in 0..1).
+    work_long``, ``0 < min_depth < max_depth``, ``pointwise_blend`` in 0..1,
+    ``sp_sigma`` at most :data:`MAX_SP_SIGMA`).
     Unknown keys are left alone (settings a later version no longer has).
 
     Returns
@@ -96,6 +101,9 @@ def check_settings(settings):
     if merged["work_short"] > merged["work_long"]:
         raise InvalidInputError(f"settings need work_short <= work_long, got "
                                 f"{merged['work_short']} and {merged['work_long']}")
+    if merged["sp_sigma"] > MAX_SP_SIGMA:
+        raise InvalidInputError(f"setting sp_sigma must be at most {MAX_SP_SIGMA:g} pixels, "
+                                f"got {merged['sp_sigma']:g}")
     if not 0 <= merged["pointwise_blend"] <= 1:
         raise InvalidInputError(f"setting pointwise_blend must be within 0..1, got "
                                 f"{merged['pointwise_blend']:g}")

@@ -14,9 +14,12 @@ import importlib
 
 from make3d.errors import InvalidInputError
 
-__all__ = ["WORLDS", "world_class", "make_world"]
+__all__ = ["WORLDS", "MAX_COUNT", "world_class", "make_world"]
 
 #: World name -> "module:Class".
+#: Most samples in one synth folder (file names are NNNNNN).
+MAX_COUNT = 1_000_000
+
 WORLDS = {
     "outdoor": "make3d.sim.outdoor:OutdoorWorld",
     "indoor": "make3d.sim.indoor:IndoorWorld",

@@ -22,7 +22,7 @@ import numpy as np
 import make3d
 from make3d.errors import FormatError, InvalidInputError
 from make3d.io.datasets import SYNTH_FORMAT, SYNTH_VERSION, write_synth_index, write_synth_sample
-from make3d.sim import WORLDS, make_world
+from make3d.sim import MAX_COUNT, WORLDS, make_world
 from make3d.sim.world import DETAIL_LEVELS, MAX_PIXELS
 
 log = logging.getLogger(__name__)
@@ -30,8 +30,6 @@ log = logging.getLogger(__name__)
 __all__ = ["SynthOptions", "sample_seed", "render_sample", "write_sample", "generate",
            "MAX_COUNT"]
 
-#: Most samples in one folder (file names are NNNNNN).
-MAX_COUNT = 1_000_000
 
 
 @dataclass(frozen=True)
