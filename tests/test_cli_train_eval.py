@@ -174,7 +174,9 @@ def test_train_excluding_every_scene_fails_cleanly(runner, synth_dir, tmp_path):
         args += ["--exclude-scene", scene]
     r = runner.invoke(cli, args)
     assert r.exit_code == 1 and "Traceback" not in r.output
-    assert "no training point" in r.stderr
+    # said so (it said 'no training point has true depth; check the dataset' until
+    # 2026-12-22, which sent the user to the wrong place)
+    assert "--exclude-scene excluded every sample" in r.stderr
     assert not (tmp_path / "m.npz").exists()
 
 
@@ -689,10 +691,3 @@ def test_train_option_values_out_of_range_are_usage_errors(runner, synth_dir, tm
     assert r.exit_code == 2 and says in r.stderr and "Traceback" not in r.output
     assert not (tmp_path / "m.npz").exists()
 
-
-def test_train_says_when_exclude_scene_leaves_nothing(runner, tmp_path):
-    data = two_samples(tmp_path / "data")
-    r = runner.invoke(cli, ["train", f"synth:{data}", "--out", str(tmp_path / "m.npz"),
-                            "--no-pointwise", "--exclude-scene", SCENES[0][0],
-                            "--exclude-scene", SCENES[1][0]])
-    assert r.exit_code == 1 and "excluded every sample" in r.stderr
