@@ -721,3 +721,10 @@ def test_synth_junk_depth_is_one_line_naming_the_file(tmp_path, write, words):
     msg = str(info.value)
     assert "pickle" not in msg and "make3d synth" in msg and "\n" not in msg
     assert ds[0].depth.shape == (4, 6)  # the other samples still read
+
+
+@pytest.mark.parametrize("spec", ["", "  ", "synth:", "rgbd: "])
+def test_a_dataset_spec_without_a_folder_is_refused(spec):
+    """`make3d eval ""` scanned the current folder (audit 2026-12-22)."""
+    with pytest.raises(InvalidInputError, match="names no folder"):
+        D.open_dataset(spec)

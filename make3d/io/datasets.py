@@ -1917,10 +1917,13 @@ def open_dataset(spec):
         names the folder and the layouts tried), or the named kind's reader
         finds nothing.
     InvalidInputError
-        If ``KIND`` is not one of :data:`DATASET_KINDS`.
+        If ``KIND`` is not one of :data:`DATASET_KINDS`, or no folder is named.
     """
     text = os.fspath(spec)
     kind, sep, rest = text.partition(":")
+    if not (rest if sep and len(kind) > 1 else text).strip():   # "" would be the current folder
+        raise InvalidInputError(f"dataset {text!r} names no folder; give KIND:DIR or a "
+                                f"folder, e.g. synth:data/outdoor")
     if sep and len(kind) > 1 and not Path(text).exists():
         if kind not in DATASET_KINDS:
             raise InvalidInputError(f"unknown dataset kind {kind!r} in {text!r}; expected one "
