@@ -12,12 +12,13 @@ from make3d.cli.options import (FEW_SUPERPIXELS, expand_inputs, fail, finite_flo
                                 internal_error, json_opt, load_model_or_exit, model_opt, not_nan,
                                 overwrite_opt, solver_opt, stage_times, warn)
 from make3d.cli.outputs import (Staging, WrittenMeanwhile, check_folder, existing,
-                                find_collisions, remove_stale, skip_reason)
+                                find_collisions, refuse_replacing, remove_stale, skip_reason)
 from make3d.core.mesh import (EDGE_GAP_SCALE, FLAT_GAP_SCALE, OCCLUSION_GAP, OCCLUSION_Y,
                               OCCLUSION_Y_GAP)
 from make3d.errors import FormatError, InvalidInputError, Make3DError
 
 FORMATS = ("glb", "gltf", "obj", "ply", "wrl")
+_CHOOSE_ANOTHER = "; choose another --out or --format"
 
 
 def is_planes_file(src):
@@ -175,7 +176,7 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     if flythrough is not None:  # and the frames of a longer fly-through made before
         named = set(family)
         family += [f for f in old_frames(flythrough, out.stem) if f not in named]
-    _refuse_replacing(family, src, "the input")
+    refuse_replacing(family, src, f"the input, {src}", _CHOOSE_ANOTHER)
     writes = {}   # two of this run's files with one name: the later would replace the earlier
     for group, files in groups.items():
         for f in files:
@@ -196,7 +197,9 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
     t_load = time.perf_counter() - t0
     timings = {"read" if is_planes_file(src) else "depth": t_load}
     if data["texture_source"] != str(src):   # a plane file's photo, e.g. --photo
-        _refuse_replacing(family, data["texture_source"], "the photo that textures it")
+        photo_file = data["texture_source"]
+        refuse_replacing(family, photo_file, f"the photo that textures it, {photo_file}",
+                         _CHOOSE_ANOTHER)
     kw = dict(sky=sky, sky_mask=data["sky_mask"], min_depth=data["min_depth"],
               max_depth=data["max_depth"])
     planes = (data["labels"], data["alpha"], data["intrinsics"])
@@ -277,15 +280,6 @@ def run_one(src, *, out, preview=None, flythrough=None, frames=24, point_cloud=F
         summary["depth_m"] = [round(float(np.min(mesh.vertices[:, 2])), 3),
                               round(float(np.max(mesh.vertices[:, 2])), 3)]
     return summary
-
-
-def _refuse_replacing(outputs, path, what):
-    """InvalidInputError if one of ``outputs`` is the file ``path`` (``what`` it is)."""
-    real = os.path.realpath(path)
-    for f in outputs:
-        if os.path.realpath(f) == real:
-            raise InvalidInputError(f"output {f} would replace {what}, {path}; choose "
-                                    f"another --out or --format")
 
 
 def _usage(message):

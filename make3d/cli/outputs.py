@@ -37,7 +37,8 @@ from make3d.errors import FormatError, Make3DError
 from make3d.workers import pid_alive
 
 __all__ = ["check_folder", "existing", "skip_reason", "find_collisions", "remove_stale",
-           "Staging", "WrittenMeanwhile", "STAGING_PREFIX", "sweep_stale_staging"]
+           "refuse_replacing", "Staging", "WrittenMeanwhile", "STAGING_PREFIX",
+           "sweep_stale_staging"]
 
 
 class WrittenMeanwhile(Make3DError, FileExistsError):
@@ -106,6 +107,17 @@ def skip_reason(found):
 
 def _key(path):
     return os.path.normcase(os.path.realpath(path))
+
+
+def refuse_replacing(outputs, path, what, fix):
+    """InvalidInputError if one of ``outputs`` is the file ``path`` (``what`` it is: "the
+    input", ...), the message ending with ``fix``."""
+    from make3d.errors import InvalidInputError
+
+    real = _key(path)
+    for f in outputs:
+        if _key(f) == real:
+            raise InvalidInputError(f"output {f} would replace {what}{fix}")
 
 
 def find_collisions(inputs, outputs_of):

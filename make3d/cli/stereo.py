@@ -10,7 +10,8 @@ import click
 from make3d.cli.options import (fail, finite_float, internal_error, json_opt, load_model_or_exit,
                                 model_opt, out_option, overwrite_opt, positive_float,
                                 prepare_out_dir, solver_opt, stage_times, warn)
-from make3d.cli.outputs import Staging, WrittenMeanwhile, existing, remove_stale, skip_reason
+from make3d.cli.outputs import (Staging, WrittenMeanwhile, existing, refuse_replacing,
+                                remove_stale, skip_reason)
 from make3d.errors import Make3DError
 
 #: Below this fraction of matched pixels the fused depth is (nearly) all monocular, and
@@ -128,10 +129,8 @@ def run_pair(left_path, right_path, model, *, calib_path, focal_px, baseline_m, 
     paths = output_paths(left_path, out_dir, preview=preview, planes=fusion == "plane")
     family = output_paths(left_path, out_dir)  # every file named after LEFT, written or not
     for src in (left_path, right_path):
-        for p in family.values():
-            if os.path.realpath(p) == os.path.realpath(src):
-                raise InvalidInputError(f"output {p} would replace the input {src}; rename "
-                                        f"it or choose another --out")
+        refuse_replacing(family.values(), src, f"the input {src}",
+                         "; rename it or choose another --out")
     found = existing(family.values())  # any of them: outputs of two runs must not mix
     if found and not overwrite:
         return {"input": str(left_path), "left": str(left_path), "right": str(right_path),

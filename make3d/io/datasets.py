@@ -1585,6 +1585,22 @@ def write_synth_sample(folder, index, image, depth, intrinsics, meta=None, extra
     return paths
 
 
+def complete_synth_samples(names):
+    """Stems (``"000012"``) of the whole samples of a synth folder, given its file ``names``:
+    the JSON, which :func:`write_synth_sample` writes last, with the photo and depth it
+    describes.
+
+    Examples
+    --------
+    >>> sorted(complete_synth_samples(["000000.json", "000000.png", "000000.depth.npy",
+    ...                                "000001.json", "000001.png"]))
+    ['000000']
+    """
+    names = set(names)
+    return {m.group(1) for m in (re.fullmatch(r"(\d{6})\.json", f) for f in names)
+            if m and {f"{m.group(1)}.png", f"{m.group(1)}.depth.npy"} <= names}
+
+
 class Synth(Dataset):
     """A make3d synth folder (format in the module docstring).
 
@@ -1629,7 +1645,9 @@ class Synth(Dataset):
             raise FormatError(f"{index_path}: synth format version {version!r}, this make3d "
                               f"reads version {SYNTH_VERSION}; upgrade make3d or re-run synth")
         self.header = header
-        stems = sorted(Path(f).stem for f in _listdir(root) if re.fullmatch(r"\d{6}\.json", f))
+        names = _listdir(root)
+        stems = sorted(Path(f).stem for f in names if re.fullmatch(r"\d{6}\.json", f))
+        whole = complete_synth_samples(names)
         count = header.get("count")
         if not isinstance(count, int) or isinstance(count, bool) or count < 0:
             raise FormatError(f"{index_path}: count {count!r} is not a number of samples; "
@@ -1645,7 +1663,7 @@ class Synth(Dataset):
             # a damaged sample fails alone, when it is read (the others are still used)
             info = {"stem": s}
             scene = f"synth/{s}"
-            if not ((root / f"{s}.png").is_file() and (root / f"{s}.depth.npy").is_file()):
+            if s not in whole:
                 info["error"] = (f"{root / s}: the sample has a .json but no .png or "
                                  f".depth.npy; make3d synth --resume renders it again")
             else:

@@ -21,7 +21,8 @@ import numpy as np
 
 import make3d
 from make3d.errors import FormatError, InvalidInputError
-from make3d.io.datasets import SYNTH_FORMAT, SYNTH_VERSION, write_synth_index, write_synth_sample
+from make3d.io.datasets import (SYNTH_FORMAT, SYNTH_VERSION, complete_synth_samples,
+                                 write_synth_index, write_synth_sample)
 from make3d.sim import MAX_COUNT, WORLDS, make_world
 from make3d.sim.world import DETAIL_LEVELS, MAX_PIXELS
 
@@ -270,16 +271,8 @@ def _header(options, count, seed):
             "truth": "synthetic: pybullet TinyRenderer depth buffer, exact z-depth"}
 
 
-def _complete(names):
-    """Stems (``"000012"``) of the whole samples among file ``names``: the JSON, written
-    last, with the photo and depth it describes."""
-    names = set(names)
-    return {m.group(1) for m in (re.fullmatch(r"(\d{6})\.json", f) for f in names)
-            if m and {f"{m.group(1)}.png", f"{m.group(1)}.depth.npy"} <= names}
-
-
 def _existing(folder):
-    return {int(stem) for stem in _complete(os.listdir(folder))}
+    return {int(stem) for stem in complete_synth_samples(os.listdir(folder))}
 
 
 def _remove_partials(folder):
@@ -287,7 +280,7 @@ def _remove_partials(folder):
     and the files of incomplete samples (no JSON, which is written last, or a JSON whose
     photo or depth is gone), which ``--resume`` then renders again."""
     names = os.listdir(folder)
-    complete = _complete(names)
+    complete = complete_synth_samples(names)
     for name in names:
         m = re.match(r"(\d{6})\.", name)
         if (name.startswith(".") and name.endswith(".part")) or (m and m.group(1) not in complete):
